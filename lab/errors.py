@@ -1,0 +1,13 @@
+"""The error tree: every error a user can cause is a LabError with a one-line message."""
+
+
+class LabError(Exception):
+    """Root of the errors a user can cause (config, options, files, bus input)."""
+
+
+class ConfigError(LabError, ValueError):
+    """A configuration file or option is invalid."""
+
+
+class MessageError(LabError, ValueError):
+    """A bus message or key is malformed: wrong size, bad header, bad JSON, unknown topic."""
