@@ -11,3 +11,7 @@ class ConfigError(LabError, ValueError):
 
 class MessageError(LabError, ValueError):
     """A bus message or key is malformed: wrong size, bad header, bad JSON, unknown topic."""
+
+
+class BusError(LabError):
+    """The message bus cannot be opened or used as asked (endpoint, port, peer reply)."""
