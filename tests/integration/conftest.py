@@ -1,0 +1,163 @@
+"""Shared fixtures for integration tests: free loopback ports, bus sessions, child processes.
+
+Every test gets its own rig name and hub port, so tests never hear each other. Child
+processes run in their own session (process group) and are killed by that id at
+teardown, grandchildren included, whatever the test did.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import uuid
+from collections.abc import Callable, Iterator, Sequence
+from typing import IO
+
+import pytest
+import zenoh
+
+from lab.bus import BusConfig, open_session
+from lab.config import load_section
+
+
+def _free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def free_port() -> Callable[[str], int]:
+    """``free_port(host)``: a TCP port that was free on ``host`` a moment ago (the OS picks it)."""
+    return _free_port
+
+
+@pytest.fixture
+def rig() -> str:
+    """A rig name no other test uses."""
+    return f"t{uuid.uuid4().hex[:10]}"
+
+
+@pytest.fixture
+def hub(rig: str) -> BusConfig:
+    """The default [bus] config with this test's rig name and a free loopback hub port."""
+    base = load_section("bus", BusConfig)
+    return dataclasses.replace(base, rig=rig, listen=(f"tcp/127.0.0.1:{_free_port()}",))
+
+
+OpenBus = Callable[..., zenoh.Session]
+
+
+@pytest.fixture
+def sessions() -> Iterator[OpenBus]:
+    """``open_session`` that closes every session it opened at teardown, newest first."""
+    opened: list[zenoh.Session] = []
+
+    def open_(cfg: BusConfig, **kwargs: object) -> zenoh.Session:
+        session = open_session(cfg, **kwargs)  # type: ignore[arg-type]
+        opened.append(session)
+        return session
+
+    yield open_
+    for session in reversed(opened):
+        session.close()
+
+
+class Child:
+    """A child process whose stdout lines are collected by a reader thread."""
+
+    def __init__(self, argv: Sequence[str]) -> None:
+        self.argv = list(argv)
+        self.proc = subprocess.Popen(
+            self.argv,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,  # own process group: killpg(pid) reaches grandchildren
+        )
+        self._lines: queue.SimpleQueue[str | None] = queue.SimpleQueue()
+        self._reader = threading.Thread(target=self._read, args=(self.proc.stdout,), daemon=True)
+        self._reader.start()
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def _read(self, stream: IO[str]) -> None:
+        for line in stream:
+            self._lines.put(line.rstrip("\n"))
+        self._lines.put(None)
+
+    def expect(self, text: str, timeout: float) -> str:
+        """Wait up to ``timeout`` s for a stdout line containing ``text``; return it."""
+        try:
+            while (line := self._lines.get(timeout=timeout)) is not None:
+                if text in line:
+                    return line
+        except queue.Empty:
+            raise AssertionError(f"no {text!r} from child within {timeout} s") from None
+        self.proc.wait(timeout=timeout)
+        raise AssertionError(
+            f"child exited ({self.proc.returncode}) before {text!r}: {self.stderr_tail()}"
+        )
+
+    def finish(self, timeout: float) -> int:
+        """Close the child's stdin (its cue to exit) and wait for its exit code."""
+        assert self.proc.stdin is not None
+        self.proc.stdin.close()
+        return self.proc.wait(timeout=timeout)
+
+    def kill(self) -> None:
+        """SIGKILL the child's process group, by id, and reap the child."""
+        with contextlib.suppress(ProcessLookupError):  # the group is gone already
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        self.proc.wait()
+
+    def stderr_tail(self) -> str:
+        """The last lines of stderr; only once the child has exited."""
+        assert self.proc.stderr is not None and self.proc.returncode is not None
+        return " | ".join(self.proc.stderr.read().strip().splitlines()[-5:])
+
+    def close(self) -> None:
+        self.kill()
+        self._reader.join(timeout=5)
+        for stream in (self.proc.stdin, self.proc.stdout, self.proc.stderr):
+            if stream is not None:
+                stream.close()
+
+
+class Children:
+    """Starts child processes and always kills them at teardown."""
+
+    def __init__(self) -> None:
+        self._children: list[Child] = []
+
+    def python(self, code: str, *args: str) -> Child:
+        """Run ``sys.executable -c code args...``."""
+        return self.run([sys.executable, "-c", code, *args])
+
+    def run(self, argv: Sequence[str]) -> Child:
+        child = Child(argv)
+        self._children.append(child)
+        return child
+
+    def close(self) -> None:
+        for child in self._children:
+            child.close()
+
+
+@pytest.fixture
+def children() -> Iterator[Children]:
+    owner = Children()
+    try:
+        yield owner
+    finally:
+        owner.close()

@@ -1,0 +1,392 @@
+"""lab.bus over real zenoh sessions on loopback: delivery, liveliness, schemas, errors, ACL.
+
+Waits are on events with timeouts, never sleeps. Absence (a denied write) is checked
+behind a fence: once a later, allowed message on the same link has been answered, the
+denied one would have arrived had it passed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import socket
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import pytest
+
+from lab.bus import (
+    BusConfig,
+    Fifo,
+    Flow,
+    Latest,
+    Presence,
+    Publisher,
+    Schema,
+    alive,
+    declare_alive,
+    fetch_schemas,
+    joiner,
+    key,
+    open_session,
+    override,
+    serve_schemas,
+)
+from lab.config import build
+from lab.errors import BusError, ConfigError
+
+if TYPE_CHECKING:  # fixtures' types; tests/ is not a package
+    from conftest import Children, OpenBus
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
+
+CDR = "application/cdr"
+WAIT = 10.0  # s: generous upper bound for anything that should take milliseconds
+
+CHILD_PUBLISHER = """
+import sys
+from lab.bus import BusConfig, Flow, Publisher, joiner, key, open_session
+rig, hub, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+cfg = joiner(BusConfig(rig=rig, listen=(hub,), connect=(), trusted_interfaces=("lo",)))
+state = key(rig, "rig/state")
+with open_session(cfg) as session, Publisher(session, state, Flow.LOOP, "application/cdr") as pub:
+    if not pub.wait_matched(10.0):
+        sys.exit("no subscriber matched")
+    for i in range(n):
+        pub.put(i.to_bytes(8, "little") * 4, seq=i)
+    print("sent", flush=True)
+    sys.stdin.read()  # stay until the parent closes stdin
+"""
+
+CHILD_ALIVE = """
+import sys
+from lab.bus import BusConfig, declare_alive, joiner, open_session
+rig, hub = sys.argv[1], sys.argv[2]
+cfg = joiner(BusConfig(rig=rig, listen=(hub,), connect=(), trusted_interfaces=("lo",)))
+with open_session(cfg) as session, declare_alive(session, rig, "device"):
+    print("alive", flush=True)
+    sys.stdin.read()
+"""
+
+
+def payload(i: int) -> bytes:
+    return i.to_bytes(8, "little") * 4
+
+
+def test_fifo_receives_a_burst_without_loss_in_order(hub: BusConfig, sessions: OpenBus) -> None:
+    a, b = sessions(hub), sessions(joiner(hub))
+    n = 5000
+    with (
+        Fifo(b, key(hub.rig, "**")) as fifo,
+        Publisher(a, key(hub.rig, "rig/state"), Flow.LOOP, CDR) as pub,
+    ):
+        assert pub.wait_matched(WAIT)
+        for i in range(n):
+            pub.put(payload(i), seq=i)
+        got = [fifo.get(WAIT) for _ in range(n)]
+        assert fifo.get(0) is None
+    assert all(r is not None for r in got)
+    assert [r.seq for r in got if r] == list(range(n))
+    assert all(
+        r.payload == payload(r.seq) and r.key == key(hub.rig, "rig/state")
+        for r in got
+        if r and r.seq is not None
+    )
+    first = got[0]
+    assert first is not None and first.sent_ns is not None
+    assert abs(first.received_ns - first.sent_ns) < 5e9  # both UNIX-epoch ns on one clock
+
+
+def test_latest_in_lockstep_round_trips_loses_nothing(hub: BusConfig, sessions: OpenBus) -> None:
+    device, controller = sessions(hub), sessions(joiner(hub))
+    state_key, command_key = key(hub.rig, "rig/state"), key(hub.rig, "controller/command")
+    with (
+        Latest(controller, state_key) as states,
+        Latest(device, command_key) as commands,
+        Publisher(device, state_key, Flow.LOOP, CDR) as state_pub,
+        Publisher(controller, command_key, Flow.LOOP, CDR) as command_pub,
+    ):
+        assert state_pub.wait_matched(WAIT) and command_pub.wait_matched(WAIT)
+        for k in range(2000):
+            state_pub.put(payload(k), seq=k)
+            state = states.get(WAIT)
+            assert state is not None and state.seq == k
+            command_pub.put(state.payload[::-1], seq=k)
+            command = commands.get(WAIT)
+            assert command is not None and command.seq == k and command.payload == payload(k)[::-1]
+        assert states.poll() is None and commands.poll() is None
+
+
+def test_latest_keeps_only_the_newest(hub: BusConfig, sessions: OpenBus) -> None:
+    a, b = sessions(hub), sessions(joiner(hub))
+    with (
+        Latest(b, key(hub.rig, "rig/state")) as latest,
+        Fifo(b, key(hub.rig, "fence")) as fence,
+        Publisher(a, key(hub.rig, "rig/state"), Flow.LOOP, CDR) as pub,
+        Publisher(a, key(hub.rig, "fence"), Flow.LOOP, CDR) as fence_pub,
+    ):
+        assert pub.wait_matched(WAIT) and fence_pub.wait_matched(WAIT)
+        for i in range(100):
+            pub.put(payload(i), seq=i)
+        fence_pub.put(b"")  # same link and priority: arrives after all 100
+        assert fence.get(WAIT) is not None
+        newest = latest.poll()
+        assert newest is not None and newest.seq == 99 and newest.payload == payload(99)
+        assert latest.poll() is None
+        pub.put(payload(100), seq=100)
+        newest = latest.get(WAIT)
+        assert newest is not None and newest.seq == 100
+
+
+def test_latest_get_times_out_and_stale_wakes_do_not_end_later_gets(
+    hub: BusConfig, sessions: OpenBus
+) -> None:
+    a, b = sessions(hub), sessions(joiner(hub))
+    with (
+        Latest(b, key(hub.rig, "controller/command")) as latest,
+        Fifo(b, key(hub.rig, "**")) as everything,  # must not see the wake samples
+        Publisher(a, key(hub.rig, "controller/command"), Flow.LOOP, CDR) as pub,
+    ):
+        for _ in range(20):
+            started = time.monotonic()
+            assert latest.get(0.005) is None
+            assert time.monotonic() - started >= 0.005
+        assert pub.wait_matched(WAIT)
+        pub.put(b"", seq=10_000)
+        assert latest.get(WAIT) is not None  # the watchdog now sleeps towards a 10 s deadline
+        started = time.monotonic()
+        assert latest.get(0.01) is None  # a shorter timeout is still honoured
+        assert 0.01 <= time.monotonic() - started < WAIT / 2
+        for k in range(200):  # short timeouts racing real samples
+            pub.put(payload(k), seq=k)
+            got = latest.get(WAIT if k % 2 else 0.0001)
+            if got is None:
+                got = latest.get(WAIT)
+            assert got is not None and got.seq == k
+        seqs = [r.seq for r in (everything.get(WAIT) for _ in range(201)) if r is not None]
+        assert seqs == [10_000, *range(200)]
+        assert everything.get(0) is None
+    with pytest.raises(ValueError, match="one key"):
+        Latest(b, key(hub.rig, "rig/*"))
+
+
+def test_liveliness_appears_and_vanishes(hub: BusConfig, sessions: OpenBus) -> None:
+    watcher, daemon = sessions(hub), sessions(joiner(hub))
+    early = declare_alive(daemon, hub.rig, "recorder")  # before the watcher: seen through history
+    with Presence(watcher, hub.rig) as presence:
+        assert presence.wait_alive({"recorder"}, WAIT) == frozenset()
+        with declare_alive(daemon, hub.rig, "controller"):
+            assert presence.wait_alive({"recorder", "controller"}, WAIT) == frozenset()
+            assert alive(watcher, hub.rig, WAIT) == {"recorder", "controller"}
+        assert presence.wait_gone({"controller"}, WAIT) == frozenset()
+        assert presence.alive == {"recorder"}
+        assert presence.wait_alive({"device"}, 0.05) == {"device"}  # a timeout names the missing
+        early.undeclare()
+        assert presence.wait_gone({"recorder"}, WAIT) == frozenset()
+    with pytest.raises(ValueError, match="daemon name"):
+        declare_alive(daemon, hub.rig, "a/b")
+
+
+def test_schemas_round_trip_from_several_servers(hub: BusConfig, sessions: OpenBus) -> None:
+    client, device, controller = sessions(hub), sessions(joiner(hub)), sessions(joiner(hub))
+    state = Schema("lab_msgs/msg/RigState", "ros2msg", "builtin_interfaces/Time stamp\nuint64 k\n")
+    truth = ("lab_msgs/msg/RigTruth", "ros2msg", "float64[2] q\n")
+    command = Schema("lab_msgs/msg/Command", "ros2msg", "float64[2] duty\n")
+    with (
+        serve_schemas(device, hub.rig, {"rig/state": state, "rig/truth": truth}),
+        serve_schemas(controller, hub.rig, {"controller/command": command}),
+        declare_alive(device, hub.rig, "device"),  # after the queryable: alive means it is known
+        declare_alive(controller, hub.rig, "controller"),
+        Presence(client, hub.rig) as presence,
+    ):
+        assert presence.wait_alive({"device", "controller"}, WAIT) == frozenset()
+        assert fetch_schemas(client, hub.rig, WAIT) == {
+            "rig/state": state,
+            "rig/truth": Schema(*truth),
+            "controller/command": command,
+        }
+    assert fetch_schemas(client, hub.rig, 0.5) == {}
+
+
+@pytest.mark.parametrize(
+    ("listen", "connect", "message"),
+    [
+        (["tcp/127.0.0.1"], None, "expected host:port"),
+        (["nonsense"], None, "expected <protocol>/<address>"),
+        (["tcp/127.0.0.1:70000"], None, "port must be in 0..65535"),
+        (None, ["tcp/127.0.0.1:0"], "port must be in 1..65535"),
+        (
+            ["foo/bar"],
+            None,
+            "cannot open the zenoh session: Unicast not supported for foo protocol",
+        ),
+        (
+            ["tcp/192.0.2.254:7448"],
+            None,
+            "cannot listen on tcp/192.0.2.254:7448: cannot assign requested address",
+        ),
+    ],
+)
+def test_bad_endpoint_is_a_one_line_bus_error(
+    hub: BusConfig, listen: list[str] | None, connect: list[str] | None, message: str
+) -> None:
+    with pytest.raises(BusError) as info:
+        open_session(hub, listen=listen, connect=connect).close()
+    assert (
+        message in str(info.value) and "\n" not in str(info.value) and ".rs:" not in str(info.value)
+    )
+
+
+def test_port_in_use_is_a_one_line_bus_error(hub: BusConfig) -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+        with pytest.raises(
+            BusError, match=f"^cannot listen on {endpoint}: address already in use"
+        ) as info:
+            open_session(hub, listen=[endpoint]).close()
+    assert "\n" not in str(info.value)
+
+
+def test_bad_endpoint_in_config_file_is_a_config_error() -> None:
+    table = {"rig": "r", "listen": ["tcp/localhost"], "connect": [], "trusted_interfaces": ["lo"]}
+    with pytest.raises(ConfigError, match=r"^bus: endpoint 'tcp/localhost': expected host:port"):
+        build(BusConfig, table, "bus")
+    with pytest.raises(ConfigError, match="rig name"):
+        build(BusConfig, {**table, "listen": [], "rig": "a/*"}, "bus")
+
+
+def test_listen_overrides_connect_extends_and_joiner_reuses_the_hub_hosts() -> None:
+    cfg = BusConfig("r", ("tcp/127.0.0.1:7448", "tcp/[::1]:7448"), ("tcp/h:1",), ("lo",))
+    assert override(cfg, ["tcp/10.0.0.1:9"], ["tcp/h:1", "tcp/g:2"]) == dataclasses.replace(
+        cfg, listen=("tcp/10.0.0.1:9",), connect=("tcp/h:1", "tcp/g:2")
+    )
+    assert override(cfg) == cfg
+    assert joiner(cfg) == dataclasses.replace(
+        cfg,
+        listen=("tcp/127.0.0.1:0", "tcp/[::1]:0"),
+        connect=("tcp/h:1", "tcp/127.0.0.1:7448", "tcp/[::1]:7448"),
+    )
+
+
+def test_peer_on_untrusted_interface_reads_but_cannot_write(
+    hub: BusConfig, sessions: OpenBus
+) -> None:
+    # trusted_interfaces=() trusts no interface, so even a loopback peer is a remote viewer.
+    server = sessions(dataclasses.replace(hub, trusted_interfaces=()))
+    viewer = sessions(joiner(hub))  # an ordinary session: the server alone must stop it
+    schema = Schema("lab_msgs/msg/RigState", "ros2msg", "uint64 k\n")
+    with (
+        Fifo(server, key(hub.rig, "controller/**")) as server_inbox,
+        Fifo(viewer, key(hub.rig, "rig/**")) as viewer_inbox,
+        Publisher(server, key(hub.rig, "rig/state"), Flow.LOOP, CDR) as state_pub,
+        Publisher(viewer, key(hub.rig, "controller/command"), Flow.LOOP, CDR) as command_pub,
+        serve_schemas(server, hub.rig, {"rig/state": schema}),
+    ):
+        assert state_pub.wait_matched(WAIT) and command_pub.wait_matched(WAIT)
+        state_pub.put(b"state", seq=1)
+        received = viewer_inbox.get(WAIT)
+        assert received is not None and received.payload == b"state"  # reading works
+        command_pub.put(b"move!", seq=1)  # denied at the server's ingress
+        token = declare_alive(viewer, hub.rig, "controller")  # denied too
+        assert fetch_schemas(viewer, hub.rig, WAIT) == {"rig/state": schema}  # the fence
+        assert server_inbox.get(0) is None
+        assert alive(server, hub.rig, WAIT) == frozenset()
+        token.undeclare()
+
+
+def test_read_only_session_cannot_write_even_from_loopback(
+    hub: BusConfig, sessions: OpenBus
+) -> None:
+    server = sessions(hub)  # trusts lo
+    viewer = sessions(joiner(hub), read_only=True)
+    schema = Schema("lab_msgs/msg/Command", "ros2msg", "float64[2] duty\n")
+    with (
+        Fifo(server, key(hub.rig, "controller/**")) as server_inbox,
+        Fifo(viewer, key(hub.rig, "rig/**")) as viewer_inbox,
+        Publisher(server, key(hub.rig, "rig/state"), Flow.LOOP, CDR) as state_pub,
+        Publisher(viewer, key(hub.rig, "controller/command"), Flow.LOOP, CDR) as command_pub,
+        serve_schemas(server, hub.rig, {"controller/command": schema}),
+        Presence(server, hub.rig) as presence,
+    ):
+        assert state_pub.wait_matched(WAIT)
+        state_pub.put(b"state")
+        received = viewer_inbox.get(WAIT)
+        assert received is not None and received.payload == b"state"
+        command_pub.put(b"move!")  # denied at the viewer's egress
+        with declare_alive(viewer, hub.rig, "controller"):
+            assert fetch_schemas(viewer, hub.rig, WAIT) == {"controller/command": schema}
+            assert server_inbox.get(0) is None
+            assert presence.alive == frozenset() and alive(server, hub.rig, WAIT) == frozenset()
+
+
+def _non_loopback_ipv4() -> str | None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect(("192.0.2.1", 9))  # picks the outgoing interface; sends nothing
+        except OSError:
+            return None
+        address = str(s.getsockname()[0])
+    return None if address.startswith("127.") else address
+
+
+def test_remote_viewer_on_a_real_nic_reads_but_cannot_write(
+    hub: BusConfig, sessions: OpenBus, free_port: Callable[[str], int]
+) -> None:
+    address = _non_loopback_ipv4()
+    if address is None:
+        pytest.skip("no non-loopback IPv4 interface")
+    nic = f"tcp/{address}:{free_port(address)}"
+    server = sessions(hub, listen=[*hub.listen, nic])  # trusts lo only
+    local = sessions(joiner(hub))
+    every_nic = tuple(name for _, name in socket.if_nameindex())
+    remote = sessions(
+        dataclasses.replace(hub, listen=(), connect=(nic,), trusted_interfaces=every_nic)
+    )
+    with (
+        Fifo(server, key(hub.rig, "controller/**")) as inbox,
+        Fifo(remote, key(hub.rig, "rig/**")) as remote_inbox,
+        Publisher(server, key(hub.rig, "rig/state"), Flow.LOOP, CDR) as state_pub,
+        Publisher(remote, key(hub.rig, "controller/command"), Flow.LOOP, CDR) as remote_pub,
+        Publisher(local, key(hub.rig, "controller/command"), Flow.LOOP, CDR) as local_pub,
+        serve_schemas(server, hub.rig, {"rig/state": Schema("n", "ros2msg", "")}),
+    ):
+        assert (
+            state_pub.wait_matched(WAIT)
+            and remote_pub.wait_matched(WAIT)
+            and local_pub.wait_matched(WAIT)
+        )
+        state_pub.put(b"state")
+        received = remote_inbox.get(WAIT)
+        assert received is not None and received.payload == b"state"
+        remote_pub.put(b"remote")
+        assert fetch_schemas(remote, hub.rig, WAIT).keys() == {"rig/state"}  # the fence
+        local_pub.put(b"local")
+        got = inbox.get(WAIT)
+        assert got is not None and got.payload == b"local"
+        assert inbox.get(0) is None
+
+
+def test_child_process_publishes_to_this_one(
+    hub: BusConfig, sessions: OpenBus, children: Children
+) -> None:
+    session = sessions(hub)
+    n = 3000
+    with Fifo(session, key(hub.rig, "**")) as fifo:
+        child = children.python(CHILD_PUBLISHER, hub.rig, hub.listen[0], str(n))
+        got = [fifo.get(WAIT) for _ in range(n)]
+        child.expect("sent", WAIT)
+        assert child.finish(WAIT) == 0
+    assert [r.seq for r in got if r is not None] == list(range(n))
+    assert all(r.payload == payload(r.seq) for r in got if r is not None and r.seq is not None)
+
+
+def test_killed_child_token_vanishes(hub: BusConfig, sessions: OpenBus, children: Children) -> None:
+    session = sessions(hub)
+    with Presence(session, hub.rig) as presence:
+        child = children.python(CHILD_ALIVE, hub.rig, hub.listen[0])
+        child.expect("alive", WAIT)
+        assert presence.wait_alive({"device"}, WAIT) == frozenset()
+        child.kill()
+        assert presence.wait_gone({"device"}, WAIT) == frozenset()
