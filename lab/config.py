@@ -16,11 +16,17 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 
+from lab.bus import BusConfig
+from lab.core.controllers import ControllersConfig
+from lab.core.rig import RigParams
+from lab.core.trajectory import TrajectoryConfig
 from lab.errors import ConfigError
 
 DEFAULT_PATH = Path(__file__).parent / "configs" / "default.toml"
 
 T = TypeVar("T")
+
+dataclass_frozen = dataclasses.dataclass(frozen=True, slots=True)
 
 
 def read_toml(path: Path) -> dict[str, Any]:
@@ -136,3 +142,29 @@ def load_section(name: str, cls: type[T], path: Path | None = None) -> T:
         raise ConfigError(f"{name}: missing table")
     return build(cls, data[name], name)
 
+
+@dataclass_frozen
+class RunConfig:
+    """Timing of a run: the sample time T in s (paper: 1 ms)."""
+
+    sample_time_s: float
+
+    def __post_init__(self) -> None:
+        if not 0 < self.sample_time_s <= 0.1:
+            raise ValueError(f"sample_time_s must be in (0, 0.1], got {self.sample_time_s}")
+
+
+@dataclass_frozen
+class LabConfig:
+    """The whole resolved configuration of a run."""
+
+    run: RunConfig
+    rig: RigParams
+    controllers: ControllersConfig
+    trajectory: TrajectoryConfig
+    bus: BusConfig
+
+
+def load(path: Path | None = None) -> LabConfig:
+    """The default configuration with the file at ``path`` merged over it, validated."""
+    return build(LabConfig, raw(path), str(path) if path is not None else "default")

@@ -14,7 +14,10 @@ u / u_max_v in [-1, 1]. The error rate is the first-order filtered difference qu
   P, I and D channels of the fuzzy output, x = [uF, IF, filtered duF/dt],
   u = sat(w . x + u_PD) with u_PD = Kpd e + Kdd ed, and the feedback-error-learning step
   w += eta u_PD x / (delta + |x|^2), clipped to [w_min, w_max], with sigma-leakage towards w0,
-  frozen inside the error dead zone. ``form = "literal"`` keeps the paper's printed reading,
+  frozen inside the error dead zone. IF integrates uF as in the fuzzy PID, bounded by
+  |w0_2 IF| <= u_max with the initial weight: bounding the learnt product w2 IF instead let IF
+  grow without limit as w2 fell, a windup that held the boom 2 deg off the circle.
+  ``form = "literal"`` keeps the paper's printed reading,
   x1 = x2 = x3 = uF, normalised by delta + sum |x_i|.
 
 Every controller starts from a given output (``reset(duty0)``): the first step after a reset
@@ -116,6 +119,8 @@ class FuzzyNeuralGains:
             raise ValueError(f"w_min ({self.w_min}) must be <= w_max ({self.w_max})")
         if not all(self.w_min <= w <= self.w_max for w in self.w0):
             raise ValueError(f"w0 {self.w0} must lie within [w_min, w_max]")
+        if self.form == "recommended" and not self.w0[1] > 0:
+            raise ValueError(f"w0[1], the initial integral weight, must be > 0, got {self.w0[1]}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -248,12 +253,9 @@ def step_kernel(
                     x0, x1, x2 = uf, uf, uf
                     norm = p[P_DELTA] + 3.0 * abs(uf)
                 else:
-                    rest = w[0] * uf + w[2] * duf + upd
-                    if first and w[1] > 0.0:
-                        sj[S_I] = (sj[S_START] - rest) / w[1] - dt * uf
-                    sj[S_I] += dt * uf
-                    if w[1] > 0.0:
-                        sj[S_I] = _clamp_integral(sj[S_I], rest, w[1], umax)
+                    if first:
+                        sj[S_I] = (sj[S_START] - w[0] * uf - w[2] * duf - upd) / w[1] - dt * uf
+                    sj[S_I] = _sat(sj[S_I] + dt * uf, umax / p[P_W0 + 1])
                     x0, x1, x2 = uf, sj[S_I], duf
                     norm = p[P_DELTA] + x0 * x0 + x1 * x1 + x2 * x2
                 u = _sat(w[0] * x0 + w[1] * x1 + w[2] * x2 + upd, umax)

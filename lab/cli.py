@@ -1,0 +1,135 @@
+"""The `lab` command line (typer).
+
+Every error a user can cause ends in one line on stderr naming the problem and exit code 2;
+a run that fails ends with exit code 1.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from typer.core import TyperGroup
+
+from lab.errors import LabError
+
+
+class _Group(TyperGroup):
+    """Maps usage errors and LabErrors to one line and exit code 2, never a traceback."""
+
+    def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
+        try:
+            rv = super().main(*args, standalone_mode=False, **kwargs)
+        except typer.TyperException as exc:  # usage errors: bad option, value or command
+            typer.echo(f"lab: {exc.format_message()}", err=True)
+            sys.exit(getattr(exc, "exit_code", 2))
+        except LabError as exc:
+            typer.echo(f"lab: {exc}", err=True)
+            sys.exit(2)
+        except (typer.Abort, KeyboardInterrupt):
+            typer.echo("lab: interrupted", err=True)
+            sys.exit(130)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
+app = typer.Typer(
+    cls=_Group,
+    help="A zenoh-distributed control laboratory for the MMP mini excavator.",
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+@app.callback(invoke_without_command=True)
+def _root(ctx: typer.Context) -> None:
+    if ctx.invoked_subcommand is None:
+        typer.echo(ctx.get_help())
+
+
+class ControllerName(str, enum.Enum):
+    pid = "pid"
+    fpid = "fpid"
+    fn = "fn"
+
+
+class ModelName(str, enum.Enum):
+    full = "full"
+    reduced = "reduced"
+
+
+ControllerOpt = Annotated[ControllerName, typer.Option("--controller", "-c", help="Joint controller.")]
+TrajectoryOpt = Annotated[
+    str, typer.Option("--trajectory", "-t", help="steps (Table 3), circle (Case 2) or a CSV file.")
+]
+ModelOpt = Annotated[
+    ModelName | None, typer.Option("--model", help="Rig model (default from the config).", show_default=False)
+]
+DurationOpt = Annotated[
+    float | None, typer.Option("--duration", help="Run length, s (default: the trajectory's).", show_default=False)
+]
+ConfigOpt = Annotated[
+    Path | None, typer.Option("--config", help="TOML file merged over the defaults.", show_default=False)
+]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
+
+
+def _print_metrics(summary: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    title = (
+        f"{summary['controller']} on {summary['trajectory']} ({summary['model']} model, {summary['mode']}): "
+        f"{summary['samples']} samples, {summary['sim_time_s']:.1f} s sim in {summary['wall_s']:.2f} s wall "
+        f"({summary['realtime_factor']:.0f}x real time)"
+    )
+    console = Console()
+    console.print(title, highlight=False, soft_wrap=True)
+    table = Table()
+    table.add_column("joint")
+    for col in ("max |e| deg", "RMS e deg", "IAE deg s", "p-p e deg"):
+        table.add_column(col, justify="right")
+    for joint, m in summary["metrics"].items():
+        table.add_row(
+            joint,
+            f"{m['max_abs_error_deg']:.3f}",
+            f"{m['rms_error_deg']:.3f}",
+            f"{m['iae_deg_s']:.3f}",
+            f"{m['p2p_error_deg']:.3f}",
+        )
+    console.print(table)
+
+
+@app.command()
+def sim(
+    controller: ControllerOpt = ControllerName.fpid,
+    trajectory: TrajectoryOpt = "circle",
+    model: ModelOpt = None,
+    duration: DurationOpt = None,
+    config: ConfigOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Run the closed loop at T = 1 ms in one process (no zenoh) and print the metrics."""
+    from lab.core.loop import simulate, warm_up
+    from lab.core.metrics import tracking
+    from lab.runplan import plan, summary
+
+    p = plan(controller.value, trajectory, model.value if model else None, duration, config)
+    warm_up(p.config.rig, p.config.controllers)
+    t0 = time.perf_counter()
+    result = simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
+    wall = time.perf_counter() - t0
+    out = summary(p, "sim", tracking(result.error_deg, p.dt), wall)
+    if json_out:
+        sys.stdout.write(json.dumps(out) + "\n")
+    else:
+        _print_metrics(out)
+
+
+def main() -> None:
+    """Console entry point."""
+    app()

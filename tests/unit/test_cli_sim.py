@@ -1,0 +1,94 @@
+"""`lab sim` through typer's CliRunner: the JSON contract and one-line errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from lab.cli import app
+
+runner = CliRunner()
+METRIC_KEYS = {"max_abs_error_deg", "rms_error_deg", "iae_deg_s", "p2p_error_deg"}
+
+
+def test_sim_json_prints_one_object_with_the_contract() -> None:
+    result = runner.invoke(app, ["sim", "--controller", "fn", "--trajectory", "circle", "--duration", "1", "--json"])
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.stdout)
+    assert out["controller"] == "fn" and out["trajectory"] == "circle" and out["mode"] == "sim"
+    assert out["model"] == "full" and out["samples"] == 1001
+    assert out["sim_time_s"] == pytest.approx(1.001)
+    assert out["realtime_factor"] == pytest.approx(out["sim_time_s"] / out["wall_s"])
+    assert set(out["metrics"]) == {"boom", "arm"}
+    for m in out["metrics"].values():
+        assert set(m) == METRIC_KEYS and all(v >= 0 for v in m.values())
+
+
+def test_sim_table_names_the_joints() -> None:
+    result = runner.invoke(app, ["sim", "-c", "pid", "-t", "steps", "--model", "reduced", "--duration", "1"])
+    assert result.exit_code == 0, result.output
+    assert "boom" in result.stdout and "arm" in result.stdout and "max |e|" in result.stdout
+
+
+def _one_line_error(args: list[str], needle: str) -> None:
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], result.stderr
+    assert "Traceback" not in result.output
+
+
+def test_bad_controller() -> None:
+    _one_line_error(["sim", "--controller", "lqr"], "lqr")
+
+
+def test_bad_model() -> None:
+    _one_line_error(["sim", "--model", "tiny"], "tiny")
+
+
+def test_missing_config_file(tmp_path: Path) -> None:
+    _one_line_error(["sim", "--config", str(tmp_path / "nope.toml")], "not found")
+
+
+def test_config_with_unknown_key(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[controllers.pid]\nkp = 2.0\n")
+    _one_line_error(["sim", "--config", str(bad)], "controllers.pid.kp")
+
+
+def test_config_out_of_range(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[controllers.pid]\nkp_v_per_deg = -1.0\n")
+    _one_line_error(["sim", "--config", str(bad)], "kp_v_per_deg must be > 0")
+
+
+def test_invalid_toml(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[controllers\n")
+    _one_line_error(["sim", "--config", str(bad)], "invalid TOML")
+
+
+def test_missing_trajectory_file(tmp_path: Path) -> None:
+    _one_line_error(["sim", "--trajectory", str(tmp_path / "path.csv")], "path.csv")
+
+
+def test_trajectory_outside_the_workspace(tmp_path: Path) -> None:
+    far = tmp_path / "far.csv"
+    far.write_text("t,x,y\n0,0.6,0.5\n1,2.0,0.5\n")
+    _one_line_error(["sim", "--trajectory", str(far)], "far.csv")
+
+
+def test_non_positive_duration() -> None:
+    _one_line_error(["sim", "--duration", "0"], "--duration")
+
+
+def test_config_override_changes_the_run(tmp_path: Path) -> None:
+    soft = tmp_path / "soft.toml"
+    soft.write_text("[controllers.pid]\nkp_v_per_deg = 0.2\n")
+    base = runner.invoke(app, ["sim", "-c", "pid", "--duration", "2", "--json"])
+    changed = runner.invoke(app, ["sim", "-c", "pid", "--duration", "2", "--json", "--config", str(soft)])
+    a, b = json.loads(base.stdout)["metrics"], json.loads(changed.stdout)["metrics"]
+    assert b["arm"]["max_abs_error_deg"] > a["arm"]["max_abs_error_deg"]
