@@ -11,12 +11,14 @@ u / u_max_v in [-1, 1]. The error rate is the first-order filtered difference qu
 - Fuzzy PID (eq. 17): uF = infer(sat(K1 e), sat(K2 ed)), IF += T uF, u = alpha IF + beta uF;
   anti-windup clamps IF to what brings u to +-u_max, so saturation never winds it up.
 - FN (eqs 18-24), ``form = "recommended"`` (MODEL.md section 4c): the neural node weighs the
-  P, I and D channels of the fuzzy output, x = [uF, IF, filtered duF/dt],
+  P, I and D channels of the fuzzy output, x = [uF, IF, filtered duF/dt] (the D channel only
+  with ``derivative_channel``: on a 0.09 deg encoder its input is count noise, which its
+  learnt weight turns into chatter, 0.56 deg on the circle against 0.21 deg without),
   u = sat(w . x + u_PD) with u_PD = Kpd e + Kdd ed, and the feedback-error-learning step
   w += eta u_PD x / (delta + |x|^2), clipped to [w_min, w_max], with sigma-leakage towards w0,
-  frozen inside the error dead zone. IF integrates uF as in the fuzzy PID, bounded by
-  |w0_2 IF| <= u_max with the initial weight: bounding the learnt product w2 IF instead let IF
-  grow without limit as w2 fell, a windup that held the boom 2 deg off the circle.
+  frozen inside the error dead zone. IF integrates uF with the fuzzy PID's anti-windup and,
+  besides, within |w0_2 IF| <= u_max of the initial weight: bounded by the learnt w2 alone,
+  IF grew without limit as w2 fell, a windup that held the boom 2 deg off the circle.
   ``form = "literal"`` keeps the paper's printed reading,
   x1 = x2 = x3 = uF, normalised by delta + sum |x_i|.
 
@@ -92,6 +94,7 @@ class FuzzyNeuralGains:
     """FN: fuzzy scaling (as FPID), initial weights w0, learning rate eta, PD tuning block."""
 
     form: Literal["recommended", "literal"]
+    derivative_channel: bool
     k1_per_deg: float
     k2_s_per_deg: float
     w0: tuple[float, float, float]
@@ -141,8 +144,8 @@ P_UMAX, P_TAUD = 0, 1
 P_KP, P_TI, P_TD = 2, 3, 4
 P_K1, P_K2, P_ALPHA, P_BETA = 5, 6, 7, 8
 P_W0 = 9  # 3 entries
-P_ETA, P_DELTA, P_LEAK, P_WMIN, P_WMAX, P_KPD, P_KDD, P_EDZ, P_LITERAL = range(12, 21)
-NP = 21
+P_ETA, P_DELTA, P_LEAK, P_WMIN, P_WMAX, P_KPD, P_KDD, P_EDZ, P_LITERAL, P_DCH = range(12, 22)
+NP = 22
 
 # Per-joint state layout.
 S_PRIMED, S_E1, S_ED, S_U, S_I, S_UF1, S_DUF, S_START = range(8)
@@ -176,6 +179,7 @@ def pack(kind: Kind, cfg: ControllersConfig) -> np.ndarray:
         p[P_ETA], p[P_DELTA], p[P_LEAK] = n.eta, n.delta, n.leakage
         p[P_WMIN], p[P_WMAX], p[P_KPD], p[P_KDD] = n.w_min, n.w_max, n.kpd_v_per_deg, n.kdd_v_s_per_deg
         p[P_EDZ], p[P_LITERAL] = n.dead_zone_deg, float(n.form == "literal")
+        p[P_DCH] = float(n.derivative_channel)
     return p
 
 
@@ -253,10 +257,14 @@ def step_kernel(
                     x0, x1, x2 = uf, uf, uf
                     norm = p[P_DELTA] + 3.0 * abs(uf)
                 else:
+                    x0, x2 = uf, duf * p[P_DCH]
+                    rest = w[0] * x0 + w[2] * x2 + upd
                     if first:
-                        sj[S_I] = (sj[S_START] - w[0] * uf - w[2] * duf - upd) / w[1] - dt * uf
-                    sj[S_I] = _sat(sj[S_I] + dt * uf, umax / p[P_W0 + 1])
-                    x0, x1, x2 = uf, sj[S_I], duf
+                        sj[S_I] = (sj[S_START] - rest) / w[1] - dt * uf
+                    integral = _sat(sj[S_I] + dt * uf, umax / p[P_W0 + 1])
+                    if w[1] > 0.0:
+                        integral = _clamp_integral(integral, rest, w[1], umax)
+                    sj[S_I] = x1 = integral
                     norm = p[P_DELTA] + x0 * x0 + x1 * x1 + x2 * x2
                 u = _sat(w[0] * x0 + w[1] * x1 + w[2] * x2 + upd, umax)
                 tj[T_P] = w[0] * x0 + p[P_KPD] * e
