@@ -11,12 +11,15 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from typer.core import TyperGroup
 
 from lab.errors import LabError
+
+if TYPE_CHECKING:
+    from lab.runplan import RunOptions
 
 
 class _Group(TyperGroup):
@@ -78,6 +81,54 @@ ConfigOpt = Annotated[
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 
 
+class ModeName(str, enum.Enum):
+    lockstep = "lockstep"
+    realtime = "realtime"
+
+
+class DaemonName(str, enum.Enum):
+    device = "device"
+    controller = "controller"
+    trajectory = "trajectory"
+    recorder = "recorder"
+
+
+ModeOpt = Annotated[ModeName, typer.Option("--mode", help="realtime: 1 kHz wall clock; lockstep: deterministic.")]
+RigOpt = Annotated[str | None, typer.Option("--rig", help="Rig name: keys are lab/<rig>/...", show_default=False)]
+ListenOpt = Annotated[
+    list[str] | None, typer.Option("--listen", help="Zenoh endpoint to listen on (repeatable).", show_default=False)
+]
+ConnectOpt = Annotated[
+    list[str] | None, typer.Option("--connect", help="Zenoh endpoint to connect to (repeatable).", show_default=False)
+]
+
+
+def _options(
+    controller: ControllerName,
+    trajectory: str,
+    mode: ModeName,
+    model: ModelName | None,
+    duration: float | None,
+    config: Path | None,
+    rig: str | None,
+    listen: list[str] | None,
+    connect: list[str] | None,
+) -> RunOptions:
+    from lab.runplan import RunOptions
+
+    return RunOptions(
+        controller.value,
+        trajectory,
+        mode.value,
+        model.value if model else None,
+        duration,
+        config,
+        rig,
+        tuple(listen or ()),
+        tuple(connect or ()),
+    )
+
+
 def _print_metrics(summary: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -128,6 +179,92 @@ def sim(
         sys.stdout.write(json.dumps(out) + "\n")
     else:
         _print_metrics(out)
+
+
+@app.command()
+def up(
+    controller: ControllerOpt = ControllerName.fpid,
+    trajectory: TrajectoryOpt = "circle",
+    mode: ModeOpt = ModeName.realtime,
+    model: ModelOpt = None,
+    duration: DurationOpt = None,
+    record: Annotated[
+        Path | None, typer.Option("--record", help="MCAP file (default recordings/<time>-<controller>-<trajectory>.mcap).")
+    ] = None,
+    no_record: Annotated[bool, typer.Option("--no-record", help="Run without a recorder.")] = False,
+    rig: RigOpt = None,
+    config: ConfigOpt = None,
+    listen: ListenOpt = None,
+    connect: ConnectOpt = None,
+    only: Annotated[
+        str | None, typer.Option("--only", help="Start only these daemons here (comma-separated); the rest join from elsewhere.")
+    ] = None,
+    json_out: JsonOpt = False,
+) -> int:
+    """Start the rig, controller, trajectory and recorder as zenoh processes and run the trajectory."""
+    from lab.up import default_record_path
+    from lab.up import up as run_up
+
+    opts = _options(controller, trajectory, mode, model, duration, config, rig, listen, connect)
+    if record is not None and no_record:
+        raise typer.BadParameter("--record and --no-record exclude each other")
+    path = None if no_record else record or default_record_path(opts.plan())
+    names = None if only is None else tuple(n.strip() for n in only.split(",") if n.strip())
+    out, code = run_up(opts, path, names, progress=not json_out and sys.stderr.isatty())
+    if json_out:
+        sys.stdout.write(json.dumps(out) + "\n")
+    else:
+        _print_metrics(out)
+        loop = out["loop"]
+        typer.echo(
+            f"loop: {loop['samples']} samples, {loop['late_commands']} late and {loop['missing_commands']} missing "
+            f"commands, state->command latency p50 {_us(loop['latency_p50_us'])} p99 {_us(loop['latency_p99_us'])}"
+        )
+        if out["record"]:
+            drops = sum(out["drops"].values())
+            typer.echo(f"recorded {out['record']} ({drops} samples missing across topics)")
+        for fault in out.get("faults", []):
+            typer.echo(f"lab: {fault}", err=True)
+    return code
+
+
+def _us(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.0f} us"
+
+
+@app.command()
+def daemon(
+    name: Annotated[DaemonName, typer.Argument(help="Which daemon to run.")],
+    controller: ControllerOpt = ControllerName.fpid,
+    trajectory: TrajectoryOpt = "circle",
+    mode: ModeOpt = ModeName.realtime,
+    model: ModelOpt = None,
+    duration: DurationOpt = None,
+    record: Annotated[Path | None, typer.Option("--record", help="recorder: the MCAP file to write.")] = None,
+    rig: RigOpt = None,
+    config: ConfigOpt = None,
+    listen: ListenOpt = None,
+    connect: ConnectOpt = None,
+    expect: Annotated[
+        str, typer.Option("--expect", help="The daemons of the run, comma-separated.")
+    ] = "device,controller,trajectory,recorder",
+) -> int:
+    """Run one daemon alone (lab up starts these); it joins the hub at [bus] listen or --connect."""
+    from lab import bus
+    from lab.daemon import Run, serve
+
+    opts = _options(controller, trajectory, mode, model, duration, config, rig, None, connect)
+    plan = opts.plan()
+    hub = opts.bus(plan.config)
+    joined = bus.joiner(bus.override(hub, listen or None))
+    run = Run(plan, joined, mode.value, tuple(n.strip() for n in expect.split(",") if n.strip()))
+    if name is DaemonName.recorder:
+        from lab import recorder
+
+        path = record or Path("recordings") / "recording.mcap"
+        return serve(name.value, run, lambda d: recorder.run(d, path))
+    module = __import__(f"lab.{name.value}_daemon", fromlist=["run"])
+    return serve(name.value, run, module.run)
 
 
 def main() -> None:

@@ -145,13 +145,20 @@ def load_section(name: str, cls: type[T], path: Path | None = None) -> T:
 
 @dataclass_frozen
 class RunConfig:
-    """Timing of a run: the sample time T in s (paper: 1 ms)."""
+    """Timing of a run: the sample time T (s; paper: 1 ms) and the device's patience."""
 
     sample_time_s: float
+    command_deadline: float  # realtime: fraction of T the device waits for command k
+    watchdog_ms: float  # realtime: PWM to zero after this long without a command
+    lockstep_timeout_s: float  # lockstep: a command this late is a fault
 
     def __post_init__(self) -> None:
         if not 0 < self.sample_time_s <= 0.1:
             raise ValueError(f"sample_time_s must be in (0, 0.1], got {self.sample_time_s}")
+        if not 0 < self.command_deadline < 1:
+            raise ValueError(f"command_deadline must be in (0, 1), got {self.command_deadline}")
+        if not self.watchdog_ms > 0 or not self.lockstep_timeout_s > 0:
+            raise ValueError("watchdog_ms and lockstep_timeout_s must be > 0")
 
 
 @dataclass_frozen

@@ -8,6 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from lab import config
+from lab.bus import BusConfig
+from lab.bus import override as bus_override
 from lab.core import rig, trajectory
 from lab.core.controllers import Kind
 from lab.core.metrics import JointMetrics
@@ -73,3 +75,50 @@ def summary(p: RunPlan, mode: str, metrics: dict[str, JointMetrics], wall_s: flo
         "realtime_factor": sim_time / wall_s if wall_s > 0 else float("inf"),
         "metrics": {name: m.as_dict() for name, m in metrics.items()},
     }
+
+
+@dataclass(frozen=True, slots=True)
+class RunOptions:
+    """The options of `lab up` that every daemon of the run is started with."""
+
+    controller: str
+    trajectory: str
+    mode: str  # "lockstep" | "realtime"
+    model: str | None
+    duration_s: float | None
+    config_path: Path | None
+    rig: str | None
+    listen: tuple[str, ...]
+    connect: tuple[str, ...]
+
+    def plan(self) -> RunPlan:
+        return plan(self.controller, self.trajectory, self.model, self.duration_s, self.config_path)
+
+    def bus(self, cfg: config.LabConfig) -> BusConfig:
+        """The bus of the run's hub: the configured one with --rig, --listen, --connect."""
+        base = cfg.bus if self.rig is None else _with_rig(cfg.bus, self.rig)
+        return bus_override(base, self.listen or None, self.connect)
+
+    def argv(self) -> list[str]:
+        """These options as command-line arguments."""
+        args = ["--controller", self.controller, "--trajectory", self.trajectory, "--mode", self.mode]
+        if self.model is not None:
+            args += ["--model", self.model]
+        if self.duration_s is not None:
+            args += ["--duration", repr(self.duration_s)]
+        if self.config_path is not None:
+            args += ["--config", str(self.config_path)]
+        if self.rig is not None:
+            args += ["--rig", self.rig]
+        for endpoint in self.listen:
+            args += ["--listen", endpoint]
+        for endpoint in self.connect:
+            args += ["--connect", endpoint]
+        return args
+
+
+def _with_rig(cfg: BusConfig, rig: str) -> BusConfig:
+    try:
+        return dataclasses.replace(cfg, rig=rig)
+    except ValueError as exc:
+        raise ConfigError(f"--rig: {exc}") from None

@@ -1,0 +1,146 @@
+"""What every daemon shares: its run, session, events, presence, and the start/stop handshake.
+
+The handshake of a run (all of it on ``lab/<rig>/events`` and liveliness, so it is recorded):
+
+1. each daemon declares its subscribers, then its token ``lab/<rig>/alive/<name>``;
+2. it waits until it sees the tokens of every daemon of the run (``--expect``): tokens are
+   not forwarded between peers, so seeing one means a direct link to that peer carrying its
+   subscriptions; then it emits ``ready``;
+3. ``lab up`` (or whoever drives the run) emits ``start`` once every daemon is ready;
+4. the device emits ``finished`` after its last sample, with its loop statistics; anyone may
+   emit ``stop`` (Ctrl-C); SIGTERM and SIGINT stop a daemon too.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import FrameType, TracebackType
+from typing import Any, Self
+
+from lab import bus
+from lab.core import messages as msgs
+from lab.errors import BusError, LabError
+from lab.runplan import RunPlan
+
+DAEMONS = ("device", "controller", "trajectory", "recorder")
+READY_TIMEOUT_S = 120.0  # a cold numba cache takes tens of seconds to compile on 2 cores
+
+
+class Stopped(LabError):
+    """The run was stopped (stop event, SIGTERM or SIGINT) before it finished."""
+
+
+@dataclass(frozen=True, slots=True)
+class Run:
+    """A daemon's view of the run: the plan, where to meet, and who takes part."""
+
+    plan: RunPlan
+    bus: bus.BusConfig
+    mode: str  # "lockstep" or "realtime"
+    expect: tuple[str, ...]  # the daemons of this run
+
+
+class Daemon:
+    """A daemon's zenoh session with its event channel; use as a context manager."""
+
+    def __init__(self, name: str, run: Run) -> None:
+        self.name = name
+        self.run = run
+        self.rig = run.bus.rig
+        self.session = bus.open_session(run.bus)
+        self.stop = threading.Event()
+        self.handlers: dict[str, Callable[[msgs.Event], None]] = {}
+        self._events = bus.Fifo(self.session, msgs.key(msgs.Event, self.rig))
+        self._event_pub = bus.Publisher(self.session, msgs.key(msgs.Event, self.rig), bus.Flow.EVENT, "application/json")
+        self._presence = bus.Presence(self.session, self.rig)
+        self._started = threading.Event()
+        self._token: Any = None
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> Self:
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            self._previous[sig] = signal.signal(sig, self._on_signal)
+        return self
+
+    def __exit__(self, t: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._presence.close()
+        self._events.close()
+        self._event_pub.close()
+        self.session.close()
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        self.stop.set()
+
+    def publisher(self, cls: type[msgs.Message], flow: bus.Flow) -> bus.Publisher:
+        encoding = "application/json" if cls.ENCODING == "json" else "application/cdr"
+        return bus.Publisher(self.session, msgs.key(cls, self.rig), flow, encoding)
+
+    def emit(self, kind: str, sample: int = 0, **detail: Any) -> None:
+        """Publish an event of this daemon."""
+        event = msgs.Event(msgs.stamp_from_ns(time.time_ns()), sample, self.name, kind, detail)
+        self._event_pub.put(msgs.encode(event))
+
+    def poll_events(self, timeout: float | None = 0) -> None:
+        """Handle the events that arrived (waiting up to ``timeout`` s for the first one)."""
+        while (received := self._events.get(timeout)) is not None:
+            timeout = 0
+            try:
+                event = msgs.decode(msgs.Event, received.payload)
+            except msgs.MessageError:
+                continue  # malformed input on the bus is not ours to act on
+            if event.kind == "stop":
+                self.stop.set()
+            elif event.kind == "start":
+                self._started.set()
+            handler = self.handlers.get(event.kind)
+            if handler is not None:
+                handler(event)
+
+    def ready(self) -> None:
+        """Announce this daemon, wait for its peers, emit ``ready``; raise Stopped or BusError."""
+        self._token = bus.declare_alive(self.session, self.rig, self.name)
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while self._presence.wait_alive(self.run.expect, 0.1):
+            self.check_stop()
+            if time.monotonic() > deadline:
+                missing = ", ".join(sorted(self._presence.wait_alive(self.run.expect, 0)))
+                raise BusError(f"{self.name}: no sign of {missing} after {READY_TIMEOUT_S:.0f} s")
+        self.emit("ready")
+
+    def wait_start(self) -> None:
+        """Block until the run's ``start`` event (or raise Stopped)."""
+        while not self._started.is_set():
+            self.poll_events(0.1)
+            self.check_stop()
+
+    def check_stop(self) -> None:
+        """Handle pending events; raise Stopped if the run was stopped."""
+        self.poll_events()
+        if self.stop.is_set():
+            raise Stopped(f"{self.name}: stopped")
+
+
+def serve(name: str, run: Run, body: Callable[[Daemon], None]) -> int:
+    """Run a daemon's body in its session; map the outcome to an exit code and an event."""
+    try:
+        with Daemon(name, run) as daemon:
+            try:
+                body(daemon)
+            except Stopped:
+                daemon.emit("stopped")
+                return 0
+            except LabError as exc:
+                daemon.emit("fault", error=str(exc))
+                raise
+            daemon.emit("exited")
+            return 0
+    except LabError as exc:
+        print(f"lab {name}: {exc}", flush=True)
+        return 1
+

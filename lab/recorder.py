@@ -1,0 +1,109 @@
+"""The MCAP recorder as a process on the bus.
+
+It subscribes ``lab/<rig>/**`` losslessly and writes each payload untouched as it arrives
+(``log_time`` = receive time, ``publish_time`` = the publisher's HLC stamp, ``sequence`` =
+the sample index), flushing a chunk at least every second, so a kill loses at most a second.
+It also serves the schemas of every topic on ``lab/<rig>/schema/**``. After the device's
+``finished`` event it records until the loop topics reach the last sample (the lossy ones
+get ``DRAIN_S`` more), then closes the file and emits ``recorded`` with the gaps per topic.
+Unfinished recordings it finds beside its output (a killed recorder's) are recovered first.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+
+from lab import bus
+from lab.core import messages as msgs
+from lab.daemon import Daemon
+from lab.recording import RecordingWriter, is_unfinished, recover
+
+DRAIN_S = 1.0  # after the last loop sample, how long the lossy topics may still trickle in
+LOSSLESS = (msgs.RigState, msgs.Command, msgs.Reference)
+
+
+def recover_unfinished(folder: Path) -> list[Path]:
+    """Recover every unfinished .mcap in ``folder`` in place, keeping the original beside it."""
+    recovered = []
+    for path in sorted(folder.glob("*.mcap")):
+        if is_unfinished(path):
+            fixed = path.with_suffix(".recovering")
+            recover(path, fixed)
+            path.rename(path.with_suffix(".mcap.truncated"))
+            fixed.rename(path)
+            recovered.append(path)
+    return recovered
+
+
+def run_metadata(d: Daemon) -> dict[str, str]:
+    """The ``run`` metadata record: what ran, with which configuration and versions."""
+    plan = d.run.plan
+    versions = {p: metadata.version(p) for p in ("lab", "eclipse-zenoh", "numpy", "numba", "mcap")}
+    return {
+        "controller": plan.kind.name.lower(),
+        "trajectory": plan.trajectory,
+        "model": plan.model,
+        "mode": d.run.mode,
+        "rig": d.rig,
+        "sample_time_s": repr(plan.dt),
+        "samples": str(len(plan.reference)),
+        "command_line": " ".join(sys.argv),
+        "config_json": json.dumps(dataclasses.asdict(plan.config)),
+        "versions": json.dumps(versions),
+    }
+
+
+def run(d: Daemon, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for fixed in recover_unfinished(path.parent):
+        d.emit("recovered", path=str(fixed))
+    tap = bus.Fifo(d.session, msgs.wildcard(d.rig))
+    schemas = {c.SUFFIX: (s.name, s.encoding, s.data.decode()) for c in msgs.TYPES for s in [msgs.schema(c)]}
+    queryable = bus.serve_schemas(d.session, d.rig, schemas)
+    writer = RecordingWriter(path)
+    events_key = msgs.key(msgs.Event, d.rig)
+    loop_keys = [msgs.key(c, d.rig) for c in LOSSLESS]
+    final: int | None = None
+    drain_until = float("inf")
+    try:
+        writer.start(run_metadata(d), d.run.plan.config_path, time_ns=time.time_ns())
+        d.ready()
+        while True:
+            received = tap.get(0.1)
+            now = time.time_ns()
+            if received is not None:
+                writer.write(received.key, received.payload, received.received_ns, received.sent_ns, received.seq)
+                if received.key == events_key and final is None:
+                    final = _finished(received.payload)
+            writer.maybe_flush(now)
+            d.poll_events()
+            if final is not None and drain_until == float("inf"):
+                topics = writer.stats.topics
+                if all(k in topics and (topics[k].last or 0) >= final for k in loop_keys):
+                    drain_until = time.monotonic() + DRAIN_S
+            if time.monotonic() > drain_until or (d.stop.is_set() and tap.backlog == 0):
+                break
+    finally:
+        queryable.undeclare()
+        tap.close()
+        summary = writer.close()
+        d.emit(
+            "recorded",
+            path=str(path),
+            drops={k: t.missing for k, t in summary.topics.items() if k != events_key},
+            counts={k: t.count for k, t in summary.topics.items()},
+        )
+
+
+def _finished(payload: bytes) -> int | None:
+    """The last sample index, if ``payload`` is the device's ``finished`` event."""
+    try:
+        event = msgs.decode(msgs.Event, payload)
+    except msgs.MessageError:
+        return None
+    return event.sample if event.kind == "finished" and event.daemon == "device" else None

@@ -1,0 +1,224 @@
+"""`lab up`: start the daemons of a run as processes, drive the run, stop them, summarise.
+
+The process running `lab up` is the hub of the bus: the daemons it starts join it. It spawns
+each daemon as a fresh interpreter (``python -m lab daemon NAME``: exec, never a fork of a
+process with zenoh open), waits until every daemon of the run is ready, emits ``start``,
+follows the measured state (progress, tracking error), and after the device's ``finished``
+and the recorder's ``recorded`` it waits for its children and prints the summary. Ctrl-C
+emits ``stop``; children that do not exit in time are terminated, then killed, by PID.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lab import bus
+from lab.core import messages as msgs
+from lab.core.metrics import tracking
+from lab.daemon import DAEMONS, READY_TIMEOUT_S
+from lab.errors import LabError
+from lab.runplan import RunOptions, RunPlan, summary
+
+EXIT_WAIT_S = 10.0  # how long children get to exit after the run, before SIGTERM
+
+
+class RunFailed(LabError):
+    """A daemon failed or the run could not complete."""
+
+
+@dataclass
+class _Outcome:
+    ready: set[str] = field(default_factory=set)
+    finished: dict[str, Any] | None = None
+    recorded: dict[str, Any] | None = None
+    faults: list[str] = field(default_factory=list)
+
+
+def default_record_path(plan: RunPlan) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    name = Path(plan.trajectory).stem if plan.trajectory not in ("steps", "circle") else plan.trajectory
+    return Path("recordings") / f"{stamp}-{plan.kind.name.lower()}-{name}.mcap"
+
+
+def up(
+    opts: RunOptions, record: Path | None, only: tuple[str, ...] | None, progress: bool
+) -> tuple[dict[str, Any], int]:
+    """Run one trajectory on the distributed lab; return (summary, exit code)."""
+    plan = opts.plan()
+    hub = opts.bus(plan.config)
+    expect = tuple(d for d in DAEMONS if d != "recorder" or record is not None)
+    local = expect if only is None else only
+    unknown = sorted(set(local) - set(expect))
+    if unknown:
+        raise RunFailed(f"--only: {', '.join(unknown)} is not a daemon of this run ({', '.join(expect)})")
+    n = len(plan.reference)
+    angles = np.full((n, 2), np.nan)
+    outcome = _Outcome()
+    children: dict[str, subprocess.Popen[bytes]] = {}
+    with bus.open_session(hub) as session:
+        events = bus.Fifo(session, msgs.key(msgs.Event, hub.rig))
+        states = bus.Fifo(session, msgs.key(msgs.RigState, hub.rig))
+        start_pub = bus.Publisher(session, msgs.key(msgs.Event, hub.rig), bus.Flow.EVENT, "application/json")
+        try:
+            for name in local:
+                children[name] = _spawn(name, opts, expect, record)
+            _wait_ready(events, outcome, expect, children)
+            t0 = time.perf_counter()
+            start_pub.put(msgs.encode(_event("start", 0)))
+            with _Progress(n, progress) as bar:
+                while not _done(outcome, record, children):
+                    _take_states(states, angles, bar)
+                    _take_events(events, outcome)
+                    _check_children(children, outcome)
+            wall = time.perf_counter() - t0
+            _take_states(states, angles, None)
+        except BaseException:  # Ctrl-C or a failure: stop the run, then reap the children
+            start_pub.put(msgs.encode(_event("stop", 0)))
+            _reap(children, EXIT_WAIT_S)
+            raise
+        start_pub.put(msgs.encode(_event("stop", 0)))
+        codes = _reap(children, EXIT_WAIT_S)
+        events.close()
+        states.close()
+        start_pub.close()
+    done = ~np.isnan(angles[:, 0])
+    error = np.degrees(plan.reference.angle[done] - angles[done])
+    out = summary(plan, opts.mode, tracking(error, plan.dt), wall)
+    out["record"] = None if record is None else str(record)
+    out["drops"] = outcome.recorded.get("drops", {}) if outcome.recorded else {}
+    finished = outcome.finished or {}
+    out["loop"] = {
+        "samples": finished.get("samples", int(done.sum())),
+        "late_commands": finished.get("late_commands"),
+        "missing_commands": finished.get("missing_commands"),
+        "latency_p50_us": finished.get("latency_p50_us"),
+        "latency_p99_us": finished.get("latency_p99_us"),
+    }
+    out["daemons"] = {name: code for name, code in codes.items()}
+    failed = outcome.faults or [f"{name} exited with {code}" for name, code in codes.items() if code != 0]
+    if failed:
+        out["faults"] = failed
+    return out, 1 if failed else 0
+
+
+def _event(kind: str, sample: int, **detail: Any) -> msgs.Event:
+    return msgs.Event(msgs.stamp_from_ns(time.time_ns()), sample, "up", kind, detail)
+
+
+def _spawn(name: str, opts: RunOptions, expect: tuple[str, ...], record: Path | None) -> subprocess.Popen[bytes]:
+    args = [sys.executable, "-m", "lab", "daemon", name, *opts.argv(), "--expect", ",".join(expect)]
+    if name == "recorder" and record is not None:
+        args += ["--record", str(record)]
+    return subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=sys.stderr)
+
+
+def _wait_ready(events: bus.Fifo, outcome: _Outcome, expect: tuple[str, ...], children: dict[str, Any]) -> None:
+    deadline = time.monotonic() + READY_TIMEOUT_S
+    while not set(expect) <= outcome.ready:
+        _take_events(events, outcome, 0.1)
+        _check_children(children, outcome)
+        if outcome.faults:
+            raise RunFailed("; ".join(outcome.faults))
+        if time.monotonic() > deadline:
+            missing = ", ".join(sorted(set(expect) - outcome.ready))
+            raise RunFailed(f"not ready after {READY_TIMEOUT_S:.0f} s: {missing}")
+
+
+def _take_events(events: bus.Fifo, outcome: _Outcome, timeout: float = 0) -> None:
+    while (received := events.get(timeout)) is not None:
+        timeout = 0
+        try:
+            event = msgs.decode(msgs.Event, received.payload)
+        except msgs.MessageError:
+            continue
+        if event.kind == "ready":
+            outcome.ready.add(event.daemon)
+        elif event.kind == "finished" and event.daemon == "device":
+            outcome.finished = event.detail
+        elif event.kind == "recorded":
+            outcome.recorded = event.detail
+        elif event.kind == "fault":
+            outcome.faults.append(f"{event.daemon}: {event.detail.get('error', 'fault')}")
+
+
+def _take_states(states: bus.Fifo, angles: np.ndarray, bar: _Progress | None) -> None:
+    received = states.get(0.05 if bar is not None else 0)
+    while received is not None:
+        try:
+            state = msgs.decode(msgs.RigState, received.payload)
+        except msgs.MessageError:
+            state = None
+        if state is not None and 0 <= state.sample < len(angles):
+            angles[state.sample] = state.angle
+            if bar is not None:
+                bar.update(state.sample + 1)
+        received = states.get(0)
+
+
+def _check_children(children: dict[str, subprocess.Popen[bytes]], outcome: _Outcome) -> None:
+    for name, child in children.items():
+        code = child.poll()
+        if code not in (None, 0):
+            fault = f"{name} exited with {code}"
+            if fault not in outcome.faults:
+                outcome.faults.append(fault)
+
+
+def _done(outcome: _Outcome, record: Path | None, children: dict[str, subprocess.Popen[bytes]]) -> bool:
+    if outcome.faults:
+        return True
+    finished = outcome.finished is not None and (record is None or outcome.recorded is not None)
+    return finished or all(child.poll() is not None for child in children.values()) and bool(children)
+
+
+def _reap(children: dict[str, subprocess.Popen[bytes]], timeout: float) -> dict[str, int]:
+    """Wait for the children to exit; terminate, then kill, those that do not, by PID."""
+    deadline = time.monotonic() + timeout
+    for child in children.values():
+        try:
+            child.wait(max(deadline - time.monotonic(), 0.1))
+        except subprocess.TimeoutExpired:
+            child.terminate()
+    for child in children.values():
+        try:
+            child.wait(5.0)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+    return {name: child.returncode for name, child in children.items()}
+
+
+class _Progress:
+    """A progress bar on stderr while the run goes (nothing when disabled)."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        self._total, self._enabled = total, enabled
+        self._progress: Any = None
+
+    def __enter__(self) -> _Progress:
+        if self._enabled:
+            from rich.console import Console
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self._progress = Progress(
+                TextColumn("samples"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                TimeElapsedColumn(), console=Console(stderr=True), transient=True,
+            )  # fmt: skip
+            self._progress.start()
+            self._task = self._progress.add_task("run", total=self._total)
+        return self
+
+    def update(self, completed: int) -> None:
+        if self._progress is not None:
+            self._progress.update(self._task, completed=completed)
+
+    def __exit__(self, *exc: object) -> None:
+        if self._progress is not None:
+            self._progress.stop()
