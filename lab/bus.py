@@ -112,6 +112,24 @@ def key(rig: str, suffix: str) -> str:
     return f"{ROOT}/{rig}/{suffix}"
 
 
+def _one_line(exc: zenoh.ZError) -> str:
+    """A zenoh error's message on one line, without the Rust source location."""
+    return " ".join(_RUST_LOCATION.sub("", str(exc)).split())
+
+
+def key_expr(text: str) -> str:
+    """``text`` as a canonical key expression (``a/**/**`` -> ``a/**``); BusError if invalid."""
+    try:
+        return str(zenoh.KeyExpr.autocanonize(text))
+    except zenoh.ZError as exc:
+        raise BusError(_one_line(exc)) from None
+
+
+def intersects(a: str, b: str) -> bool:
+    """Whether some key matches both key expressions ``a`` and ``b`` (both valid)."""
+    return bool(zenoh.KeyExpr(a).intersects(zenoh.KeyExpr(b)))
+
+
 def override(
     cfg: BusConfig, listen: Iterable[str] | None = None, connect: Iterable[str] | None = None
 ) -> BusConfig:
@@ -198,7 +216,7 @@ def open_session(
             zenoh.Config.from_json5(json.dumps(zenoh_config(cfg, read_only=read_only)))
         )
     except zenoh.ZError as exc:
-        text = " ".join(_RUST_LOCATION.sub("", str(exc)).split())
+        text = _one_line(exc)
         m = _BIND_ERROR.search(text)
         if m is None:
             raise BusError(f"cannot open the zenoh session: {text}") from None

@@ -1,7 +1,7 @@
 """The `lab` command line (typer).
 
 Every error a user can cause ends in one line on stderr naming the problem and exit code 2;
-a run that fails ends with exit code 1.
+a run that fails ends with exit code 1, Ctrl-C with 130.
 """
 
 from __future__ import annotations
@@ -22,6 +22,9 @@ if TYPE_CHECKING:
     from lab.runplan import RunOptions
 
 
+INTERRUPTED = 130  # exit status after Ctrl-C
+
+
 class _Group(TyperGroup):
     """Maps usage errors and LabErrors to one line and exit code 2, never a traceback."""
 
@@ -33,10 +36,11 @@ class _Group(TyperGroup):
             sys.exit(getattr(exc, "exit_code", 2))
         except LabError as exc:
             typer.echo(f"lab: {exc}", err=True)
-            sys.exit(2)
+            sys.exit(exc.exit_code)
         except (typer.Abort, KeyboardInterrupt):
+            rv = INTERRUPTED
+        if rv == INTERRUPTED:  # typer turns KeyboardInterrupt into Exit(130)
             typer.echo("lab: interrupted", err=True)
-            sys.exit(130)
         sys.exit(rv if isinstance(rv, int) else 0)
 
 
@@ -129,6 +133,10 @@ def _options(
     )
 
 
+def _factor(x: float) -> str:
+    return f"{x:.0f}x" if x >= 10 else f"{x:.2f}x"
+
+
 def _print_metrics(summary: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -136,7 +144,7 @@ def _print_metrics(summary: dict[str, Any]) -> None:
     title = (
         f"{summary['controller']} on {summary['trajectory']} ({summary['model']} model, {summary['mode']}): "
         f"{summary['samples']} samples, {summary['sim_time_s']:.1f} s sim in {summary['wall_s']:.2f} s wall "
-        f"({summary['realtime_factor']:.0f}x real time)"
+        f"({_factor(summary['realtime_factor'])} real time)"
     )
     console = Console()
     console.print(title, highlight=False, soft_wrap=True)
@@ -265,6 +273,85 @@ def daemon(
         return serve(name.value, run, lambda d: recorder.run(d, path))
     module = __import__(f"lab.{name.value}_daemon", fromlist=["run"])
     return serve(name.value, run, module.run)
+
+
+@app.command()
+def echo(
+    key: Annotated[
+        str, typer.Argument(help="Key expression: lab/<rig>/..., or a topic under lab/<rig>/ (rig/state, controller/*, '**').")
+    ],
+    connect: ConnectOpt = None,
+    rig: RigOpt = None,
+    csv_out: Annotated[bool, typer.Option("--csv", help="CSV rows under a header (one topic only).")] = False,
+    count: Annotated[
+        int | None, typer.Option("--count", "-n", min=1, help="Exit after N samples.", show_default=False)
+    ] = None,
+) -> None:
+    """Print decoded samples of KEY as they arrive (read-only viewer; Ctrl-C ends it)."""
+    from lab import viewer
+
+    viewer.echo(viewer.joining_bus(rig, connect or ()), key, as_csv=csv_out, count=count)
+
+
+@app.command()
+def status(rig: RigOpt = None, connect: ConnectOpt = None, json_out: JsonOpt = False) -> None:
+    """Which daemons of the rig are alive, and the rate of each topic over about a second."""
+    from lab import viewer
+
+    report = viewer.status(viewer.joining_bus(rig, connect or ()))
+    if json_out:
+        sys.stdout.write(json.dumps(report) + "\n")
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    alive = ", ".join(report["alive"]) or "none"
+    console = Console()
+    console.print(f"rig {report['rig']}: daemons alive: {alive}", highlight=False, soft_wrap=True)
+    table = Table(title=f"topics over {report['window_s']:g} s")
+    table.add_column("key")
+    for col in ("rate Hz", "samples", "gaps"):
+        table.add_column(col, justify="right")
+    for key, topic in report["topics"].items():
+        table.add_row(key, f"{topic['rate_hz']:.1f}", str(topic["samples"]), str(topic["gaps"]))
+    console.print(table if report["topics"] else "no samples on any topic", highlight=False)
+
+
+@app.command()
+def switch(
+    controller: Annotated[ControllerName, typer.Argument(help="The controller to switch to.")],
+    rig: RigOpt = None,
+    connect: ConnectOpt = None,
+) -> int:
+    """Switch the running controller (bumpless) and wait for its confirmation."""
+    from lab import viewer
+
+    try:
+        typer.echo(viewer.switch(viewer.joining_bus(rig, connect or ()), controller.value))
+    except viewer.NotConfirmed as exc:
+        typer.echo(f"lab: {exc}", err=True)
+        return 1
+    return 0
+
+
+@app.command()
+def recover(
+    path: Annotated[Path, typer.Argument(help="A truncated MCAP recording.")],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Where to write (default FILE.recovered.mcap).", show_default=False)
+    ] = None,
+) -> None:
+    """Rebuild an indexed, readable MCAP file from a truncated one (a killed recorder's)."""
+    from lab.recording import recover as rebuild
+
+    report = rebuild(path, out or path.with_suffix(".recovered.mcap"))
+    state = "complete" if report.complete else "truncated"
+    typer.echo(
+        f"{report.destination}: {report.messages} messages on {report.channels} channels, "
+        f"{report.metadata} metadata, {report.attachments} attachments (source {state})"
+    )
+    for problem in report.problems:
+        typer.echo(f"  {problem}")
 
 
 def main() -> None:

@@ -4,6 +4,8 @@
 class LabError(Exception):
     """Root of the errors a user can cause (config, options, files, bus input)."""
 
+    exit_code = 2  # the CLI's exit status: 2 for bad input; a failed run says 1
+
 
 class ConfigError(LabError, ValueError):
     """A configuration file or option is invalid."""

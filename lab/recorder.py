@@ -23,7 +23,7 @@ from lab.core import messages as msgs
 from lab.daemon import Daemon
 from lab.recording import RecordingWriter, is_unfinished, recover
 
-DRAIN_S = 1.0  # after the last loop sample, how long the lossy topics may still trickle in
+DRAIN_S = 1.0  # after the last loop sample or a stop, how long samples may still trickle in
 LOSSLESS = (msgs.RigState, msgs.Command, msgs.Reference)
 
 
@@ -86,7 +86,9 @@ def run(d: Daemon, path: Path) -> None:
                 topics = writer.stats.topics
                 if all(k in topics and (topics[k].last or 0) >= final for k in loop_keys):
                     drain_until = time.monotonic() + DRAIN_S
-            if time.monotonic() > drain_until or (d.stop.is_set() and tap.backlog == 0):
+            if d.stop.is_set() and drain_until == float("inf"):
+                drain_until = time.monotonic() + DRAIN_S  # record what is still in flight
+            if time.monotonic() > drain_until and tap.backlog == 0:
                 break
     finally:
         queryable.undeclare()

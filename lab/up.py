@@ -23,7 +23,7 @@ from lab import bus
 from lab.core import messages as msgs
 from lab.core.metrics import tracking
 from lab.daemon import DAEMONS, READY_TIMEOUT_S
-from lab.errors import LabError
+from lab.errors import ConfigError, LabError
 from lab.runplan import RunOptions, RunPlan, summary
 
 EXIT_WAIT_S = 10.0  # how long children get to exit after the run, before SIGTERM
@@ -31,6 +31,8 @@ EXIT_WAIT_S = 10.0  # how long children get to exit after the run, before SIGTER
 
 class RunFailed(LabError):
     """A daemon failed or the run could not complete."""
+
+    exit_code = 1
 
 
 @dataclass
@@ -57,7 +59,7 @@ def up(
     local = expect if only is None else only
     unknown = sorted(set(local) - set(expect))
     if unknown:
-        raise RunFailed(f"--only: {', '.join(unknown)} is not a daemon of this run ({', '.join(expect)})")
+        raise ConfigError(f"--only: {', '.join(unknown)} is not a daemon of this run ({', '.join(expect)})")
     n = len(plan.reference)
     angles = np.full((n, 2), np.nan)
     outcome = _Outcome()

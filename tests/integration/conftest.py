@@ -33,7 +33,7 @@ def _free_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def free_port() -> Callable[[str], int]:
     """``free_port(host)``: a TCP port that was free on ``host`` a moment ago (the OS picks it)."""
     return _free_port
@@ -156,6 +156,16 @@ class Children:
 
 @pytest.fixture
 def children() -> Iterator[Children]:
+    owner = Children()
+    try:
+        yield owner
+    finally:
+        owner.close()
+
+
+@pytest.fixture(scope="module")
+def module_children() -> Iterator[Children]:
+    """Like ``children``, shared by the tests of one module (runs that several tests inspect)."""
     owner = Children()
     try:
         yield owner

@@ -1,0 +1,264 @@
+"""Remote views of a running lab: `lab echo`, `lab status`, and `lab switch`.
+
+Each joins a hub elsewhere: the configured ``[bus] listen`` endpoint (through
+``bus.joiner``) plus any ``--connect``. ``echo`` and ``status`` open read-only sessions
+(they can never write to the bus); ``switch`` writes one event, so it works only from a
+trusted interface (``[bus] trusted_interfaces``): elsewhere zenoh drops its put silently
+and no confirmation comes.
+
+Values are printed as on the wire: SI units (angles in rad), arrays as ``[boom, arm]``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import sys
+import time
+from collections.abc import Iterable
+from typing import Any, TextIO
+
+from lab import bus
+from lab.config import load_section
+from lab.core import JOINTS
+from lab.core import messages as msgs
+from lab.core.controllers import Kind
+from lab.daemon import DAEMONS
+from lab.errors import BusError, ConfigError, LabError, MessageError
+
+POLL_S = 0.2  # how often echo wakes while no sample arrives (Ctrl-C is handled either way)
+SETTLE_S = 1.0  # status: at most this long for the daemons' links before the rate window
+WINDOW_S = 1.0  # status: how long the topics' rates are measured over
+ALIVE_TIMEOUT_S = 0.5  # status: the liveliness query's timeout
+SWITCH_TIMEOUT_S = 5.0  # switch: from start to the controller's "switched" confirmation
+ACTIVE_WAIT_S = 0.2  # switch: how long to wait for a command showing the active controller
+_TIME = "builtin_interfaces/Time"
+
+
+class ViewerError(LabError, ValueError):
+    """A viewer was asked for something that cannot be shown (bad key, --csv of many topics)."""
+
+
+class NotConfirmed(LabError):
+    """No controller confirmed a switch."""
+
+
+def joining_bus(rig: str | None, connect: Iterable[str]) -> bus.BusConfig:
+    """The configured bus, joining its hub and ``connect``; ``rig`` replaces ``[bus] rig``."""
+    base = load_section("bus", bus.BusConfig)
+    if rig is not None:
+        try:
+            base = dataclasses.replace(base, rig=rig)
+        except ValueError as exc:
+            raise ConfigError(f"--rig: {exc}") from None
+    return bus.override(bus.joiner(base), connect=connect)
+
+
+def resolve_key(text: str, rig: str) -> tuple[str, tuple[type[msgs.Message], ...]]:
+    """The key expression ``text`` stands for and the message types it can match.
+
+    A key not starting with ``lab/`` is a suffix under ``lab/<rig>/`` (``rig/state``,
+    ``controller/*``, ``**``). ViewerError (or BusError) unless it matches some topic.
+    """
+    full = text if text.startswith(msgs.NAMESPACE + "/") else bus.key(rig, text)
+    try:
+        expr = bus.key_expr(full)
+    except BusError as exc:
+        raise ViewerError(f"key {text!r}: {exc}") from None
+    types = tuple(c for c in msgs.TYPES if bus.intersects(expr, f"{msgs.NAMESPACE}/*/{c.SUFFIX}"))
+    if not types:
+        known = ", ".join(c.SUFFIX for c in msgs.TYPES)
+        raise ViewerError(f"key {text!r} ({expr}) matches no topic; topics are {known}")
+    return expr, types
+
+
+def _text(value: Any) -> str:
+    """One value of a line: floats to 7 significant digits, arrays as ``[a, b]``."""
+    if isinstance(value, float):
+        return f"{value:.7g}"
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_text(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return json.dumps(value, separators=(",", ":"))
+    if isinstance(value, str) and not (value.isprintable() and " " not in value and value):
+        return json.dumps(value)
+    return str(value)
+
+
+def line(key: str, msg: msgs.Message) -> str:
+    """``key field=value ...``: every field but the stamp."""
+    fields = (f.name for f in dataclasses.fields(msg) if f.name != "stamp")
+    return " ".join([key, *(f"{name}={_text(getattr(msg, name))}" for name in fields)])
+
+
+def columns(cls: type[msgs.Message]) -> list[str]:
+    """CSV header of ``cls``: ``key``, then each field flattened (``angle_boom``, ``stamp_sec``)."""
+    names = ["key"]
+    for f in dataclasses.fields(cls):
+        ros = f.metadata["ros"]
+        if ros == _TIME:
+            names += [f"{f.name}_sec", f"{f.name}_nanosec"]
+        elif ros.endswith("]"):
+            n = int(ros[ros.index("[") + 1 : -1])
+            names += [f"{f.name}_{j}" for j in (JOINTS if n == len(JOINTS) else range(n))]
+        else:
+            names.append(f.name)
+    return names
+
+
+def row(key: str, msg: msgs.Message) -> list[Any]:
+    """CSV row of ``msg``, in the order of :func:`columns` (floats at full precision)."""
+    values: list[Any] = [key]
+    for f in dataclasses.fields(msg):
+        value = getattr(msg, f.name)
+        if isinstance(value, tuple):
+            values.extend(value)
+        else:
+            values.append(json.dumps(value, separators=(",", ":")) if isinstance(value, dict) else value)
+    return values
+
+
+def echo(
+    cfg: bus.BusConfig,
+    text: str,
+    *,
+    as_csv: bool = False,
+    count: int | None = None,
+    out: TextIO = sys.stdout,
+    err: TextIO = sys.stderr,
+) -> int:
+    """Print every sample of key ``text`` (see :func:`resolve_key`); return how many.
+
+    One line per sample, or CSV rows after a header (``as_csv``: one topic only). A sample
+    that does not decode gives one line naming the problem (on ``err`` with CSV). Ends
+    after ``count`` samples, on Ctrl-C, or when ``out`` is closed (a pipe to ``head``).
+    """
+    expr, types = resolve_key(text, cfg.rig)
+    if as_csv and len(types) > 1:
+        names = ", ".join(c.SUFFIX for c in types)
+        raise ViewerError(f"--csv needs one topic, and {expr} matches {names}")
+    writer = csv.writer(out, lineterminator="\n") if as_csv else None
+    shown = 0
+    try:
+        if writer is not None:
+            writer.writerow(columns(types[0]))
+        with bus.open_session(cfg, read_only=True) as session, bus.Fifo(session, expr) as fifo:
+            while count is None or shown < count:
+                received = fifo.get(POLL_S)
+                if received is None:
+                    continue
+                _show(received, writer, out, err)
+                shown += 1
+                if fifo.backlog == 0:
+                    out.flush()
+            out.flush()
+    except KeyboardInterrupt:
+        pass
+    except BrokenPipeError:  # the reader went away: stop quietly, also at interpreter exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), out.fileno())
+    return shown
+
+
+def _show(received: bus.Received, writer: Any, out: TextIO, err: TextIO) -> None:
+    try:
+        _, cls = msgs.parse_key(received.key)
+        msg = msgs.decode(cls, received.payload)
+    except MessageError as exc:
+        problem = f"{received.key} not decoded ({len(received.payload)} bytes): {exc}\n"
+        (err if writer is not None else out).write(problem)
+        return
+    if writer is not None:
+        writer.writerow(row(received.key, msg))
+    else:
+        out.write(line(received.key, msg) + "\n")
+
+
+def status(cfg: bus.BusConfig, window_s: float = WINDOW_S) -> dict[str, Any]:
+    """The daemons of ``cfg.rig`` alive, and each topic's rate over ``window_s`` of listening.
+
+    Returns ``{"rig", "alive": [names], "window_s", "topics": {key: {"samples", "rate_hz",
+    "gaps"}}}``; ``gaps`` counts sample indices skipped within the window.
+    """
+    with (
+        bus.open_session(cfg, read_only=True) as session,
+        bus.Presence(session, cfg.rig) as presence,
+        bus.Fifo(session, msgs.wildcard(cfg.rig)) as fifo,
+    ):
+        presence.wait_alive(DAEMONS, SETTLE_S)  # the links to each daemon form in this time
+        start = time.time_ns()
+        end = start + int(window_s * 1e9)
+        samples: dict[str, int] = {}
+        gaps: dict[str, int] = {}
+        last: dict[str, int] = {}
+        while (received := fifo.get(max((end - time.time_ns()) / 1e9, 0.0))) is not None:
+            if received.received_ns >= end:  # arrival order: the rest came later still
+                break
+            if received.received_ns < start:
+                continue
+            k = received.key
+            samples[k] = samples.get(k, 0) + 1
+            if received.seq is not None:
+                if k in last and received.seq > last[k] + 1:
+                    gaps[k] = gaps.get(k, 0) + received.seq - last[k] - 1
+                last[k] = max(received.seq, last.get(k, received.seq))
+        alive = presence.alive | bus.alive(session, cfg.rig, ALIVE_TIMEOUT_S)
+    return {
+        "rig": cfg.rig,
+        "alive": sorted(alive),
+        "window_s": window_s,
+        "topics": {
+            k: {"samples": n, "rate_hz": n / window_s, "gaps": gaps.get(k, 0)} for k, n in sorted(samples.items())
+        },
+    }
+
+
+def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = SWITCH_TIMEOUT_S) -> str:
+    """Ask the controller of ``cfg.rig`` to switch to ``controller`` (pid, fpid, fn).
+
+    Emits a ``switch`` event and waits up to ``timeout_s`` for the controller's ``switched``
+    event; returns the line that confirms it. NotConfirmed if no controller is alive, none
+    confirms in time, or it refuses.
+    """
+    try:
+        kind = Kind[controller.upper()]
+    except KeyError:
+        raise ViewerError(f"controller {controller!r}: choose from {', '.join(k.name.lower() for k in Kind)}") from None
+    name = kind.name.lower()
+    deadline = time.monotonic() + timeout_s
+    events_key = msgs.key(msgs.Event, cfg.rig)
+    with (
+        bus.open_session(cfg) as session,
+        bus.Presence(session, cfg.rig) as presence,
+        bus.Fifo(session, events_key) as events,
+        bus.Latest(session, msgs.key(msgs.Command, cfg.rig)) as commands,
+        bus.Publisher(session, events_key, bus.Flow.EVENT, "application/json") as publisher,
+    ):
+        if presence.wait_alive(["controller"], max(deadline - time.monotonic(), 0.0)):
+            raise NotConfirmed(f"no controller of rig {cfg.rig!r} is alive (is a run going? see --rig, --connect)")
+        publisher.wait_matched(max(deadline - time.monotonic(), 0.0))
+        current = commands.get(ACTIVE_WAIT_S)
+        if current is not None:
+            command = msgs.decode(msgs.Command, current.payload)
+            if command.controller == kind:
+                return f"controller already {name} (sample {command.sample})"
+        event = msgs.Event(msgs.stamp_from_ns(time.time_ns()), 0, "switch", "switch", {"controller": name})
+        publisher.put(msgs.encode(event))
+        while (left := deadline - time.monotonic()) > 0:
+            received = events.get(left)
+            if received is None:
+                break
+            try:
+                reply = msgs.decode(msgs.Event, received.payload)
+            except MessageError:
+                continue
+            if reply.kind == "switched" and reply.detail.get("controller") == name:
+                return f"switched to {name} at sample {reply.sample}"
+            error = str(reply.detail.get("error", ""))
+            if reply.kind == "fault" and reply.daemon == "controller" and error.startswith("switch"):
+                raise NotConfirmed(error)
+    raise NotConfirmed(
+        f"no controller confirmed the switch to {name} within {timeout_s:g} s "
+        "(only a trusted interface may switch: [bus] trusted_interfaces)"
+    )
