@@ -28,6 +28,8 @@ from lab.runplan import RunPlan
 
 DAEMONS = ("device", "controller", "trajectory", "recorder")
 READY_TIMEOUT_S = 120.0  # a cold numba cache takes tens of seconds to compile on 2 cores
+SCHEMAS = {c.SUFFIX: (s.name, s.encoding, s.data.decode()) for c in msgs.TYPES for s in [msgs.schema(c)]}
+"""What every daemon answers on ``lab/<rig>/schema/**``, so a viewer can decode without lab."""
 
 
 class Stopped(LabError):
@@ -57,6 +59,7 @@ class Daemon:
         self._events = bus.Fifo(self.session, msgs.key(msgs.Event, self.rig))
         self._event_pub = bus.Publisher(self.session, msgs.key(msgs.Event, self.rig), bus.Flow.EVENT, "application/json")
         self._presence = bus.Presence(self.session, self.rig)
+        self._schemas = bus.serve_schemas(self.session, self.rig, SCHEMAS)
         self._started = threading.Event()
         self._token: Any = None
         self._previous: dict[int, Any] = {}
@@ -70,6 +73,7 @@ class Daemon:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._presence.close()
+        self._schemas.undeclare()
         self._events.close()
         self._event_pub.close()
         self.session.close()

@@ -3,7 +3,7 @@
 It subscribes ``lab/<rig>/**`` losslessly and writes each payload untouched as it arrives
 (``log_time`` = receive time, ``publish_time`` = the publisher's HLC stamp, ``sequence`` =
 the sample index), flushing a chunk at least every second, so a kill loses at most a second.
-It also serves the schemas of every topic on ``lab/<rig>/schema/**``. After the device's
+After the device's
 ``finished`` event it records until the loop topics reach the last sample (the lossy ones
 get ``DRAIN_S`` more), then closes the file and emits ``recorded`` with the gaps per topic.
 Unfinished recordings it finds beside its output (a killed recorder's) are recovered first.
@@ -63,8 +63,6 @@ def run(d: Daemon, path: Path) -> None:
     for fixed in recover_unfinished(path.parent):
         d.emit("recovered", path=str(fixed))
     tap = bus.Fifo(d.session, msgs.wildcard(d.rig))
-    schemas = {c.SUFFIX: (s.name, s.encoding, s.data.decode()) for c in msgs.TYPES for s in [msgs.schema(c)]}
-    queryable = bus.serve_schemas(d.session, d.rig, schemas)
     writer = RecordingWriter(path)
     events_key = msgs.key(msgs.Event, d.rig)
     loop_keys = [msgs.key(c, d.rig) for c in LOSSLESS]
@@ -91,7 +89,6 @@ def run(d: Daemon, path: Path) -> None:
             if time.monotonic() > drain_until and tap.backlog == 0:
                 break
     finally:
-        queryable.undeclare()
         tap.close()
         summary = writer.close()
         d.emit(
