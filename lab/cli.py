@@ -322,16 +322,11 @@ def switch(
     controller: Annotated[ControllerName, typer.Argument(help="The controller to switch to.")],
     rig: RigOpt = None,
     connect: ConnectOpt = None,
-) -> int:
-    """Switch the running controller (bumpless) and wait for its confirmation."""
+) -> None:
+    """Switch the running controller (bumpless) and wait for its confirmation (exit 1 if none)."""
     from lab import viewer
 
-    try:
-        typer.echo(viewer.switch(viewer.joining_bus(rig, connect or ()), controller.value))
-    except viewer.NotConfirmed as exc:
-        typer.echo(f"lab: {exc}", err=True)
-        return 1
-    return 0
+    typer.echo(viewer.switch(viewer.joining_bus(rig, connect or ()), controller.value))
 
 
 @app.command()

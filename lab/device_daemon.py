@@ -44,13 +44,13 @@ def run(d: Daemon) -> None:
     latency_ns = np.full(n, -1, dtype=np.int64)
     late = 0
     duty = np.zeros(2)
-    last_command_ns = 0
     watchdog_ns = int(cfg.run.watchdog_ms * 1e6)
     tripped = False
     try:
         d.ready()
         d.wait_start()
         t0 = time.monotonic_ns()
+        last_command_ns = time.time_ns()  # the watchdog counts silence from the start
         period_ns = int(round(dt * 1e9))
         for k in range(n):
             counts = plant.counts()
@@ -85,7 +85,7 @@ def run(d: Daemon) -> None:
                 if not realtime:
                     raise LockstepTimeout(f"no command for sample {k} within {cfg.run.lockstep_timeout_s:g} s")
                 late += 1
-                if not tripped and time.time_ns() - last_command_ns > watchdog_ns and k > 0:
+                if not tripped and time.time_ns() - last_command_ns > watchdog_ns:
                     tripped = True
                     d.emit("watchdog", k, silent_ms=(time.time_ns() - last_command_ns) / 1e6)
                 if tripped:

@@ -29,10 +29,11 @@ from lab.daemon import DAEMONS
 from lab.errors import BusError, ConfigError, LabError, MessageError
 
 POLL_S = 0.2  # how often echo wakes while no sample arrives (Ctrl-C is handled either way)
-SETTLE_S = 1.0  # status: at most this long for the daemons' links before the rate window
+SETTLE_S = 0.5  # status: at most this long for the daemons' links before the rate window
 WINDOW_S = 1.0  # status: how long the topics' rates are measured over
 ALIVE_TIMEOUT_S = 0.5  # status: the liveliness query's timeout
-SWITCH_TIMEOUT_S = 5.0  # switch: from start to the controller's "switched" confirmation
+FIND_S = 3.0  # switch: how long to look for the rig's controller (its links form in ms)
+CONFIRM_S = 5.0  # switch: how long the controller has to confirm
 ACTIVE_WAIT_S = 0.2  # switch: how long to wait for a command showing the active controller
 _TIME = "builtin_interfaces/Time"
 
@@ -43,6 +44,8 @@ class ViewerError(LabError, ValueError):
 
 class NotConfirmed(LabError):
     """No controller confirmed a switch."""
+
+    exit_code = 1
 
 
 def joining_bus(rig: str | None, connect: Iterable[str]) -> bus.BusConfig:
@@ -60,7 +63,7 @@ def resolve_key(text: str, rig: str) -> tuple[str, tuple[type[msgs.Message], ...
     """The key expression ``text`` stands for and the message types it can match.
 
     A key not starting with ``lab/`` is a suffix under ``lab/<rig>/`` (``rig/state``,
-    ``controller/*``, ``**``). ViewerError (or BusError) unless it matches some topic.
+    ``controller/*``, ``**``). ViewerError unless it is valid and matches some topic.
     """
     full = text if text.startswith(msgs.NAMESPACE + "/") else bus.key(rig, text)
     try:
@@ -82,8 +85,9 @@ def _text(value: Any) -> str:
         return "[" + ", ".join(_text(v) for v in value) + "]"
     if isinstance(value, dict):
         return json.dumps(value, separators=(",", ":"))
-    if isinstance(value, str) and not (value.isprintable() and " " not in value and value):
-        return json.dumps(value)
+    if isinstance(value, str):
+        plain = value.isprintable() and " " not in value and value != ""
+        return value if plain else json.dumps(value)
     return str(value)
 
 
@@ -126,15 +130,18 @@ def echo(
     *,
     as_csv: bool = False,
     count: int | None = None,
-    out: TextIO = sys.stdout,
-    err: TextIO = sys.stderr,
+    out: TextIO | None = None,
+    err: TextIO | None = None,
 ) -> int:
     """Print every sample of key ``text`` (see :func:`resolve_key`); return how many.
 
     One line per sample, or CSV rows after a header (``as_csv``: one topic only). A sample
     that does not decode gives one line naming the problem (on ``err`` with CSV). Ends
     after ``count`` samples, on Ctrl-C, or when ``out`` is closed (a pipe to ``head``).
+    ``out`` and ``err`` default to sys.stdout and sys.stderr.
     """
+    out = sys.stdout if out is None else out
+    err = sys.stderr if err is None else err
     expr, types = resolve_key(text, cfg.rig)
     if as_csv and len(types) > 1:
         names = ", ".join(c.SUFFIX for c in types)
@@ -214,19 +221,18 @@ def status(cfg: bus.BusConfig, window_s: float = WINDOW_S) -> dict[str, Any]:
     }
 
 
-def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = SWITCH_TIMEOUT_S) -> str:
+def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = CONFIRM_S) -> str:
     """Ask the controller of ``cfg.rig`` to switch to ``controller`` (pid, fpid, fn).
 
-    Emits a ``switch`` event and waits up to ``timeout_s`` for the controller's ``switched``
-    event; returns the line that confirms it. NotConfirmed if no controller is alive, none
-    confirms in time, or it refuses.
+    Looks for the controller (up to FIND_S), emits a ``switch`` event and waits up to
+    ``timeout_s`` for the controller's ``switched`` event; returns the line that confirms it.
+    NotConfirmed if no controller is alive, none confirms in time, or it refuses.
     """
     try:
         kind = Kind[controller.upper()]
     except KeyError:
         raise ViewerError(f"controller {controller!r}: choose from {', '.join(k.name.lower() for k in Kind)}") from None
     name = kind.name.lower()
-    deadline = time.monotonic() + timeout_s
     events_key = msgs.key(msgs.Event, cfg.rig)
     with (
         bus.open_session(cfg) as session,
@@ -235,16 +241,19 @@ def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = SWITCH_TIMEOU
         bus.Latest(session, msgs.key(msgs.Command, cfg.rig)) as commands,
         bus.Publisher(session, events_key, bus.Flow.EVENT, "application/json") as publisher,
     ):
-        if presence.wait_alive(["controller"], max(deadline - time.monotonic(), 0.0)):
+        if presence.wait_alive(["controller"], FIND_S):
             raise NotConfirmed(f"no controller of rig {cfg.rig!r} is alive (is a run going? see --rig, --connect)")
-        publisher.wait_matched(max(deadline - time.monotonic(), 0.0))
+        publisher.wait_matched(FIND_S)
         current = commands.get(ACTIVE_WAIT_S)
-        if current is not None:
-            command = msgs.decode(msgs.Command, current.payload)
-            if command.controller == kind:
-                return f"controller already {name} (sample {command.sample})"
+        try:
+            command = None if current is None else msgs.decode(msgs.Command, current.payload)
+        except MessageError:
+            command = None  # not ours to judge: the controller still gets the switch
+        if command is not None and command.controller == kind:
+            return f"controller already {name} (sample {command.sample})"
         event = msgs.Event(msgs.stamp_from_ns(time.time_ns()), 0, "switch", "switch", {"controller": name})
         publisher.put(msgs.encode(event))
+        deadline = time.monotonic() + timeout_s
         while (left := deadline - time.monotonic()) > 0:
             received = events.get(left)
             if received is None:

@@ -1,0 +1,166 @@
+"""`lab echo`, `lab status` and `lab switch` against real `lab up` runs on loopback.
+
+Each test starts its own run on its own hub port and rig name (conftest's ``hub``), waits on
+output, liveliness or samples (never sleeps), and kills every process it started by PID.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from typer.testing import CliRunner
+
+from lab.bus import BusConfig, Fifo, Flow, Presence, Publisher, joiner, key
+from lab.cli import app
+from lab.core import messages as msgs
+from lab.daemon import DAEMONS
+
+if TYPE_CHECKING:  # fixtures' types; tests/ is not a package
+    from conftest import Child, Children, OpenBus
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
+
+LAB = (sys.executable, "-m", "lab")
+STARTUP_S = 90.0  # s: generous; daemons may compile numba kernels on a cold cache
+EXIT_S = 60.0  # s: a short run's end and its daemons' shutdown
+FPID, FN = 1, 2  # the Command.controller ids
+MAX_SWITCH_JUMP = 0.05  # duty: bumpless means no step larger than 5 % at the switch
+MAX_ERROR_DEG = 5.0  # bounded: a realtime run on a shared 2-core box, not a tuned figure
+LINE = re.compile(r"lab/\S+/rig/state sample=(?P<sample>\d+) sim_time=\S+ angle=(?P<angle>\[.*?\]) counts=\[.*\]")
+
+
+def lab_up(children: Children, hub: BusConfig, *args: str) -> Child:
+    """`lab up` in realtime as this test's hub, printing its summary as JSON."""
+    argv = [*LAB, "up", "--mode", "realtime", "--rig", hub.rig, "--listen", hub.listen[0], "--json", *args]
+    return children.run(argv)
+
+
+def lab(children: Children, hub: BusConfig, command: str, *args: str) -> Child:
+    """A viewer command of this test's rig, connected to its hub."""
+    return children.run([*LAB, command, *args, "--rig", hub.rig, "--connect", hub.listen[0]])
+
+
+def wait_running(sessions: OpenBus, hub: BusConfig, names: tuple[str, ...], sample: int = 0) -> None:
+    """Wait until ``names`` are alive and the rig has published state ``sample``."""
+    session = sessions(joiner(hub), read_only=True)
+    with Presence(session, hub.rig) as presence:
+        assert not presence.wait_alive(names, STARTUP_S), "daemons not alive"
+    with Fifo(session, msgs.key(msgs.RigState, hub.rig)) as states:
+        while (received := states.get(STARTUP_S)) is not None:
+            if msgs.decode(msgs.RigState, received.payload).sample >= sample:
+                return
+    raise AssertionError(f"no state {sample} within {STARTUP_S} s")
+
+
+def one_line_error(child: Child, code: int) -> str:
+    """Wait for ``child`` to exit with ``code``; return its stderr, checked to be one line."""
+    assert child.proc.wait(timeout=EXIT_S) == code
+    assert child.proc.stderr is not None
+    err = child.proc.stderr.read().strip()
+    assert err.startswith("lab: ") and "\n" not in err, err
+    return err
+
+
+def test_echo_with_a_bad_key_fails_with_one_line(children: Children, hub: BusConfig) -> None:
+    for bad in ("rig//state", "no/such/topic"):
+        err = one_line_error(lab(children, hub, "echo", bad), 2)
+        assert repr(bad) in err
+
+
+def test_echo_notes_undecodable_samples_and_ends_on_ctrl_c(
+    children: Children, hub: BusConfig, sessions: OpenBus
+) -> None:
+    session = sessions(hub)  # this test is the hub, and puts what no daemon would
+    echo = lab(children, hub, "echo", "**")
+    for suffix, payload in (("rig/state", b"\x00\x01\x00\x00short"), ("no/such", b"{}")):
+        with Publisher(session, key(hub.rig, suffix), Flow.EVENT, "application/cdr") as pub:
+            assert pub.wait_matched(STARTUP_S)
+            pub.put(payload)
+    state = echo.expect(f"lab/{hub.rig}/rig/state ", EXIT_S)
+    assert "not decoded (9 bytes)" in state and "expected" in state
+    assert "unknown topic" in echo.expect(f"lab/{hub.rig}/no/such ", EXIT_S)
+    echo.proc.send_signal(signal.SIGINT)
+    assert echo.proc.wait(timeout=EXIT_S) == 0
+    assert echo.proc.stderr is not None and echo.proc.stderr.read() == ""
+
+
+def test_switch_without_a_run_fails_with_one_line(children: Children, hub: BusConfig) -> None:
+    err = one_line_error(lab(children, hub, "switch", "fn"), 1)
+    assert "no controller" in err
+
+
+def test_remote_echo_sees_rig_state_while_a_realtime_run_goes(children: Children, hub: BusConfig) -> None:
+    up = lab_up(children, hub, "--duration", "5", "--no-record")
+    echo = lab(children, hub, "echo", "rig/state", "--count", "20")  # joins once the hub is up
+    as_csv = lab(children, hub, "echo", "controller/command", "--csv", "--count", "3")
+    lines = [echo.expect(f"lab/{hub.rig}/rig/state ", STARTUP_S)]
+    lines += [echo.expect(f"lab/{hub.rig}/rig/state ", EXIT_S) for _ in range(19)]
+    assert echo.proc.wait(timeout=EXIT_S) == 0
+    parsed = [LINE.fullmatch(line) for line in lines]
+    assert all(parsed), lines
+    samples = [int(m["sample"]) for m in parsed if m]
+    assert samples == sorted(samples) and len(set(samples)) == 20
+    angles = [json.loads(m["angle"]) for m in parsed if m]
+    assert all(len(a) == 2 and all(0 < q < np.pi for q in a) for a in angles)  # rad, as on the wire
+    header = as_csv.expect("key,", EXIT_S).split(",")
+    assert header == ["key", "stamp_sec", "stamp_nanosec", "sample", "duty_boom", "duty_arm", "controller"]
+    rows = [as_csv.expect(msgs.key(msgs.Command, hub.rig), EXIT_S).split(",") for _ in range(3)]
+    assert all(len(r) == len(header) and r[-1] == "1" for r in rows)  # fpid, the default
+    assert as_csv.proc.wait(timeout=EXIT_S) == 0
+    summary = json.loads(up.expect('"controller"', EXIT_S))
+    assert up.proc.wait(timeout=EXIT_S) == 0, summary.get("faults")
+
+
+def test_status_lists_the_live_daemons_and_the_state_rate(
+    children: Children, hub: BusConfig, sessions: OpenBus, tmp_path: Path
+) -> None:
+    lab_up(children, hub, "--duration", "60", "--record", str(tmp_path / "run.mcap"))  # killed at teardown
+    wait_running(sessions, hub, DAEMONS)
+    as_json, as_table = lab(children, hub, "status", "--json"), lab(children, hub, "status")
+    report = json.loads(as_json.expect('"alive"', EXIT_S))
+    assert as_json.proc.wait(timeout=EXIT_S) == 0
+    assert set(DAEMONS) <= set(report["alive"])
+    state = report["topics"][msgs.key(msgs.RigState, hub.rig)]
+    assert state["samples"] > 0 and state["rate_hz"] > 0
+    assert "device" in as_table.expect("daemons alive", EXIT_S)
+    assert as_table.expect(msgs.key(msgs.RigState, hub.rig), EXIT_S)
+    assert as_table.proc.wait(timeout=EXIT_S) == 0
+
+
+def test_switch_during_a_run_is_bumpless_and_the_run_completes(
+    children: Children, hub: BusConfig, sessions: OpenBus, tmp_path: Path
+) -> None:
+    record = tmp_path / "run.mcap"
+    up = lab_up(children, hub, "--controller", "fpid", "--duration", "5", "--record", str(record))
+    wait_running(sessions, hub, DAEMONS, sample=300)
+    # In process: a fresh `lab` process can take seconds to start on a loaded 2-core box.
+    argv = ["switch", "fn", "--rig", hub.rig, "--connect", hub.listen[0]]
+    switch = CliRunner().invoke(app, argv)
+    assert switch.exit_code == 0 and "switched to fn at sample" in switch.stdout, switch.output
+    again = CliRunner().invoke(app, argv)
+    assert again.exit_code == 0 and "controller already fn" in again.stdout, again.output
+    summary = json.loads(up.expect('"controller"', EXIT_S))
+    assert up.proc.wait(timeout=EXIT_S) == 0, summary.get("faults")
+    assert all(m["max_abs_error_deg"] < MAX_ERROR_DEG for m in summary["metrics"].values()), summary["metrics"]
+
+    with record.open("rb") as f:
+        commands = [
+            msgs.decode(msgs.Command, m.data)
+            for _, channel, m in make_reader(f).iter_messages()
+            if channel.topic == msgs.key(msgs.Command, hub.rig)
+        ]
+    ids = np.array([c.controller for c in commands])
+    duty = np.array([c.duty for c in commands])
+    changes = np.flatnonzero(np.diff(ids))
+    assert ids[0] == FPID and ids[-1] == FN and len(changes) == 1, np.unique(ids)
+    at = changes[0]
+    jump = np.abs(duty[at + 1] - duty[at]).max()
+    assert jump <= MAX_SWITCH_JUMP, f"duty jumps by {jump:.3f} at the switch"
