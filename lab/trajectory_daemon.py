@@ -1,9 +1,12 @@
 """The trajectory and inverse-kinematics generator as a process on the bus.
 
 It publishes the reference of each sample ahead of the rig: a window of ``WINDOW`` samples
-at the start, then, on each state k, every reference up to k + WINDOW. The controller joins
-state and reference by sample index, so the trajectory adds no hop to the loop's critical
-path (device -> controller -> device).
+at the start, then every ``POLL_S`` it looks at the newest state k and publishes every
+reference up to k + WINDOW. The controller joins state and reference by sample index, so the
+trajectory adds no hop to the loop's critical path (device -> controller -> device), and by
+polling rather than waking on each state it leaves the loop's CPU to the loop (following
+every state cost a fifth of a core at 1 kHz). WINDOW / POLL_S bounds the loop rate it keeps
+ahead of: 50 kHz, well above what a lockstep run over zenoh reaches.
 """
 
 from __future__ import annotations
@@ -14,8 +17,8 @@ from lab import bus
 from lab.core import messages as msgs
 from lab.daemon import Daemon
 
-WINDOW = 200  # samples published ahead of the rig's latest state
-STATE_WAIT_S = 0.1
+WINDOW = 1000  # samples published ahead of the rig's latest state
+POLL_S = 0.02  # how often it looks at the rig's progress
 
 
 def run(d: Daemon) -> None:
@@ -41,8 +44,9 @@ def run(d: Daemon) -> None:
         d.wait_start()
         publish_to(WINDOW - 1)
         while sent < n and not d.stop.is_set():
-            received = states.get(STATE_WAIT_S)
+            time.sleep(POLL_S)
             d.poll_events()
+            received = states.poll()
             if received is not None and received.seq is not None:
                 publish_to(received.seq + WINDOW)
     finally:
