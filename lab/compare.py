@@ -1,0 +1,181 @@
+"""``lab compare``: PID, FPID and FN on the same trajectory and rig, beside the paper.
+
+Each controller runs the same plan; :func:`compare_runs` takes any way of running (a
+callable from controller name to its frame), so ``--mode sim`` (:func:`sim_runner`, the
+in-process loop) and ``--mode lockstep`` (``lab up``, plugged in by the caller) share the
+table, the figures and ``compare.md``. The paper quotes errors for Case 2, the circle
+(section 5, Figs 20-22): max error and error amplitude (peak-to-peak) per joint, and the
+max-error reduction against PID; a step run shows ours only, with the step responses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from lab import analysis as la
+from lab import report, runplan
+from lab.core import JOINTS, loop
+from lab.errors import LabError
+
+CONTROLLERS = ("pid", "fpid", "fn")
+LABELS = {"pid": "PID", "fpid": "FPID", "fn": "FN"}
+
+PAPER_CASE2: dict[str, dict[str, tuple[float, float]]] = {
+    # paper section 5, Case 2 (70 mm circle), deg, (boom = joint 1, arm = joint 2)
+    "pid": {"max_abs_error_deg": (1.6, 3.0), "p2p_error_deg": (2.2, 5.0)},
+    "fpid": {"max_abs_error_deg": (0.7, 2.0), "p2p_error_deg": (1.4, 4.0)},
+    "fn": {"max_abs_error_deg": (0.6, 0.6), "p2p_error_deg": (1.2, 1.2)},
+}
+PAPER_REDUCTION: dict[str, tuple[float, float]] = {"fpid": (50.0, 30.0), "fn": (65.0, 80.0)}
+"""Max-error reduction against PID the paper claims, %, (boom, arm) (its numbers give
+56/33 and 62/80)."""
+
+ROWS = (
+    ("max_abs_error_deg", "max |e| (deg)"),
+    ("p2p_error_deg", "peak-to-peak e (deg)"),
+    ("rms_error_deg", "RMS e (deg)"),
+    ("iae_deg_s", "IAE (deg s)"),
+    ("max_reduction_pct", "max |e| reduction vs PID (%)"),
+    ("p2p_reduction_pct", "peak-to-peak reduction vs PID (%)"),
+)
+
+Runner = Callable[[str], pd.DataFrame]
+"""Runs one controller ("pid", "fpid" or "fn") on the compared plan; returns its frame."""
+
+
+@dataclass(frozen=True, slots=True)
+class CompareResult:
+    """What :func:`compare_runs` computed and wrote."""
+
+    trajectory: str
+    mode: str
+    frames: dict[str, pd.DataFrame]  # by controller
+    table: pd.DataFrame  # index (joint, metric); columns pid, pid paper, fpid, ...
+    steps: dict[str, pd.DataFrame]  # step responses by controller (empty unless steps)
+    files: list[Path]  # figures, then compare.md
+
+
+def sim_runner(
+    trajectory: str, config_path: Path | None = None, model: str | None = None, duration: float | None = None
+) -> Runner:
+    """The in-process runner: runplan.plan + loop.simulate + analysis.frame_from_sim."""
+
+    def run(controller: str) -> pd.DataFrame:
+        p = runplan.plan(controller, trajectory, model, duration, config_path)
+        result = loop.simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
+        links = p.config.rig.links
+        df = la.frame_from_sim(result, links.boom_length_m, links.arm_length_m)
+        df.attrs["model"] = p.model
+        return df
+
+    return run
+
+
+def compare(
+    trajectory: str = "circle",
+    mode: str = "sim",
+    out_dir: Path = Path("compare"),
+    config_path: Path | None = None,
+    model: str | None = None,
+    duration: float | None = None,
+    runner: Runner | None = None,
+) -> CompareResult:
+    """Run PID, FPID and FN and write the comparison into ``out_dir``.
+
+    ``mode`` "sim" runs in process unless ``runner`` is given; any other mode needs the
+    ``runner`` that does it (``lab up --mode lockstep`` per controller, by the CLI).
+    """
+    if runner is None:
+        if mode != "sim":
+            raise LabError(f"compare --mode {mode} needs a runner for it; only sim runs in process")
+        runner = sim_runner(trajectory, config_path, model, duration)
+    return compare_runs(runner, trajectory, mode, Path(out_dir))
+
+
+def _reduction(ours: pd.DataFrame, base: pd.DataFrame, column: str) -> pd.Series:
+    return 100.0 * (1.0 - ours[column] / base[column])
+
+
+def _table(metrics: dict[str, pd.DataFrame], paper: bool) -> pd.DataFrame:
+    """Ours beside the paper's, rows (joint, metric), NaN where the paper gives nothing."""
+    cols: dict[str, list[float]] = {}
+    for c in CONTROLLERS:
+        m = metrics[c].assign(
+            max_reduction_pct=_reduction(metrics[c], metrics["pid"], "max_abs_error_deg"),
+            p2p_reduction_pct=_reduction(metrics[c], metrics["pid"], "p2p_error_deg"),
+        )
+        if c == "pid":
+            m[["max_reduction_pct", "p2p_reduction_pct"]] = np.nan
+        cols[LABELS[c]] = [float(m.loc[j, key]) for j in JOINTS for key, _ in ROWS]
+        if paper:
+            quoted = PAPER_CASE2[c] | ({"max_reduction_pct": PAPER_REDUCTION[c]} if c in PAPER_REDUCTION else {})
+            cols[f"{LABELS[c]} paper"] = [
+                quoted[key][k] if key in quoted else np.nan for k in range(len(JOINTS)) for key, _ in ROWS
+            ]
+    index = pd.MultiIndex.from_tuples([(j, key) for j in JOINTS for key, _ in ROWS], names=["joint", "metric"])
+    return pd.DataFrame(cols, index)
+
+
+def _cell(v: float, metric: str, column: str) -> str | None:
+    """Ours to 3 decimals (percentages to 1), the paper's as it prints them."""
+    if not np.isfinite(v):
+        return None
+    if column.endswith("paper"):
+        return f"{v:g}"
+    return f"{v:.1f}" if metric.endswith("_pct") else f"{v:.3f}"
+
+
+def _ranking(table: pd.DataFrame, column_of: Callable[[str], str]) -> dict[str, list[str]]:
+    """Controllers from the smallest max error to the largest, per joint."""
+    return {
+        j: sorted(CONTROLLERS, key=lambda c: table.loc[(j, "max_abs_error_deg"), column_of(c)]) for j in JOINTS
+    }
+
+
+def compare_runs(run: Runner, trajectory: str, mode: str, out_dir: Path) -> CompareResult:
+    """The hook for any way of running: ``run(controller)`` gives that controller's frame
+    (from ``frame_from_sim``, or ``analysis.load`` of a lockstep recording); writes the
+    overlaid figures and ``compare.md`` into ``out_dir``.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    frames = {c: run(c) for c in CONTROLLERS}
+    metrics = {c: la.metrics(df) for c, df in frames.items()}
+    paper = trajectory == "circle"
+    table = _table(metrics, paper)
+    steps = {c: la.step_metrics(df) for c, df in frames.items()}
+    title = f"PID vs FPID vs FN, {trajectory} ({mode})"
+    drawn = report.figures({LABELS[c]: df for c, df in frames.items()}, out_dir, title, "compare_")
+    first = frames["pid"]
+    facts = [("trajectory", trajectory), ("mode", mode), ("model", first.attrs.get("model", "")),
+             ("sample time (s)", la.sample_time(first)),
+             ("sim time (s)", float(first.index[-1] - first.index[0]) if len(first) else 0.0)]  # fmt: skip
+    lines = [f"# {title}", "", report.markdown_table(["run", ""], [f for f in facts if f[1] != ""]), ""]
+    heads = ["joint", "metric", *table.columns]
+    rows = [[report.JOINT_TITLES[j], dict(ROWS)[key], *(_cell(v, key, c) for c, v in row.items())]
+            for (j, key), row in table.iterrows()]  # fmt: skip
+    lines += ["## Tracking error, ours" + (" beside the paper's (section 5, Case 2)" if paper else ""), "",
+              report.markdown_table(heads, rows), ""]  # fmt: skip
+    if paper:  # (a step table's max error is the step itself: no ranking by it)
+        ours, theirs = _ranking(table, lambda c: LABELS[c]), _ranking(table, lambda c: f"{LABELS[c]} paper")
+        for j in JOINTS:
+            same = "same order" if ours[j] == theirs[j] else "a different order"
+            lines.append(f"- {report.JOINT_TITLES[j]}, by max error: ours {' < '.join(LABELS[c] for c in ours[j])}; "
+                         f"paper {' < '.join(LABELS[c] for c in theirs[j])} ({same})")  # fmt: skip
+        lines += ["", "Paper values are read from its text (Figs 20-22); reductions are as it claims "
+                  "them (its own numbers give 56/33 % for FPID and 62/80 % for FN)."]  # fmt: skip
+    if any(len(s) for s in steps.values()):
+        lines += ["", "## Step responses", ""]
+        for c, s in steps.items():
+            lines += [f"### {LABELS[c]}", "", report.steps_table(s), ""]
+        lines.append("Rise time 10-90 % of the step; settled within max(2 % of the step, 0.2 deg).")
+    lines += ["", "## Figures", ""]
+    for name, p in drawn.items():
+        lines += [f"![{name}]({p.name})", "", report.CAPTIONS[name], ""]
+    md = out_dir / "compare.md"
+    md.write_text("\n".join(lines))
+    return CompareResult(trajectory, mode, frames, table, steps, [*drawn.values(), md])

@@ -1,0 +1,247 @@
+"""Figures and a one-page markdown report of a run, headless (matplotlib's Agg canvas).
+
+The figures follow the paper's: joint angles against the reference (Figs 17-19), angle
+errors against time (Figs 20-22), the end-effector x-y path against the reference (Figs
+23-25), plus PWM duty and chamber pressures. Each plotting function takes one or more
+frames by label (as :func:`lab.analysis.load` gives them), so ``lab compare`` overlays
+controllers with the same code; a figure whose columns are missing is not drawn (None).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from lab import analysis as la
+from lab.core import JOINTS
+
+JOINT_TITLES = {"boom": "joint 1 (boom)", "arm": "joint 2 (arm)"}
+MAX_POINTS = 4000  # per line: longer series are drawn as their min/max envelope
+REFERENCE = {"color": "black", "linestyle": "--", "linewidth": 1.0, "label": "reference"}
+METRIC_HEADS = {
+    "max_abs_error_deg": "max |e| (deg)", "rms_error_deg": "RMS e (deg)",
+    "iae_deg_s": "IAE (deg s)", "p2p_error_deg": "peak-to-peak e (deg)",
+}  # fmt: skip
+
+Frames = Mapping[str, pd.DataFrame]
+
+
+def _envelope(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """At most ~MAX_POINTS points keeping each bucket's min and max, so peaks stay visible."""
+    keep = np.isfinite(y)
+    t, y = t[keep], y[keep]
+    if len(y) <= MAX_POINTS:
+        return t, y
+    size = -(-len(y) // (MAX_POINTS // 2))
+    cut = len(y) // size * size
+    tb, yb = t[:cut].reshape(-1, size), y[:cut].reshape(-1, size)
+    lo, hi = yb.argmin(axis=1), yb.argmax(axis=1)
+    rows = np.arange(len(yb))
+    first, second = np.minimum(lo, hi), np.maximum(lo, hi)  # in time order within a bucket
+    tt = np.stack([tb[rows, first], tb[rows, second]], axis=1).reshape(-1)
+    yy = np.stack([yb[rows, first], yb[rows, second]], axis=1).reshape(-1)
+    return np.append(tt, t[cut:]), np.append(yy, y[cut:])
+
+
+def _has(frames: Frames, columns: Iterable[str]) -> bool:
+    return all(c in df and df[c].notna().any() for df in frames.values() for c in columns)
+
+
+def _per_joint(title: str, ylabel: str) -> tuple[Figure, Sequence[Axes]]:
+    fig = Figure(figsize=(9, 6.5), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    fig.suptitle(title)
+    for ax, joint in zip(axes, JOINTS):
+        ax.set_title(JOINT_TITLES[joint], fontsize="medium")
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time [s]")
+    return fig, axes
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    for ax in fig.axes:
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="best", fontsize="small")
+    fig.savefig(path, dpi=100)
+    return path
+
+
+def _time(df: pd.DataFrame) -> np.ndarray:
+    return df.index.to_numpy(np.float64)
+
+
+def plot_joints(frames: Frames, path: Path, title: str) -> Path | None:
+    """Joint angles of each frame against the reference of the first (paper Figs 17-19)."""
+    if not _has(frames, [f"{j}_{c}" for j in JOINTS for c in ("deg", "ref_deg")]):
+        return None
+    fig, axes = _per_joint(title, "angle [deg]")
+    first = next(iter(frames.values()))
+    for ax, joint in zip(axes, JOINTS):
+        ax.plot(*_envelope(_time(first), first[f"{joint}_ref_deg"].to_numpy()), **REFERENCE)
+        for label, df in frames.items():
+            ax.plot(*_envelope(_time(df), df[f"{joint}_deg"].to_numpy()), linewidth=1.0, label=label)
+    return _save(fig, path)
+
+
+def plot_errors(frames: Frames, path: Path, title: str) -> Path | None:
+    """Angle error (reference - encoder) of each frame against time (paper Figs 20-22)."""
+    if not _has(frames, [f"{j}_err_deg" for j in JOINTS]):
+        return None
+    fig, axes = _per_joint(title, "error [deg]")
+    for ax, joint in zip(axes, JOINTS):
+        ax.axhline(0.0, color="black", linewidth=0.6)
+        for label, df in frames.items():
+            ax.plot(*_envelope(_time(df), df[f"{joint}_err_deg"].to_numpy()), linewidth=1.0, label=label)
+    return _save(fig, path)
+
+
+def plot_path(frames: Frames, path: Path, title: str) -> Path | None:
+    """End-effector path in the x-y plane (FK of the encoder angles) against the reference
+    path of the first frame, in mm (paper Figs 23-25)."""
+    if not _has(frames, ["x_m", "y_m", "ref_x_m", "ref_y_m"]):
+        return None
+    fig = Figure(figsize=(7, 7), layout="constrained")
+    ax = fig.subplots()
+    fig.suptitle(title)
+    first = next(iter(frames.values()))
+    for label, df, style in [("reference", first, REFERENCE)] + [(k, v, {}) for k, v in frames.items()]:
+        xy = df[["ref_x_m", "ref_y_m"] if label == "reference" else ["x_m", "y_m"]].dropna().to_numpy()
+        xy = xy[:: max(1, len(xy) // (4 * MAX_POINTS))] * 1e3
+        ax.plot(xy[:, 0], xy[:, 1], **({"linewidth": 1.0, "label": label} | style))
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.grid(True, alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_duty(frames: Frames, path: Path, title: str) -> Path | None:
+    """PWM duty of each frame (-1..1) against time."""
+    if not _has(frames, [f"{j}_duty" for j in JOINTS]):
+        return None
+    fig, axes = _per_joint(title, "duty [-]")
+    for ax, joint in zip(axes, JOINTS):
+        for label, df in frames.items():
+            ax.plot(*_envelope(_time(df), df[f"{joint}_duty"].to_numpy()), linewidth=0.8, label=label)
+    return _save(fig, path)
+
+
+def plot_pressures(df: pd.DataFrame, path: Path, title: str) -> Path | None:
+    """Chamber pressures A and B of each joint's cylinder (simulator truth), in MPa."""
+    sides = {"a": "chamber A", "b": "chamber B"}
+    if not _has({"": df}, [f"{j}_pressure_{s}_mpa" for j in JOINTS for s in sides]):
+        return None
+    fig, axes = _per_joint(title, "pressure [MPa]")
+    for ax, joint in zip(axes, JOINTS):
+        for side, label in sides.items():
+            ax.plot(*_envelope(_time(df), df[f"{joint}_pressure_{side}_mpa"].to_numpy()), linewidth=0.8, label=label)
+    return _save(fig, path)
+
+
+# ---- markdown ---------------------------------------------------------------------------
+
+
+def markdown_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
+    """A GitHub markdown table; floats with 3 decimals, NaN and None as an em dash."""
+
+    def cell(v: Any) -> str:
+        if v is None or (isinstance(v, float) and not np.isfinite(v)):
+            return "—"
+        return f"{v:.3f}" if isinstance(v, float) else str(v).replace("|", "\\|")
+
+    lines = ["| " + " | ".join(cell(h) for h in header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def metrics_table(metrics: pd.DataFrame) -> str:
+    """The per-joint metrics of :func:`lab.analysis.metrics` as markdown."""
+    return markdown_table(
+        ["joint", *(METRIC_HEADS[c] for c in metrics.columns)],
+        [[JOINT_TITLES[j], *map(float, row)] for j, row in metrics.iterrows()],
+    )
+
+
+def steps_table(steps: pd.DataFrame) -> str:
+    """The per-step table of :func:`lab.analysis.step_metrics` as markdown."""
+    heads = ["start (s)", "from (deg)", "to (deg)", "rise 10-90 % (s)", "overshoot (deg)",
+             "overshoot (%)", "settling (s)", "final error (deg)"]  # fmt: skip
+    return markdown_table(
+        ["joint", "step", *heads], [[j, k, *map(float, row)] for (j, k), row in steps.iterrows()]
+    )
+
+
+def figures(frames: Frames, out_dir: Path, title: str, stem: str = "") -> dict[str, Path]:
+    """The overlaid figures of :func:`plot_joints`, errors, path and duty (those drawable)."""
+    drawn = {
+        "joints": plot_joints(frames, out_dir / f"{stem}joints.png", f"{title}: joint angles"),
+        "errors": plot_errors(frames, out_dir / f"{stem}errors.png", f"{title}: angle errors"),
+        "path": plot_path(frames, out_dir / f"{stem}path.png", f"{title}: end-effector path"),
+        "duty": plot_duty(frames, out_dir / f"{stem}duty.png", f"{title}: PWM duty"),
+    }
+    return {k: p for k, p in drawn.items() if p is not None}
+
+
+CAPTIONS = {
+    "joints": "Joint angles (encoder) against the reference, as the paper's Figs 17-19.",
+    "errors": "Angle error, reference minus encoder, as the paper's Figs 20-22.",
+    "path": "End-effector path (FK of the encoder angles) against the reference, as Figs 23-25.",
+    "duty": "PWM duty commanded by the controller.",
+    "pressures": "Cylinder chamber pressures (simulator truth).",
+}
+
+
+def write_report(df: pd.DataFrame, out_dir: Path, title: str, metadata: Mapping[str, Any] | None = None) -> list[Path]:
+    """Write the PNG figures and ``report.md`` of one run into ``out_dir``; their paths,
+    report.md last. ``metadata``: what to list about the run (scalar values are shown).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    drawn = figures({"encoder": df}, out_dir, title)
+    pressures = plot_pressures(df, out_dir / "pressures.png", f"{title}: chamber pressures")
+    if pressures is not None:
+        drawn["pressures"] = pressures
+    lines = [f"# {title}", ""]
+    facts = [(k, v) for k, v in (metadata or {}).items() if isinstance(v, str | int | float) and v != ""]
+    facts += [("samples", len(df)), ("sample time (s)", la.sample_time(df))]
+    if len(df):
+        facts.append(("sim time (s)", float(df.index[-1] - df.index[0])))
+    lines += [markdown_table(["run", ""], facts), ""]
+    try:
+        lines += ["## Tracking error", "", metrics_table(la.metrics(df)), ""]
+    except la.AnalysisError as exc:
+        lines += ["## Tracking error", "", f"Not available: {exc}.", ""]
+    steps = la.step_metrics(df) if "boom_ref_deg" in df else pd.DataFrame()
+    if len(steps):
+        lines += ["## Step responses", "", steps_table(steps), "",
+                  "Rise time 10-90 % of the step; settled within max(2 % of the step, 0.2 deg).", ""]  # fmt: skip
+    lines += ["## Figures", ""]
+    for name, p in drawn.items():
+        lines += [f"![{name}]({p.name})", "", CAPTIONS[name], ""]
+    md = out_dir / "report.md"
+    md.write_text("\n".join(lines))
+    return [*drawn.values(), md]
+
+
+def report_file(path: str | Path, out_dir: str | Path | None = None) -> list[Path]:
+    """``lab report FILE``: the report of a recording, in ``out_dir`` (default: FILE's
+    folder, ``<stem>_report``)."""
+    path = Path(path)
+    df, info = la.load_with_info(path)
+    out = Path(out_dir) if out_dir is not None else path.with_name(f"{path.stem}_report")
+    run = info["run"]
+    metadata = {"file": path.name, **{k: run[k] for k in ("controller", "trajectory", "model", "mode", "rig",
+                                                            "command_line") if k in run}}  # fmt: skip
+    drops = {t: d["missing"] for t, d in info["topics"].items() if d.get("missing")}
+    if drops:
+        metadata["samples missing"] = ", ".join(f"{t}: {n}" for t, n in drops.items())
+    if info["problems"]:
+        metadata["damage"] = "; ".join(info["problems"])
+    return write_report(df, out, f"Run {path.stem}", metadata)

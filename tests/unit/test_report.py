@@ -1,0 +1,124 @@
+"""lab.report and lab.compare write valid, non-blank PNG figures and a markdown page."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.image import imread
+
+from lab import analysis as la
+from lab import compare, report, runplan
+from lab.core import loop
+from lab.errors import LabError
+from lab.recording import RecordingWriter
+from lab.core import messages as m
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def sim(controller: str, trajectory: str, duration: float, model: str = "full") -> pd.DataFrame:
+    p = runplan.plan(controller, trajectory, model, duration)
+    return la.frame_from_sim(loop.simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt))
+
+
+def assert_picture(path: Path) -> None:
+    """A PNG file whose pixels are not all one colour (something was drawn)."""
+    data = path.read_bytes()
+    assert data[:8] == PNG and len(data) > 10_000, path
+    pixels = imread(path)
+    assert pixels.ndim == 3 and min(pixels.shape[:2]) >= 400
+    assert pixels[..., :3].std() > 0.05, f"{path} looks blank"
+    assert (pixels[..., :3].mean(axis=2) < 0.5).mean() > 0.005, f"{path} has almost no dark ink"
+
+
+def test_report_writes_the_figures_and_a_page(tmp_path: Path) -> None:
+    df = sim("fn", "circle", 2.0)
+    files = report.write_report(df, tmp_path / "out", "FN circle", {"controller": "fn", "nested": {"x": 1}})
+    names = [f.name for f in files]
+    assert names == ["joints.png", "errors.png", "path.png", "duty.png", "pressures.png", "report.md"]
+    for f in files[:-1]:
+        assert_picture(f)
+    page = files[-1].read_text()
+    assert page.startswith("# FN circle") and "| controller | fn |" in page and "nested" not in page
+    assert all(f"]({n})" in page for n in names[:-1])
+    boom = la.metrics(df).loc["boom", "max_abs_error_deg"]
+    assert f"| joint 1 (boom) | {boom:.3f} |" in page and "Step responses" not in page
+
+
+def test_report_of_a_step_run_lists_the_steps(tmp_path: Path) -> None:
+    df = sim("pid", "steps", 16.0, model="reduced")
+    page = report.write_report(df, tmp_path, "PID steps")[-1].read_text()
+    assert "## Step responses" in page and "| boom | 1 | 15.000 | 12.000 | 21.000 |" in page
+
+
+def test_report_skips_figures_it_has_no_columns_for(tmp_path: Path) -> None:
+    df = sim("pid", "circle", 0.5, model="reduced").drop(columns=["boom_pressure_a_mpa"])
+    files = report.write_report(df[["boom_duty", "arm_duty"]], tmp_path, "duty only")
+    assert [f.name for f in files] == ["duty.png", "report.md"]
+    assert "Not available" in files[-1].read_text()
+
+
+def test_report_file_reads_a_recording(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    with RecordingWriter(path) as w:
+        w.start({"controller": "pid", "trajectory": "circle", "sample_time_s": "0.001"}, time_ns=0)
+        for k in range(300):
+            a = (0.3 + 1e-4 * k, 0.9 - 1e-4 * k)
+            w.write(m.key(m.RigState, "r1"), m.encode(m.RigState(m.Time(0, k), k, k * 1e-3, a, (0, 0))), k)
+            ref = m.Reference(m.Time(0, k), k, (a[0] + 0.01, a[1] - 0.01), (0.0, 0.0), 0.6, 0.5)
+            w.write(m.key(m.Reference, "r1"), m.encode(ref), k)
+    files = report.report_file(path)
+    assert files[-1] == tmp_path / "run_report" / "report.md"
+    page = files[-1].read_text()
+    assert "| file | run.mcap |" in page and "| joint 2 (arm) | 0.573 |" in page  # 0.01 rad
+    for f in files[:-1]:
+        assert_picture(f)
+
+
+def test_compare_on_the_circle_stands_beside_the_paper(tmp_path: Path) -> None:
+    result = compare.compare("circle", "sim", tmp_path, duration=2.0)
+    assert [f.name for f in result.files] == [
+        "compare_joints.png", "compare_errors.png", "compare_path.png", "compare_duty.png", "compare.md"]
+    for f in result.files[:-1]:
+        assert_picture(f)
+    t = result.table
+    assert list(t.columns) == ["PID", "PID paper", "FPID", "FPID paper", "FN", "FN paper"]
+    assert t.loc[("arm", "max_abs_error_deg"), "PID paper"] == 3.0
+    assert t.loc[("boom", "p2p_error_deg"), "FPID paper"] == 1.4
+    assert t.loc[("arm", "max_reduction_pct"), "FN paper"] == 80.0
+    ours = {c: la.metrics(df) for c, df in result.frames.items()}
+    assert t.loc[("boom", "max_abs_error_deg"), "FN"] == ours["fn"].loc["boom", "max_abs_error_deg"]
+    expected = 100 * (1 - ours["fpid"].loc["arm", "p2p_error_deg"] / ours["pid"].loc["arm", "p2p_error_deg"])
+    assert t.loc[("arm", "p2p_reduction_pct"), "FPID"] == pytest.approx(expected)
+    assert np.isnan(t.loc[("boom", "max_reduction_pct"), "PID"])
+    page = result.files[-1].read_text()
+    assert "beside the paper's" in page and "| 1.6 |" in page and "by max error: ours" in page
+
+
+def test_compare_on_steps_shows_ours_and_the_step_responses(tmp_path: Path) -> None:
+    result = compare.compare("steps", out_dir=tmp_path, model="reduced", duration=16.0)
+    assert "PID paper" not in result.table.columns
+    assert all(len(s) == 2 for s in result.steps.values())
+    page = result.files[-1].read_text()
+    assert "## Step responses" in page and "### FN" in page and "paper" not in page.split("## Figures")[0]
+
+
+def test_compare_runs_takes_any_runner(tmp_path: Path) -> None:
+    frames = {c: sim(c, "circle", 0.3, model="reduced") for c in compare.CONTROLLERS}
+    calls: list[str] = []
+
+    def runner(controller: str) -> pd.DataFrame:
+        calls.append(controller)
+        return frames[controller]
+
+    result = compare.compare("circle", "lockstep", tmp_path, runner=runner)
+    assert calls == ["pid", "fpid", "fn"] and result.mode == "lockstep"
+    assert "(lockstep)" in result.files[-1].read_text()
+
+
+def test_compare_without_a_runner_for_lockstep_is_one_error(tmp_path: Path) -> None:
+    with pytest.raises(LabError, match="lockstep"):
+        compare.compare("circle", "lockstep", tmp_path)
