@@ -329,6 +329,104 @@ def switch(
     typer.echo(viewer.switch(viewer.joining_bus(rig, connect or ()), controller.value))
 
 
+class CompareMode(str, enum.Enum):
+    sim = "sim"
+    lockstep = "lockstep"
+
+
+RecordingArg = Annotated[Path, typer.Argument(help="An MCAP recording of lab up.")]
+
+
+@app.command()
+def info(path: RecordingArg, json_out: JsonOpt = False) -> None:
+    """Topics, counts, rates and gaps, the run metadata and the metrics of a recording."""
+    from lab.analysis import info as describe
+
+    out = describe(path)
+    if json_out:
+        sys.stdout.write(json.dumps(out) + "\n")
+        return
+    _print_info(out)
+
+
+def _print_info(out: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    run = out.get("run", {})
+    state = "complete" if out["complete"] else "damaged: " + "; ".join(out["problems"])
+    console.print(
+        f"{out['path']}: {out['samples']} samples, {out['duration_s']:.3f} s sim, "
+        f"{out['wall_duration_s']:.1f} s wall, {out['size_bytes'] / 1e6:.1f} MB, {state}",
+        highlight=False,
+        soft_wrap=True,
+    )
+    for key in ("controller", "trajectory", "model", "mode", "rig", "command_line", "versions"):
+        if key in run:
+            console.print(f"  {key}: {run[key]}", highlight=False, soft_wrap=True)
+    topics = Table("topic", "type", "messages", "rate Hz", "gaps", "missing")
+    for name, t in out["topics"].items():
+        topics.add_row(name, t["type"], str(t["count"]), f"{t['rate_hz']:.1f}", str(t.get("gaps", "")), str(t.get("missing", "")))
+    console.print(topics)
+    if out.get("metrics"):
+        metrics = Table("joint", "max |e| deg", "RMS e deg", "IAE deg s", "p-p e deg")
+        for joint, m in out["metrics"].items():
+            metrics.add_row(joint, *(f"{m[k]:.3f}" for k in ("max_abs_error_deg", "rms_error_deg", "iae_deg_s", "p2p_error_deg")))
+        console.print(metrics)
+
+
+@app.command()
+def report(
+    path: RecordingArg,
+    out: Annotated[Path | None, typer.Option("--out", help="Folder (default FILE_report beside it).")] = None,
+) -> None:
+    """PNG figures (joints, errors, x-y path, duty, pressures) and report.md of a recording."""
+    from lab.report import report_file
+
+    for written in report_file(path, out):
+        typer.echo(str(written))
+
+
+@app.command()
+def compare(
+    trajectory: TrajectoryOpt = "circle",
+    mode: Annotated[CompareMode, typer.Option("--mode", help="sim: in process; lockstep: lab up per controller.")] = CompareMode.sim,
+    model: ModelOpt = None,
+    duration: DurationOpt = None,
+    config: ConfigOpt = None,
+    out: Annotated[Path, typer.Option("--out", help="Folder for compare.md and the figures.")] = Path("compare"),
+) -> None:
+    """PID vs FPID vs FN on one trajectory and rig, beside the paper's figures (compare.md)."""
+    from lab.compare import compare as run_compare
+
+    runner = None
+    if mode is CompareMode.lockstep:
+        runner = _lockstep_runner(trajectory, model, duration, config, out)
+    result = run_compare(trajectory, mode.value, out, config, model.value if model else None, duration, runner)
+    for written in result.files:
+        typer.echo(str(written))
+
+
+def _lockstep_runner(
+    trajectory: str, model: ModelName | None, duration: float | None, config: Path | None, out: Path
+) -> Any:
+    """Runs `lab up --mode lockstep` for a controller and loads its recording."""
+    from lab import analysis
+    from lab.up import RunFailed
+    from lab.up import up as run_up
+
+    def run(controller: str) -> Any:
+        opts = _options(ControllerName(controller), trajectory, ModeName.lockstep, model, duration, config, None, None, None)
+        record = out / f"{controller}-{Path(trajectory).stem}.mcap"
+        summary, code = run_up(opts, record, None, progress=False)
+        if code != 0:
+            raise RunFailed(f"lab up --controller {controller} failed: {'; '.join(summary.get('faults', []))}")
+        return analysis.load(record)
+
+    return run
+
+
 @app.command()
 def recover(
     path: Annotated[Path, typer.Argument(help="A truncated MCAP recording.")],

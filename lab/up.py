@@ -10,6 +10,8 @@ emits ``stop``; children that do not exit in time are terminated, then killed, b
 
 from __future__ import annotations
 
+import os
+import shlex
 import subprocess
 import sys
 import time
@@ -22,7 +24,7 @@ import numpy as np
 from lab import bus
 from lab.core import messages as msgs
 from lab.core.metrics import tracking
-from lab.daemon import DAEMONS, READY_TIMEOUT_S
+from lab.daemon import COMMAND_LINE_ENV, DAEMONS, READY_TIMEOUT_S
 from lab.errors import ConfigError, LabError
 from lab.runplan import RunOptions, RunPlan, summary
 
@@ -118,7 +120,8 @@ def _spawn(name: str, opts: RunOptions, expect: tuple[str, ...], record: Path | 
     args = [sys.executable, "-m", "lab", "daemon", name, *opts.argv(), "--expect", ",".join(expect)]
     if name == "recorder" and record is not None:
         args += ["--record", str(record)]
-    return subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=sys.stderr)
+    env = {**os.environ, COMMAND_LINE_ENV: os.environ.get(COMMAND_LINE_ENV, shlex.join(sys.argv))}
+    return subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=sys.stderr, env=env)
 
 
 def _wait_ready(events: bus.Fifo, outcome: _Outcome, expect: tuple[str, ...], children: dict[str, Any]) -> None:
