@@ -164,3 +164,18 @@ def test_switch_during_a_run_is_bumpless_and_the_run_completes(
     at = changes[0]
     jump = np.abs(duty[at + 1] - duty[at]).max()
     assert jump <= MAX_SWITCH_JUMP, f"duty jumps by {jump:.3f} at the switch"
+
+
+def test_a_running_lab_answers_schema_queries(children: Children, hub: BusConfig, sessions: OpenBus) -> None:
+    """A viewer without lab's message classes can learn every topic's schema from the run."""
+    from lab.bus import fetch_schemas
+
+    run = lab_up(children, hub, "--duration", "5", "--no-record")
+    wait_running(sessions, hub, ("device", "controller", "trajectory"))
+    found = fetch_schemas(sessions(joiner(hub), read_only=True), hub.rig, 5.0)
+    assert set(found) == {c.SUFFIX for c in msgs.TYPES}
+    for cls in msgs.TYPES:
+        expected = msgs.schema(cls)
+        assert (found[cls.SUFFIX].name, found[cls.SUFFIX].encoding) == (expected.name, expected.encoding)
+        assert found[cls.SUFFIX].text == expected.data.decode()
+    assert run.proc.wait(timeout=EXIT_S) == 0
