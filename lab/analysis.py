@@ -1,637 +1,54 @@
 """Recordings and in-process runs as pandas DataFrames, and the metrics of a run.
 
-``load(path)`` gives one row per sample index k, indexed by sim time t = k T in s (``t_s``),
-one column per signal with its unit in the name, degrees where the paper uses degrees:
-
-- ``sample``; rig/state: ``{j}_deg`` (encoder angle), ``{j}_counts``
-- trajectory/reference: ``{j}_ref_deg``, ``{j}_ref_rate_deg_s``, ``ref_x_m``, ``ref_y_m``;
-  with the state also ``{j}_err_deg`` = ref - encoder, and ``x_m``, ``y_m``: FK of the encoder
-- rig/truth: ``{j}_true_deg``, ``{j}_rate_deg_s``, ``{j}_stroke_mm``, ``{j}_pressure_a_mpa``,
-  ``{j}_pressure_b_mpa``, ``{j}_motor_rpm``, ``{j}_current_a``, ``{j}_voltage_v``
-- controller/command: ``{j}_duty``; controller/telemetry: ``{j}_p_v``, ``{j}_i_v``,
-  ``{j}_d_v``, ``{j}_fuzzy``, ``{j}_w1`` .. ``{j}_w3``, ``{j}_u_v``; ``controller``
-  (categorical pid/fpid/fn, from the command, else telemetry)
-
-with j in (boom, arm). A sample a topic lacks is NaN in its columns. ``df.attrs`` holds
-``sample_time_s``. :func:`frame_from_sim` builds the same frame from a SimResult through the
-same code (:func:`frame`), so reports and comparisons have one path.
+``load(path)`` gives one row per sample index, indexed by sim time in s (``t_s``), with
+the columns :mod:`lab.frames` describes; :func:`frame_from_sim` builds the same frame from
+a SimResult through the same code (:func:`frame`), so reports and comparisons have one path.
 
 Speed (bench/load_speed.py): a finished, indexed recording goes straight from its chunks
-into the frame. Its MessageIndex records give every topic's rows in each chunk, so two
-worker threads decompress the chunks and read each payload, at the field offsets of
-``messages.dtype``, into the frame's one float64 block while the chunk is hot (numba
-kernels, no GIL). Any other file (truncated, unindexed, damaged) takes :func:`scan_file`,
-which packs each topic's messages first, then the same kernel. (Pulling each column out of
-a ``decode_many`` view instead moves ~10x the memory: its fields are unaligned and 150
-bytes apart.) Chunk CRCs are not checked, as by default in mcap's reader; record lengths are.
+into the frame (:func:`lab.mcap_arrays.open_indexed`), each chunk's payloads read into the
+frame's one float64 block while the chunk is hot. Any other file (truncated, unindexed,
+damaged) takes :func:`scan_file`, which packs each topic's messages first, then the same
+reading.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import io
 import json
 import math
-import mmap
-import os
-import struct
-import threading
 import tomllib
 import warnings
 from collections.abc import Iterable, Mapping
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import lz4.frame
-import mcap.records as rec
-import numba
 import numpy as np
 import pandas as pd
-import zstandard
-from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
-from mcap.opcode import Opcode
 
-from lab.core import JOINTS, rig
-from lab.core import controllers as ctl
+from lab.core import JOINTS
 from lab.core import messages as msgs
-from lab.core.kinematics import L1_M, L2_M, fk
-from lab.core.loop import SimResult
+from lab.core.kinematics import L1_M, L2_M
 from lab.core.metrics import tracking
 from lab.errors import LabError
-from lab.recording import MAGIC, RecordingError, Summary, TruncatedRecordingWarning
+from lab.frames import FRAME_TOPICS, FrameBuilder, frame, frame_from_sim, sim_tables, topic_frame
+from lab.mcap_arrays import Payloads, Scan, TopicArrays, open_indexed, parse_topic, scan_file
+from lab.recording import RecordingError, Summary, TruncatedRecordingWarning
 
-DEG = 180.0 / math.pi
-RPM = 60.0 / (2.0 * math.pi)
-CONTROLLERS = tuple(k.name.lower() for k in ctl.Kind)  # category i is Kind(i)
+__all__ = [
+    "DEFAULT_SAMPLE_TIME_S", "FRAME_TOPICS", "L1_M", "L2_M", "SETTLING_BAND", "STEP_COLUMNS",
+    "AnalysisError", "Payloads", "frame", "frame_from_sim", "info", "is_stepwise", "load",
+    "load_topics", "load_with_info", "metrics", "sample_time", "scan_file", "sim_tables",
+    "step_metrics",
+]  # fmt: skip
+
 DEFAULT_SAMPLE_TIME_S = 1e-3  # the paper's T, for a recording that does not say
 SETTLING_BAND = (0.02, 0.2)  # settled: within max(2 % of the step, 0.2 deg) of the target
-
-_STATE, _TRUTH, _REF = msgs.RigState.SUFFIX, msgs.RigTruth.SUFFIX, msgs.Reference.SUFFIX
-_CMD, _TEL = msgs.Command.SUFFIX, msgs.Telemetry.SUFFIX
-FRAME_TOPICS = (_STATE, _REF, _TRUTH, _CMD, _TEL)
-"""Topic suffixes :func:`load` joins (events stay in :func:`load_topics` and :func:`info`)."""
-
-# (topic suffix, field, column ({j} joint, {i} 1-based index), scale, values per joint)
-_COLUMNS: tuple[tuple[str, str, str, float, int], ...] = (
-    (_STATE, "angle", "{j}_deg", DEG, 1),
-    (_STATE, "counts", "{j}_counts", 1.0, 1),
-    (_REF, "angle", "{j}_ref_deg", DEG, 1),
-    (_REF, "rate", "{j}_ref_rate_deg_s", DEG, 1),
-    (_REF, "x", "ref_x_m", 1.0, 0),
-    (_REF, "y", "ref_y_m", 1.0, 0),
-    (_TRUTH, "angle", "{j}_true_deg", DEG, 1),
-    (_TRUTH, "rate", "{j}_rate_deg_s", DEG, 1),
-    (_TRUTH, "stroke", "{j}_stroke_mm", 1e3, 1),
-    (_TRUTH, "pressure_a", "{j}_pressure_a_mpa", 1e-6, 1),
-    (_TRUTH, "pressure_b", "{j}_pressure_b_mpa", 1e-6, 1),
-    (_TRUTH, "motor_speed", "{j}_motor_rpm", RPM, 1),
-    (_TRUTH, "current", "{j}_current_a", 1.0, 1),
-    (_TRUTH, "voltage", "{j}_voltage_v", 1.0, 1),
-    (_CMD, "duty", "{j}_duty", 1.0, 1),
-    (_TEL, "p", "{j}_p_v", 1.0, 1),
-    (_TEL, "i", "{j}_i_v", 1.0, 1),
-    (_TEL, "d", "{j}_d_v", 1.0, 1),
-    (_TEL, "fuzzy", "{j}_fuzzy", 1.0, 1),
-    (_TEL, "weights", "{j}_w{i}", 1.0, 3),
-    (_TEL, "voltage", "{j}_u_v", 1.0, 1),
-)
-_DERIVED = ("boom_err_deg", "arm_err_deg", "x_m", "y_m")
-_CODES = {"<f8": 0, "<i4": 1, "|u1": 2, "<u8": 3, "<u4": 4}  # how _columns reads a leaf
-_TILE = 256  # payloads per cache block in _columns
 
 
 class AnalysisError(LabError, ValueError):
     """A frame lacks what an analysis needs (columns, samples)."""
 
 
-def _fresh(shape: tuple[int, ...], dtype: Any) -> np.ndarray:
-    """An array on its own anonymous mapping, zero-filled by the OS.
-
-    numpy asks for transparent huge pages above 4 MB; where the kernel compacts memory to
-    serve them (THP defrag "madvise", a common default) that makes first touch ~3x slower.
-    """
-    dtype = np.dtype(dtype)
-    nbytes = math.prod(shape) * dtype.itemsize
-    if not nbytes:
-        return np.zeros(shape, dtype)
-    flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS
-    return np.frombuffer(mmap.mmap(-1, nbytes, flags=flags), dtype).reshape(shape)
-
-
-# ---- kernels ----------------------------------------------------------------------------
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _u64(b: np.ndarray, p: int) -> np.uint64:
-    return (
-        np.uint64(b[p]) | (np.uint64(b[p + 1]) << np.uint64(8))
-        | (np.uint64(b[p + 2]) << np.uint64(16)) | (np.uint64(b[p + 3]) << np.uint64(24))
-        | (np.uint64(b[p + 4]) << np.uint64(32)) | (np.uint64(b[p + 5]) << np.uint64(40))
-        | (np.uint64(b[p + 6]) << np.uint64(48)) | (np.uint64(b[p + 7]) << np.uint64(56))
-    )  # fmt: skip
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _u32(b: np.ndarray, p: int) -> np.uint64:
-    return (
-        np.uint64(b[p]) | (np.uint64(b[p + 1]) << np.uint64(8))
-        | (np.uint64(b[p + 2]) << np.uint64(16)) | (np.uint64(b[p + 3]) << np.uint64(24))
-    )  # fmt: skip
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _channel(b: np.ndarray, p: int) -> np.int64:
-    return np.int64(b[p + 9]) | (np.int64(b[p + 10]) << 8)
-
-
-@numba.njit(cache=True, nogil=True)
-def _check(buf: np.ndarray) -> tuple[bool, int, int]:
-    """Walk the records of a chunk's data: (ok, highest channel id + 1, other records).
-
-    ok is False if a record overruns ``buf`` or a message record is too short. (A pass of
-    its own, so the next passes size their arrays once: arrays regrown in a loop are
-    reference-counted at every step, 5x slower.)
-    """
-    n, p, top, nother = buf.size, 0, 0, 0
-    while p < n:
-        length = np.int64(_u64(buf, p + 1)) if p + 9 <= n else np.int64(-1)
-        if length < 0 or length > n - p - 9 or (buf[p] == 5 and length < 22):
-            return False, 0, 0
-        if buf[p] == 5:
-            top = max(top, _channel(buf, p) + 1)
-        else:
-            nother += 1
-        p += 9 + length
-    return True, top, nother
-
-
-@numba.njit(cache=True, nogil=True)
-def _split(buf: np.ndarray) -> tuple:
-    """Split the records of one chunk's data; message bodies are packed by channel.
-
-    Returns (ok, ids, counts, widths, bases, packed, lengths, others): per channel present
-    (ascending id) its message count, body width (-1 if they differ) and first byte in
-    ``packed``, which holds the message bodies (channel u16, sequence u32, log time u64,
-    publish time u64, payload) channel after channel, each in record order; ``lengths``
-    the body lengths, in that order, set for the channels of differing widths only;
-    others (m, 3): opcode, body start, body length in buf of every other record.
-    ok is False, arrays empty, if a record overruns ``buf``.
-    """
-    ok, top, nother = _check(buf)
-    e = np.zeros(0, np.int64)
-    if not ok:
-        return False, e, e, e, e, np.zeros(0, np.uint8), e, np.zeros((0, 3), np.int64)
-    n, p = buf.size, 0
-    counts, widths, sums = np.zeros(top, np.int64), np.full(top, -2, np.int64), np.zeros(top, np.int64)
-    while p < n:
-        length = np.int64(_u64(buf, p + 1))
-        if buf[p] == 5:
-            c = _channel(buf, p)
-            counts[c] += 1
-            sums[c] += length
-            widths[c] = length if widths[c] == -2 or widths[c] == length else -1
-        p += 9 + length
-    row, start = np.zeros(counts.size, np.int64), np.zeros(counts.size, np.int64)
-    for c in range(1, counts.size):
-        row[c], start[c] = row[c - 1] + counts[c - 1], start[c - 1] + sums[c - 1]
-    bases = start.copy()
-    packed, lengths = np.empty(start[-1] + sums[-1], np.uint8), np.empty(row[-1] + counts[-1], np.int64)
-    others = np.empty((nother, 3), np.int64)
-    p, m = 0, 0
-    while p < n:
-        length = np.int64(_u64(buf, p + 1))
-        if buf[p] == 5:
-            c = _channel(buf, p)
-            k, b = row[c], start[c]
-            row[c], start[c] = k + 1, b + length
-            if widths[c] < 0:
-                lengths[k] = length
-            dst, src = packed[b : b + length], buf[p + 9 : p + 9 + length]
-            for q in range(length):  # (an element loop over views: numba vectorises it)
-                dst[q] = src[q]
-        else:
-            others[m, 0], others[m, 1], others[m, 2] = buf[p], p + 9, length
-            m += 1
-        p += 9 + length
-    ids = np.flatnonzero(counts)
-    return True, ids, counts[ids], widths[ids], bases[ids], packed, lengths, others
-
-
-@numba.njit(cache=True, nogil=True)
-def _index(buf: np.ndarray) -> tuple:
-    """The messages of one chunk's data by channel, without copying them.
-
-    Returns (ok, ids, counts, starts, sizes, uniform): per channel present (ascending id)
-    its message count; the payload starts (offsets in buf), channel after channel, each in
-    record order; per channel its first payload's size, and whether every payload has that
-    size and opens with the CDR little-endian header. ok False if a record overruns buf.
-    """
-    ok, top, _ = _check(buf)
-    if not ok:
-        e = np.zeros(0, np.int64)
-        return False, e, e, e, e, np.zeros(0, np.bool_)
-    n, p = buf.size, 0
-    counts, first, bad = np.zeros(top, np.int64), np.full(top, -1, np.int64), np.zeros(top, np.int64)
-    while p < n:
-        length = np.int64(_u64(buf, p + 1))
-        if buf[p] == 5:
-            c = _channel(buf, p)
-            counts[c] += 1
-            if first[c] < 0:
-                first[c] = length
-            if length != first[c] or length < 24 or buf[p + 31] != 0 or buf[p + 32] != 1:
-                bad[c] += 1
-        p += 9 + length
-    row = np.zeros(counts.size, np.int64)
-    for c in range(1, counts.size):
-        row[c] = row[c - 1] + counts[c - 1]
-    starts = np.empty(row[-1] + counts[-1], np.int64)
-    p = 0
-    while p < n:
-        length = np.int64(_u64(buf, p + 1))
-        if buf[p] == 5:
-            c = _channel(buf, p)
-            starts[row[c]] = p + 31
-            row[c] += 1
-        p += 9 + length
-    ids = np.flatnonzero(counts)
-    return True, ids, counts[ids], starts, first[ids] - 22, bad[ids] == 0
-
-
-@numba.njit(cache=True, nogil=True)
-def _columns(
-    buf: np.ndarray,
-    starts: np.ndarray,
-    offsets: np.ndarray,
-    codes: np.ndarray,
-    dest: np.ndarray,
-    sample_offset: int,
-    out: np.ndarray,
-    bits: np.ndarray,
-    samples: np.ndarray,
-) -> None:
-    """``out[dest[f], i]`` = leaf f of the payload at ``buf[starts[i]:]``, and ``samples[i]``
-    its uint64 sample index at payload byte ``sample_offset``.
-
-    Leaf f is read little-endian at payload byte ``offsets[f]`` as ``codes[f]``: 0 float64
-    (copied as its bits into ``bits``, a uint64 view of ``out``), 1 int32, 2 uint8,
-    3 uint64, 4 uint32. Payloads go in blocks of _TILE, field by field.
-    """
-    for t0 in range(0, starts.size, _TILE):
-        t1 = min(starts.size, t0 + _TILE)
-        for i in range(t0, t1):
-            samples[i] = _u64(buf, starts[i] + sample_offset)
-        for f in range(offsets.size):
-            o, code, d = offsets[f], codes[f], dest[f]
-            if code == 0:
-                for i in range(t0, t1):
-                    bits[d, i] = _u64(buf, starts[i] + o)
-                continue
-            for i in range(t0, t1):
-                p = starts[i] + o
-                if code == 1:
-                    out[d, i] = float(np.int32(np.uint32(_u32(buf, p))))
-                elif code == 2:
-                    out[d, i] = float(buf[p])
-                elif code == 3:
-                    out[d, i] = float(_u64(buf, p))
-                else:
-                    out[d, i] = float(_u32(buf, p))
-
-
-@numba.njit(cache=True, nogil=True)
-def _heads(rows: np.ndarray, sample_at: int) -> np.ndarray:
-    """(n, 4) int64 sequence, log time, publish time, sample of packed message bodies."""
-    out = np.empty((rows.shape[0], 4), np.int64)
-    for i in range(rows.shape[0]):
-        r = rows[i]
-        out[i, 0], out[i, 1], out[i, 2] = _u32(r, 2), _u64(r, 6), _u64(r, 14)
-        out[i, 3] = _u64(r, sample_at)
-    return out
-
-
-# ---- scanning a file: every intact message, packed by topic ------------------------------
-# (a reader more than analysis; its home could be lab/recording.py, beside Recording)
-
-_RECORDS = {Opcode.CHANNEL: rec.Channel, Opcode.METADATA: rec.Metadata, Opcode.ATTACHMENT: rec.Attachment}
-_RECORD = struct.Struct("<BQ")  # opcode, length
-_CHUNK = struct.Struct("<QQQII")  # start, end, uncompressed size, CRC, compression name length
-_BODY = 22  # message record body before the payload: channel, sequence, log and publish time
-_MAX_CHUNK = 1 << 30  # an uncompressed size above this marks a corrupt chunk header
-_CORRUPT = (McapError, struct.error, ValueError, RuntimeError, zstandard.ZstdError)
-_SCRATCH = threading.local()  # per worker thread: the buffer chunks decompress into
-
-
-@dataclass(frozen=True, slots=True)
-class Payloads:
-    """Fixed-size messages of one topic in blocks of rows, (n, skip + size) uint8 each,
-    the CDR payload at column ``skip`` (a scan keeps the record body before it).
-    """
-
-    blocks: tuple[np.ndarray, ...]
-    skip: int = 0
-
-    def __len__(self) -> int:
-        return sum(len(b) for b in self.blocks)
-
-    @classmethod
-    def of(cls, table: np.ndarray) -> Payloads:
-        """A contiguous structured array of ``messages.dtype``, as rows of its bytes."""
-        return cls((table.view(np.uint8).reshape(len(table), table.dtype.itemsize),))
-
-    def payload_bytes(self) -> np.ndarray:
-        """All payloads, one (n, size) uint8 array (a copy)."""
-        if not self.blocks:
-            return np.zeros((0, 0), np.uint8)
-        return np.concatenate([b[:, self.skip :] for b in self.blocks])
-
-
-@dataclass(frozen=True, slots=True)
-class _Block:
-    """The messages of one channel in one chunk: packed rows, or single bodies."""
-
-    channel: int
-    bodies: np.ndarray | list[bytes]  # (n, width) uint8 if every width agrees
-
-
-@dataclass(frozen=True, slots=True)
-class _Segment:
-    """One piece of the data section: a chunk, or a run of top-level message records."""
-
-    at: int  # file offset of its first record
-    size: int  # uncompressed size
-    compression: str  # "zstd", "lz4", "" (also for top-level records)
-    data: memoryview
-    indexed: dict[int, int] = dataclasses.field(default_factory=dict)  # channel: messages,
-    # from the MessageIndex records after a chunk (empty: none)
-
-
-def _data(seg: _Segment) -> np.ndarray:
-    """The uncompressed records of a segment (zstd: in this thread's reused buffer)."""
-    if seg.compression == "zstd":
-        scratch = getattr(_SCRATCH, "buf", None)
-        if scratch is None or scratch.size < seg.size:
-            scratch = _SCRATCH.buf = np.empty(max(seg.size, 1 << 20), np.uint8)
-        buf = scratch[: seg.size]
-        reader, view, got = zstandard.ZstdDecompressor().stream_reader(seg.data), memoryview(buf), 0
-        while got < seg.size and (step := reader.readinto(view[got:])):
-            got += step
-        if got != seg.size or reader.read(1):
-            raise ValueError(f"zstd data is not {seg.size} bytes")
-    elif seg.compression == "lz4":
-        buf = np.frombuffer(lz4.frame.decompress(seg.data), np.uint8)
-        if buf.size != seg.size:
-            raise ValueError(f"lz4 data is {buf.size} bytes, not {seg.size}")
-    else:
-        buf = np.frombuffer(seg.data, np.uint8)
-    return buf
-
-
-def _unpack(seg: _Segment) -> tuple[list[_Block], list[tuple[int, bytes]]]:
-    """Decompress one segment and split it by channel (runs in a worker thread)."""
-    buf = _data(seg)
-    ok, ids, counts, widths, bases, packed, lengths, others = _split(buf)
-    if not ok:
-        raise ValueError("a record overruns its chunk")
-    records = [(int(o), buf[a : a + n].tobytes()) for o, a, n in others if o in _RECORDS]
-    blocks, r = [], 0
-    for cid, count, width, base in zip(ids.tolist(), counts.tolist(), widths.tolist(), bases.tolist()):
-        bodies: np.ndarray | list[bytes]
-        if width >= 0:
-            bodies = packed[base : base + count * width].reshape(count, width)
-        else:
-            ends = base + np.cumsum(lengths[r : r + count])
-            bodies = [packed[e - n : e].tobytes() for e, n in zip(ends.tolist(), lengths[r : r + count].tolist())]
-        blocks.append(_Block(cid, bodies))
-        r += count
-    return blocks, records
-
-
-@dataclass(frozen=True, slots=True)
-class TopicArrays:
-    """Every intact, well-formed message of one of our topics, in file (receive) order."""
-
-    topic: str
-    cls: type[msgs.Message]
-    rows: Payloads  # CDR types: record bodies, payload at column 22 (JSON: no blocks)
-    messages: tuple[msgs.Message, ...]  # JSON types: the decoded messages
-    json_heads: np.ndarray  # JSON types: (n, 4) int64 as heads()
-
-    def __len__(self) -> int:
-        return len(self.messages) or len(self.rows)
-
-    def heads(self) -> np.ndarray:
-        """(n, 4) int64: MCAP sequence, log time and publish time (ns), sample index."""
-        if self.cls.ENCODING == "json":
-            return self.json_heads
-        at = _BODY + _leaves(self.cls, "sample")[0][0]
-        return np.concatenate([_heads(b, at) for b in self.rows.blocks] or [np.zeros((0, 4), np.int64)])
-
-    def values(self) -> np.ndarray:
-        """The CDR payloads decoded: a structured array of ``messages.dtype(cls)``."""
-        return msgs.decode_many(self.cls, self.rows.payload_bytes())
-
-
-@dataclass(slots=True)
-class Scan:
-    """What one pass over a recording found: metadata, our topics, and what it could not read."""
-
-    path: Path
-    size: int = 0  # bytes
-    complete: bool = False  # the data section was read to its end
-    problems: list[str] = dataclasses.field(default_factory=list)
-    metadata: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)
-    attachments: list[str] = dataclasses.field(default_factory=list)
-    topics: dict[str, TopicArrays] = dataclasses.field(default_factory=dict)
-    foreign: dict[str, int] = dataclasses.field(default_factory=dict)  # other topics: counts
-
-    @property
-    def message_count(self) -> int:
-        return sum(map(len, self.topics.values())) + sum(self.foreign.values())
-
-
-def scan_file(path: str | Path) -> Scan:
-    """Every intact message of an MCAP file, finished or truncated, grouped by topic.
-
-    Chunks are decompressed and split in two worker threads (zstd and the numba kernels
-    release the GIL). Damage is listed in ``problems``, never raised; RecordingError if the
-    file cannot be read or is not MCAP.
-    """
-    out, view = _open(path)
-    if out.size < len(MAGIC):
-        out.problems.append(f"ends at byte {out.size}, inside the leading magic")
-        return out
-    segments, records = _walk(view, out)
-    blocks: list[_Block] = []
-    with _pool() as pool:
-        for seg, job in [(s, pool.submit(_unpack, s)) for s in segments]:
-            try:
-                got, inner = job.result()
-            except _CORRUPT as exc:
-                out.problems.append(f"skipped a corrupt chunk at byte {seg.at}: {exc}")
-                continue
-            blocks += got
-            records += inner
-    _assemble(out, records, blocks)
-    return out
-
-
-def _open(path: str | Path) -> tuple[Scan, memoryview]:
-    """An empty Scan of the file and the file mapped; RecordingError unless it may be MCAP."""
-    out = Scan(Path(path))
-    try:
-        with open(out.path, "rb") as f:
-            out.size = os.fstat(f.fileno()).st_size
-            view = memoryview(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) if out.size else b"")
-    except OSError as exc:
-        raise RecordingError(f"cannot read {out.path}: {exc.strerror}") from None
-    if not MAGIC.startswith(view[: len(MAGIC)].tobytes()):
-        raise RecordingError(f"{out.path} is not an MCAP file")
-    return out, view
-
-
-def _walk(view: memoryview, out: Scan) -> tuple[list[_Segment], list[tuple[int, bytes]]]:
-    """The data section's chunks (and runs of top-level messages) and its kept records;
-    then the Channel records of the summary section, if the file has one."""
-    segments: list[_Segment] = []
-    records: list[tuple[int, bytes]] = []
-    pos, loose, ended = len(MAGIC), -1, False  # loose: start of a run of top-level messages
-    while True:
-        if pos + _RECORD.size > out.size:
-            if not ended:
-                out.problems.append(f"ends at byte {pos} without a data-end record")
-            break
-        opcode, length = _RECORD.unpack_from(view, pos)
-        body, end = pos + _RECORD.size, pos + _RECORD.size + length
-        if end > out.size:
-            if not ended:
-                out.problems.append(f"truncated at byte {pos}, in a {_name(opcode)} record")
-            break
-        if opcode == Opcode.FOOTER:
-            out.complete = True
-            break
-        if ended:  # the summary section
-            if opcode == Opcode.CHANNEL:
-                records.append((opcode, view[body:end].tobytes()))
-        elif opcode == Opcode.MESSAGE:
-            loose = pos if loose < 0 else loose
-        else:
-            if loose >= 0:
-                segments.append(_Segment(loose, pos - loose, "", view[loose:pos]))
-                loose = -1
-            if opcode == Opcode.DATA_END:
-                out.complete = ended = True
-            elif opcode == Opcode.CHUNK:
-                try:
-                    segments.append(_chunk_segment(pos, view[body:end]))
-                except _CORRUPT as exc:
-                    out.problems.append(f"skipped a corrupt chunk at byte {pos}: {exc}")
-            elif opcode == Opcode.MESSAGE_INDEX and segments and length >= 6:
-                channel, size = struct.unpack_from("<HI", view, body)
-                segments[-1].indexed[channel] = size // 16
-            elif opcode in _RECORDS:
-                records.append((opcode, view[body:end].tobytes()))
-        pos = end
-    if loose >= 0:
-        segments.append(_Segment(loose, pos - loose, "", view[loose:pos]))
-    return segments, records
-
-
-def _chunk_segment(at: int, body: memoryview) -> _Segment:
-    _, _, size, _, name_len = _CHUNK.unpack_from(body)
-    compression = body[_CHUNK.size : _CHUNK.size + name_len].tobytes().decode()
-    (data_len,) = struct.unpack_from("<Q", body, _CHUNK.size + name_len)
-    data = body[_CHUNK.size + name_len + 8 :]
-    if data_len > len(data) or size > _MAX_CHUNK or (compression == "" and size != data_len):
-        raise ValueError(f"bad chunk header (size {size}, data {data_len} bytes)")
-    if compression not in ("zstd", "lz4", ""):
-        raise ValueError(f"unsupported compression {compression!r}")
-    return _Segment(at, size, compression, data[:data_len])
-
-
-def _name(opcode: int) -> str:
-    try:
-        return Opcode(opcode).name
-    except ValueError:
-        return f"opcode {opcode}"
-
-
-def _assemble(out: Scan, records: list[tuple[int, bytes]], blocks: list[_Block]) -> None:
-    """Fill ``out`` from the kept records and the message blocks, both in file order."""
-    channels: dict[int, rec.Channel] = {}
-    for opcode, body in records:
-        try:
-            item = _RECORDS[opcode].read(ReadDataStream(io.BytesIO(body)))
-        except _CORRUPT as exc:
-            out.problems.append(f"skipped a corrupt {_name(opcode)} record: {exc}")
-            continue
-        if isinstance(item, rec.Channel):
-            channels.setdefault(item.id, item)
-        elif isinstance(item, rec.Metadata):
-            out.metadata[item.name] = item.metadata
-        else:
-            out.attachments.append(item.name)
-    by_topic: dict[str, list[_Block]] = {}
-    orphans = malformed = 0
-    for b in blocks:
-        if b.channel in channels:
-            by_topic.setdefault(channels[b.channel].topic, []).append(b)
-        else:
-            orphans += len(b.bodies)
-    for topic, group in by_topic.items():
-        _, cls = _parse(topic)
-        total = sum(len(b.bodies) for b in group)
-        if cls is None or channels[group[0].channel].message_encoding != msgs.schema(cls).message_encoding:
-            out.foreign[topic] = total
-            continue
-        data = _json(topic, cls, group) if cls.ENCODING == "json" else _cdr(topic, cls, group)
-        malformed += total - len(data)
-        out.topics[topic] = data
-    if orphans:
-        out.problems.append(f"{orphans} messages on unknown channels")
-    if malformed:
-        out.problems.append(f"skipped {malformed} malformed payloads")
-
-
-def _bodies(b: _Block) -> list[bytes]:
-    return [r.tobytes() for r in b.bodies] if isinstance(b.bodies, np.ndarray) else b.bodies
-
-
-def _json(topic: str, cls: type[msgs.Message], group: list[_Block]) -> TopicArrays:
-    decoded, heads = [], []
-    for body in (x for b in group for x in _bodies(b)):
-        try:
-            decoded.append(msgs.decode(cls, body[_BODY:]))
-        except msgs.MessageError:
-            continue
-        heads.append((*struct.unpack_from("<HIQQ", body)[1:], decoded[-1].sample))
-    return TopicArrays(topic, cls, Payloads((), _BODY), tuple(decoded), np.array(heads, np.int64).reshape(-1, 4))
-
-
-def _cdr(topic: str, cls: type[msgs.Message], group: list[_Block]) -> TopicArrays:
-    """The blocks of well-formed payloads: of the type's size, with the CDR_LE header."""
-    width = _BODY + msgs.dtype(cls).itemsize
-    blocks = []
-    for b in group:
-        rows = b.bodies
-        if not isinstance(rows, np.ndarray):  # widths differ: keep the rows of this type's
-            fit = [x for x in rows if len(x) == width]
-            rows = np.frombuffer(b"".join(fit), np.uint8).reshape(len(fit), width)
-        if rows.shape[1] != width:
-            continue
-        good = (rows[:, _BODY] == msgs.CDR_LE[0]) & (rows[:, _BODY + 1] == msgs.CDR_LE[1])
-        blocks.append(rows if good.all() else rows[good])
-    return TopicArrays(topic, cls, Payloads(tuple(blocks), _BODY), (), np.zeros((0, 4), np.int64))
-
-
-# ---- the fast path of load(): straight from the chunks into the frame --------------------
-
-
-class _Unfit(Exception):
-    """The file does not fit the fast path (not indexed, damaged, odd): take the scan."""
+# ---- reading ----------------------------------------------------------------------------
 
 
 def _load_indexed(path: str | Path, topics: Iterable[str] | None, rig_name: str | None) -> pd.DataFrame | None:
@@ -641,82 +58,29 @@ def _load_indexed(path: str | Path, topics: Iterable[str] | None, rig_name: str 
     so each chunk's payloads are read into their final rows of the frame while the chunk
     is hot, in two worker threads, with no copy of the messages in between.
     """
-    out, view = _open(path)
-    if out.size < 2 * len(MAGIC) or view[-len(MAGIC) :].tobytes() != MAGIC:
+    found = open_indexed(path)
+    if found is None:
         return None
-    segments, records = _walk(view, out)
-    if out.problems or not out.complete or not any(seg.indexed for seg in segments):
-        return None  # (a chunk without MessageIndex records is checked by its worker)
-    channels: dict[int, str] = {}
-    for opcode, body in records:
-        try:
-            item = _RECORDS[opcode].read(ReadDataStream(io.BytesIO(body)))
-        except _CORRUPT:
-            return None
-        if isinstance(item, rec.Channel):
-            channels.setdefault(item.id, item.topic)
-        elif isinstance(item, rec.Metadata):
-            out.metadata[item.name] = item.metadata
-    run = _run(out)
-    rig_name = _pick_rig(out.path, channels.values(), run, rig_name)
+    run = _run(found.metadata)
+    rig_name = _pick_rig(found.path, found.channels.values(), run, rig_name)
     try:
         dt = float(run["sample_time_s"])
     except (KeyError, ValueError):
         return None  # the scan infers T from the rig state
     if rig_name is None or not (dt > 0 and math.isfinite(dt)):
         return None
-    suffixes = _chosen(set(channels.values()), rig_name, topics)
-    chosen = {c: suffixes[t] for c, t in channels.items() if t in suffixes}  # channel: suffix
+    suffixes = _chosen(set(found.channels.values()), rig_name, topics)
+    chosen = {c: suffixes[t] for c, t in found.channels.items() if t in suffixes}  # channel: suffix
     if len(set(chosen.values())) < len(chosen):
         return None  # a topic on several channels
-    totals = {s: sum(seg.indexed.get(c, 0) for seg in segments) for c, s in chosen.items()}
-    plan = _plan(totals)
-    block = _fresh((plan.rows, max(totals.values(), default=0)), np.float64)
-    samples = {s: np.empty(n, np.int64) for s, n in totals.items()}
-    targets, row = [], dict.fromkeys(totals, 0)
-    for seg in segments:
-        targets.append({c: (s, row[s], seg.indexed.get(c, 0)) for c, s in chosen.items()})
-        for c, s in chosen.items():
-            row[s] += seg.indexed.get(c, 0)
+    builder = FrameBuilder({s: found.count(c) for c, s in chosen.items()})
 
-    def fill(seg: _Segment, where: dict[int, tuple[str, int, int]]) -> None:
-        buf = _data(seg)
-        ok, ids, counts, starts, sizes, uniform = _index(buf)
-        if not ok:
-            raise _Unfit
-        r, found = 0, dict.fromkeys(where, 0)
-        for cid, count, size, good in zip(ids.tolist(), counts.tolist(), sizes.tolist(), uniform.tolist()):
-            if cid in where:
-                suffix, r0, expected = where[cid]
-                if count != expected or not good or size != msgs.dtype(msgs.REGISTRY[suffix]).itemsize:
-                    raise _Unfit
-                found[cid] = count
-                rows = slice(r0, r0 + count)
-                _read_into(plan, suffix, buf, starts[r : r + count], block[:, rows], samples[suffix][rows])
-            r += count
-        if any(found[c] != where[c][2] for c in where):
-            raise _Unfit
+    def read(channel: int, buf: np.ndarray, starts: np.ndarray, rows: slice) -> None:
+        builder.read(chosen[channel], buf, starts, rows)
 
-    with _pool() as pool:
-        jobs = [pool.submit(fill, seg, where) for seg, where in zip(segments, targets)]
-        try:
-            for job in jobs:
-                job.result()
-        except (_Unfit, *_CORRUPT):
-            for job in jobs:
-                job.cancel()
-            return None
-    return _finish(plan, block, samples, dt, _links(run))
-
-
-# ---- reading ----------------------------------------------------------------------------
-
-
-def _parse(topic: str) -> tuple[str | None, type[msgs.Message] | None]:
-    try:
-        return msgs.parse_key(topic)
-    except msgs.MessageError:
-        return None, None
+    if not found.read({c: msgs.REGISTRY[s] for c, s in chosen.items()}, read):
+        return None
+    return builder.finish(dt, _links(run))
 
 
 def _read(path: str | Path, rig_name: str | None = None) -> tuple[Scan, str | None]:
@@ -729,12 +93,12 @@ def _read(path: str | Path, rig_name: str | None = None) -> tuple[Scan, str | No
             TruncatedRecordingWarning,
             stacklevel=3,
         )
-    return scan, _pick_rig(scan.path, scan.topics, _run(scan), rig_name)
+    return scan, _pick_rig(scan.path, scan.topics, _run(scan.metadata), rig_name)
 
 
 def _pick_rig(path: Path, topics: Iterable[str], run: Mapping[str, str], rig_name: str | None) -> str | None:
     """The rig asked for, else the run metadata's, else the only one (None: no topic of ours)."""
-    rigs = sorted({r for r, _ in map(_parse, topics) if r is not None})
+    rigs = sorted({r for r, _ in map(parse_topic, topics) if r is not None})
     rig_name = rig_name or run.get("rig") or (rigs[0] if len(rigs) == 1 else None)
     if rig_name is None and rigs:
         raise RecordingError(f"{path} holds several rigs {rigs}: choose one with rig=")
@@ -747,15 +111,15 @@ def _chosen(topics: Iterable[str], rig_name: str | None, wanted: Iterable[str] |
     keep = None if wanted is None else set(wanted)
     out = {}
     for topic in topics:
-        r, cls = _parse(topic)
+        r, cls = parse_topic(topic)
         if r == rig_name and cls is not None and cls.SUFFIX in FRAME_TOPICS:
             if keep is None or topic in keep or cls.SUFFIX in keep:
                 out[topic] = cls.SUFFIX
     return out
 
 
-def _run(scan: Scan) -> dict[str, str]:
-    return dict(scan.metadata.get("run", {}))
+def _run(metadata: Mapping[str, Mapping[str, str]]) -> dict[str, str]:
+    return dict(metadata.get("run", {}))
 
 
 def _config(run: Mapping[str, str]) -> dict[str, Any] | None:
@@ -788,8 +152,9 @@ def _sample_time(run: Mapping[str, str], state: TopicArrays | None) -> float:
     except (KeyError, ValueError):
         pass
     if state is not None and len(state) > 1:
+        rows = state.rows
         ends = msgs.decode_many(msgs.RigState, np.concatenate(
-            [state.rows.blocks[0][:1, _BODY:], state.rows.blocks[-1][-1:, _BODY:]]))
+            [rows.blocks[0][:1, rows.skip :], rows.blocks[-1][-1:, rows.skip :]]))
         span = float(ends["sample"][1]) - float(ends["sample"][0])
         if span > 0:
             return float(ends["sim_time"][1] - ends["sim_time"][0]) / span
@@ -798,9 +163,9 @@ def _sample_time(run: Mapping[str, str], state: TopicArrays | None) -> float:
 
 def _frame_of(scan: Scan, rig_name: str | None, topics: Iterable[str] | None = None) -> pd.DataFrame:
     chosen = {s: scan.topics[t] for t, s in _chosen(scan.topics, rig_name, topics).items()}
-    run = _run(scan)
+    run = _run(scan.metadata)
     tables = {s: d.rows for s, d in chosen.items()}
-    return frame(tables, _sample_time(run, chosen.get(_STATE)), _links(run))
+    return frame(tables, _sample_time(run, chosen.get(msgs.RigState.SUFFIX)), _links(run))
 
 
 def load(path: str | Path, topics: Iterable[str] | None = None, rig: str | None = None) -> pd.DataFrame:
@@ -817,205 +182,14 @@ def load(path: str | Path, topics: Iterable[str] | None = None, rig: str | None 
     return _frame_of(scan, rig_name, topics)
 
 
-_UNITS = {"rad": "rad", "rad/s": "rad_s", "m": "m", "s": "s", "Pa": "pa", "A": "a", "V": "v"}
-
 
 def load_topics(path: str | Path) -> dict[str, pd.DataFrame]:
-    """Every topic apart, by channel topic (the full key): ``log_time``, ``publish_time``
-    (int64 ns, receive time and message stamp), ``sequence``, ``stamp_ns``, then the message
-    fields with SI units in the names: ``angle_boom_rad``, ``weights_arm_2``, ``kind``...
+    """Every topic apart, by channel topic (the full key), as :func:`lab.frames.topic_frame`
+    gives it: ``log_time``, ``publish_time`` (int64 ns), ``sequence``, ``stamp_ns``, then the
+    message fields with SI units in the names: ``angle_boom_rad``, ``weights_arm_2``, ``kind``...
     """
     scan, _ = _read(path)
-    frames = {}
-    for topic, data in scan.topics.items():
-        heads = data.heads()
-        cols: dict[str, Any] = {"log_time": heads[:, 1], "publish_time": heads[:, 2], "sequence": heads[:, 0]}
-        if data.messages:
-            cols["stamp_ns"] = [msgs.stamp_to_ns(m.stamp) for m in data.messages]
-            for f in dataclasses.fields(data.cls)[1:]:
-                cols[f.name] = [getattr(m, f.name) for m in data.messages]
-        elif len(data):
-            cols |= _flatten(data.cls, data.values())
-        frames[topic] = pd.DataFrame(cols)
-    return frames
-
-
-def _flatten(cls: type[msgs.Message], values: np.ndarray) -> dict[str, np.ndarray]:
-    out: dict[str, np.ndarray] = {}
-    for f in dataclasses.fields(cls):
-        unit = _UNITS.get(f.metadata["unit"].split(",")[0].strip())
-        tail = f"_{unit}" if unit else ""
-        col = values[f.name]
-        if f.name == "stamp":
-            out["stamp_ns"] = col["sec"].astype(np.int64) * msgs.NS_PER_S + col["nanosec"]
-        elif col.ndim == 1:
-            out[f.name + tail] = col.astype(np.int64 if col.dtype.kind in "iu" else np.float64)
-        else:
-            per = col.shape[1] // len(JOINTS)
-            for k in range(col.shape[1]):
-                tag = JOINTS[k // per] + (f"_{k % per + 1}" if per > 1 else "")
-                out[f"{f.name}_{tag}{tail}"] = np.ascontiguousarray(col[:, k])
-    return out
-
-
-# ---- the frame --------------------------------------------------------------------------
-
-def _leaves(cls: type[msgs.Message], field: str) -> list[tuple[int, int]]:
-    """(byte offset, read code) of each scalar of ``field`` in a payload of ``cls``."""
-    sub, offset = msgs.dtype(cls).fields[field][:2]
-    base = sub.base
-    return [(offset + k * base.itemsize, _CODES[base.str]) for k in range(math.prod(sub.shape))]
-
-
-def _join(samples: Mapping[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
-    """The sorted union of the topics' sample indices, and each topic's rows in it (None
-    where every topic has the same increasing samples: row i is message i).
-    """
-    first = next(iter(samples.values()), np.zeros(0, np.int64))
-    if all(np.array_equal(first, s) for s in samples.values()) and bool(np.all(first[1:] > first[:-1])):
-        return first, None
-    union = np.unique(np.concatenate(list(samples.values())))
-    return union, {s: np.searchsorted(union, v) for s, v in samples.items()}
-
-
-@dataclass(frozen=True, slots=True)
-class _Plan:
-    """How the frame's float64 block is filled: its columns, and per topic the leaves read
-    into which rows (a last row, out of the frame, holds the controller code)."""
-
-    names: tuple[str, ...]
-    leaves: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]  # suffix: offsets, codes, rows
-    scales: dict[str, tuple[np.ndarray, np.ndarray]]  # suffix: rows, their unit factor (not 1)
-    source: str | None  # the topic the controller code comes from
-
-    @property
-    def rows(self) -> int:
-        return len(self.names) + (self.source is not None)
-
-
-def _plan(suffixes: Iterable[str]) -> _Plan:
-    present = [s for s in FRAME_TOPICS if s in set(suffixes)]
-    names: list[str] = []
-    leaves: dict[str, list[tuple[int, int, float, int]]] = {s: [] for s in present}
-    for suffix, field, name, scale, per in _COLUMNS:
-        if suffix in leaves:
-            for k, (offset, code) in enumerate(_leaves(msgs.REGISTRY[suffix], field)):
-                j, i = divmod(k, per) if per else (0, 0)
-                leaves[suffix].append((offset, code, scale, len(names)))
-                names.append(name.format(j=JOINTS[j], i=i + 1))
-    names += [c for c in _DERIVED if _STATE in leaves and (_REF in leaves or c[0] in "xy")]
-    source = next((s for s in (_CMD, _TEL) if s in leaves), None)
-    if source is not None:
-        leaves[source].append((_leaves(msgs.REGISTRY[source], "controller")[0][0], _CODES["|u1"], 1.0, len(names)))
-    arrays = {s: [np.array(v) for v in zip(*rows)] for s, rows in leaves.items()}
-    return _Plan(
-        tuple(names),
-        {s: (o, c, d) for s, (o, c, _, d) in arrays.items()},
-        {s: (d[k != 1.0], k[k != 1.0]) for s, (_, _, k, d) in arrays.items()},
-        source,
-    )
-
-
-def _read_into(plan: _Plan, suffix: str, buf: np.ndarray, starts: np.ndarray, block: np.ndarray,
-          samples: np.ndarray) -> None:  # fmt: skip
-    """Read the payloads of ``suffix`` at ``starts`` into the columns of ``block``."""
-    _columns(buf, starts, *plan.leaves[suffix], _sample_at(suffix), block, block.view(np.uint64), samples)
-
-
-def _sample_at(suffix: str) -> int:
-    return _leaves(msgs.REGISTRY[suffix], "sample")[0][0]
-
-
-def _finish(plan: _Plan, block: np.ndarray, samples: Mapping[str, np.ndarray], dt: float,
-            links: tuple[float, float]) -> pd.DataFrame:  # fmt: skip
-    """The frame from the filled block: units scaled, topics joined by sample, derived
-    columns added."""
-    for dest, factor in plan.scales.values():
-        for r, k in zip(dest, factor):
-            block[r] *= k
-    sample, rows = _join(samples)
-    if rows is not None:  # topics with other samples: place each topic's rows in the union
-        joined = _fresh((plan.rows, len(sample)), np.float64)
-        joined[:] = np.nan
-        for suffix, r in rows.items():
-            dest = plan.leaves[suffix][2]
-            joined[dest[:, None], r[None, :]] = block[dest, : len(r)]
-        block = joined
-    col = dict(zip(plan.names, block))
-    if "boom_err_deg" in col:
-        for joint in JOINTS:
-            np.subtract(col[f"{joint}_ref_deg"], col[f"{joint}_deg"], out=col[f"{joint}_err_deg"])
-    if "x_m" in col:
-        col["x_m"][:], col["y_m"][:] = fk(np.radians(col["boom_deg"]), np.radians(col["arm_deg"]), *links)
-    df = pd.DataFrame(block[: len(plan.names)].T, pd.Index(sample * dt, name="t_s"), list(plan.names), copy=False)
-    df.insert(0, "sample", sample)
-    if plan.source is not None:
-        code = block[len(plan.names)]
-        codes = np.where(np.isnan(code) | (code >= len(CONTROLLERS)), -1, np.nan_to_num(code)).astype(np.int64)
-        df["controller"] = pd.Categorical.from_codes(codes, CONTROLLERS)
-    df.attrs["sample_time_s"] = dt
-    return df
-
-
-def _pool() -> ThreadPoolExecutor:
-    return ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1))
-
-
-def frame(tables: Mapping[str, Payloads], dt: float, links: tuple[float, float]) -> pd.DataFrame:
-    """The joined frame (see the module docstring) of the payloads of each topic, by suffix.
-
-    ``dt``: sample time (s); ``links``: (l1, l2) link lengths (m) for the FK columns.
-    A sample index repeated within a topic keeps its last message.
-    """
-    plan = _plan(tables)
-    block = _fresh((plan.rows, max((len(tables[s]) for s in plan.leaves), default=0)), np.float64)
-    samples = {s: np.empty(len(tables[s]), np.int64) for s in plan.leaves}
-
-    def fill(suffix: str) -> None:
-        start, rows = 0, tables[suffix]
-        for b in rows.blocks:
-            end = start + len(b)
-            starts = np.arange(len(b), dtype=np.int64) * b.shape[1] + rows.skip
-            _read_into(plan, suffix, b.reshape(-1), starts, block[:, start:end], samples[suffix][start:end])
-            start = end
-
-    with _pool() as pool:
-        list(pool.map(fill, sorted(plan.leaves, key=lambda s: -len(plan.leaves[s][0]))))
-    return _finish(plan, block, samples, dt, links)
-
-
-def sim_tables(result: SimResult) -> dict[str, np.ndarray]:
-    """The messages of an in-process run as structured arrays of ``messages.dtype``, by topic
-    suffix; each row is a valid CDR payload (``row.tobytes()``) with its stamp left zero.
-    """
-    n = len(result.measured)
-    tables = {s: np.zeros(n, msgs.dtype(msgs.REGISTRY[s])) for s in FRAME_TOPICS}
-    for t in tables.values():
-        t.view(np.uint8).reshape(n, -1)[:, : len(msgs.CDR_LE)] = np.frombuffer(msgs.CDR_LE, np.uint8)
-        t["sample"] = np.arange(n)
-    ref = result.reference
-    state, truth, r = tables[_STATE], tables[_TRUTH], tables[_REF]
-    state["sim_time"], state["angle"], state["counts"] = ref.t, result.measured, result.counts
-    for f, name in enumerate(rig.TRUTH_FIELDS):
-        truth[name] = result.truth[:, 2 * f : 2 * f + 2]
-    r["angle"], r["rate"], r["x"], r["y"] = ref.angle, ref.rate, ref.x, ref.y
-    tables[_CMD]["duty"], tables[_CMD]["controller"] = result.duty, int(result.kind)
-    tel, terms = tables[_TEL], result.terms
-    tel["controller"], tel["error"] = int(result.kind), terms[:, :, ctl.T_ERR]
-    for name, k in (("p", ctl.T_P), ("i", ctl.T_I), ("d", ctl.T_D), ("fuzzy", ctl.T_FUZZY),
-                    ("voltage", ctl.T_VOLT)):  # fmt: skip
-        tel[name] = terms[:, :, k]
-    tel["weights"] = terms[:, :, ctl.T_W : ctl.T_W + 3].reshape(n, 6)
-    return tables
-
-
-def frame_from_sim(result: SimResult, l1_m: float = L1_M, l2_m: float = L2_M) -> pd.DataFrame:
-    """The frame of an in-process run, as :func:`load` gives it for the run's recording.
-
-    ``l1_m``, ``l2_m``: link lengths (m) for the FK of the encoder angles (x_m, y_m).
-    """
-    tables = {s: Payloads.of(t) for s, t in sim_tables(result).items()}
-    return frame(tables, result.dt, (l1_m, l2_m))
+    return {topic: topic_frame(data) for topic, data in scan.topics.items()}
 
 
 # ---- metrics ----------------------------------------------------------------------------
@@ -1168,7 +342,7 @@ def load_with_info(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
 
 
 def _describe(scan: Scan, rig_name: str | None, df: pd.DataFrame) -> dict[str, Any]:
-    run = _run(scan)
+    run = _run(scan.metadata)
     dt = sample_time(df)
     heads = {t: d.heads() for t, d in scan.topics.items()}
     topics: dict[str, Any] = {t: _topic_info(d, heads[t], dt) for t, d in scan.topics.items()}
