@@ -7,6 +7,7 @@ a run that fails ends with exit code 1, Ctrl-C with 130.
 from __future__ import annotations
 
 import enum
+import importlib
 import json
 import sys
 import time
@@ -271,7 +272,7 @@ def daemon(
 
         path = record or Path("recordings") / "recording.mcap"
         return serve(name.value, run, lambda d: recorder.run(d, path))
-    module = __import__(f"lab.{name.value}_daemon", fromlist=["run"])
+    module = importlib.import_module(f"lab.{name.value}_daemon")
     return serve(name.value, run, module.run)
 
 

@@ -14,6 +14,7 @@ The handshake of a run (all of it on ``lab/<rig>/events`` and liveliness, so it 
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -146,6 +147,6 @@ def serve(name: str, run: Run, body: Callable[[Daemon], None]) -> int:
             daemon.emit("exited")
             return 0
     except LabError as exc:
-        print(f"lab {name}: {exc}", flush=True)
+        print(f"lab {name}: {exc}", file=sys.stderr, flush=True)
         return 1
 
