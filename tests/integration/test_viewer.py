@@ -172,7 +172,10 @@ def test_a_running_lab_answers_schema_queries(children: Children, hub: BusConfig
 
     run = lab_up(children, hub, "--duration", "5", "--no-record")
     wait_running(sessions, hub, ("device", "controller", "trajectory"))
-    found = fetch_schemas(sessions(joiner(hub), read_only=True), hub.rig, 5.0)
+    viewer = sessions(joiner(hub), read_only=True)
+    with Presence(viewer, hub.rig) as presence:  # a query reaches only the peers linked already
+        assert not presence.wait_alive(("device", "controller", "trajectory"), STARTUP_S)
+    found = fetch_schemas(viewer, hub.rig, 5.0)
     assert set(found) == {c.SUFFIX for c in msgs.TYPES}
     for cls in msgs.TYPES:
         expected = msgs.schema(cls)
