@@ -62,6 +62,11 @@ def up(
     unknown = sorted(set(local) - set(expect))
     if unknown:
         raise ConfigError(f"--only: {', '.join(unknown)} is not a daemon of this run ({', '.join(expect)})")
+    if record is not None:
+        try:
+            record.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"--record: cannot create {record.parent}: {exc.strerror}") from None
     n = len(plan.reference)
     angles = np.full((n, 2), np.nan)
     outcome = _Outcome()
@@ -83,18 +88,15 @@ def up(
                     _check_children(children, outcome)
             wall = time.perf_counter() - t0
             _take_states(states, angles, None)
-        except BaseException:  # Ctrl-C or a failure: stop the run, then reap the children
+        finally:  # the end, Ctrl-C or a failure: stop the run, then reap the children
             start_pub.put(msgs.encode(_event("stop", 0)))
-            _reap(children, EXIT_WAIT_S)
-            raise
-        start_pub.put(msgs.encode(_event("stop", 0)))
-        codes = _reap(children, EXIT_WAIT_S)
-        events.close()
-        states.close()
-        start_pub.close()
+            codes = _reap(children, EXIT_WAIT_S)
+            events.close()
+            states.close()
+            start_pub.close()
     done = ~np.isnan(angles[:, 0])
     error = np.degrees(plan.reference.angle[done] - angles[done])
-    out = summary(plan, opts.mode, tracking(error, plan.dt), wall)
+    out = summary(plan, opts.mode, tracking(error, plan.dt) if done.any() else {}, wall)
     out["record"] = None if record is None else str(record)
     out["drops"] = outcome.recorded.get("drops", {}) if outcome.recorded else {}
     finished = outcome.finished or {}
@@ -105,7 +107,7 @@ def up(
         "latency_p50_us": finished.get("latency_p50_us"),
         "latency_p99_us": finished.get("latency_p99_us"),
     }
-    out["daemons"] = {name: code for name, code in codes.items()}
+    out["daemons"] = codes
     failed = outcome.faults or [f"{name} exited with {code}" for name, code in codes.items() if code != 0]
     if failed:
         out["faults"] = failed

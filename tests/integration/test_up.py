@@ -382,6 +382,13 @@ def test_bad_input_is_one_line_and_exit_2_before_any_process(
     assert not record.parent.exists()  # no recorder ever ran
 
 
+def test_an_unwritable_record_path_is_one_line_and_exit_2(children: Children, hub: BusConfig) -> None:
+    child = children.run(up_argv(hub.rig, hub.listen[0], "--record", "/proc/no/such/run.mcap", "--duration", "0.1"))
+    assert child.proc.wait(timeout=60) == 2
+    lines = stderr_lines(child)
+    assert len(lines) == 1 and lines[0].startswith("lab: --record: cannot create /proc/no/such"), lines
+
+
 def test_a_daemon_that_dies_before_the_start_fails_the_run(
     children: Children, sessions: OpenBus, hub: BusConfig, tmp_path: Path
 ) -> None:
