@@ -56,6 +56,7 @@ _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
 _ENDPOINT = re.compile(r"(?P<proto>[a-z][a-z0-9+-]*)/(?P<address>[^?#]+)([?#].*)?")
 _HOST_PORT = re.compile(r"(?P<host>\[[^\]]+\]|[^:\[\]]+):(?P<port>[0-9]+)")
 _IP_PROTOCOLS = frozenset({"tcp", "udp", "tls", "quic", "ws"})
+CLIENT_RETRY_S = 0.25  # how often a viewer tries again to reach the hub
 _RUST_LOCATION = re.compile(r" at /\S+\.rs:\d+\.?")
 _BIND_ERROR = re.compile(r"bound to (?P<endpoint>\S+): \[.*?: (?P<reason>[^\[\]]*?) \(os error")
 
@@ -144,16 +145,29 @@ def override(
         raise BusError(str(exc)) from None
 
 
+_LOOPBACK = {"0.0.0.0": "127.0.0.1", "[::]": "[::1]"}  # how this machine reaches an any-address hub
+
+
 def joiner(cfg: BusConfig) -> BusConfig:
-    """The bus of a process joining the hub at ``cfg.listen``: same hosts, any free port."""
-    listen = {}  # an ordered set
+    """The bus of a process joining the hub at ``cfg.listen`` from this machine.
+
+    It listens on loopback only (any free port) and reaches a hub that listens on every
+    interface (``0.0.0.0``) through loopback: links over ``lo`` are trusted, so the daemons of
+    a run write to each other even when the hub is open to the network, and peers elsewhere
+    reach them only through the hub, which routes (``lab up`` opens it as a router).
+    """
+    listen, connect = {}, {}  # ordered sets
     for endpoint in cfg.listen:
         m = _ENDPOINT.fullmatch(endpoint)
         host = _HOST_PORT.fullmatch(m["address"]) if m and m["proto"] in _IP_PROTOCOLS else None
         if m and host:
-            listen[f"{m['proto']}/{host['host']}:0"] = None
+            address = _LOOPBACK.get(host["host"], host["host"])
+            listen[f"{m['proto']}/{'[::1]' if address.startswith('[') else '127.0.0.1'}:0"] = None
+            connect[f"{m['proto']}/{address}:{host['port']}"] = None
+        else:
+            connect[endpoint] = None
     return dataclasses.replace(
-        cfg, listen=tuple(listen), connect=tuple(dict.fromkeys((*cfg.connect, *cfg.listen)))
+        cfg, listen=tuple(listen), connect=tuple(dict.fromkeys((*cfg.connect, *connect)))
     )
 
 
@@ -185,10 +199,10 @@ def _access_control(trusted: tuple[str, ...], read_only: bool) -> dict[str, Any]
             "rules": rules, "subjects": subjects, "policies": policies}  # fmt: skip
 
 
-def zenoh_config(cfg: BusConfig, *, read_only: bool = False) -> dict[str, Any]:
+def zenoh_config(cfg: BusConfig, *, read_only: bool = False, router: bool = False) -> dict[str, Any]:
     """The zenoh configuration (as JSON data) that ``open_session`` uses for ``cfg``."""
     return {
-        "mode": "peer",
+        "mode": "router" if router else "client" if read_only else "peer",
         "listen": {"endpoints": list(cfg.listen)},
         "connect": {"endpoints": list(cfg.connect)},
         "scouting": {"multicast": {"enabled": False}},
@@ -203,28 +217,38 @@ def open_session(
     connect: Iterable[str] | None = None,
     *,
     read_only: bool = False,
+    router: bool = False,
+    wait_s: float = 0.0,
 ) -> zenoh.Session:
-    """Open a peer session (use it as a context manager); errors are one-line BusErrors.
+    """Open a session (use it as a context manager); errors are one-line BusErrors.
 
-    ``listen`` replaces ``cfg.listen``, ``connect`` adds to ``cfg.connect``; ``read_only``
-    makes a viewer that cannot write to the bus. Unreachable ``connect`` endpoints are not
-    an error: zenoh retries them in the background (opening then takes about 0.5 s).
+    ``listen`` replaces ``cfg.listen``, ``connect`` adds to ``cfg.connect``; ``router`` makes
+    the hub, which forwards between the sessions linked to it (peers do not forward);
+    ``read_only`` makes a viewer that cannot write to the bus, opened as a zenoh client of the
+    hub (measured in network namespaces: a peer viewer that listens on loopback only, or not
+    at all, receives nothing routed from a remote hub; a client does). A peer's unreachable
+    ``connect`` endpoints are retried in the background (opening then takes about 0.5 s); a
+    client retries for up to ``wait_s`` seconds, then fails.
     """
     cfg = override(cfg, listen, connect)
-    try:
-        return zenoh.open(
-            zenoh.Config.from_json5(json.dumps(zenoh_config(cfg, read_only=read_only)))
-        )
-    except zenoh.ZError as exc:
-        text = _one_line(exc)
-        m = _BIND_ERROR.search(text)
-        if m is None:
-            raise BusError(f"cannot open the zenoh session: {text}") from None
-        hint = " (another lab hub on this port? join it with joiner(), or choose --listen)"
-        in_use = "in use" in m["reason"]
-        raise BusError(
-            f"cannot listen on {m['endpoint']}: {m['reason'].lower()}{hint if in_use else ''}"
-        ) from None
+    conf = json.dumps(zenoh_config(cfg, read_only=read_only, router=router))
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            return zenoh.open(zenoh.Config.from_json5(conf))
+        except zenoh.ZError as exc:
+            text = _one_line(exc)
+            if not (read_only and text.startswith("Unable to connect") and time.monotonic() < deadline):
+                break
+        time.sleep(CLIENT_RETRY_S)
+    if read_only and text.startswith("Unable to connect"):
+        raise BusError(f"no lab hub at {', '.join(cfg.connect)} (is a run going? see --connect)") from None
+    m = _BIND_ERROR.search(text)
+    if m is None:
+        raise BusError(f"cannot open the zenoh session: {text}")
+    hint = " (another lab hub on this port? join it with joiner(), or choose --listen)"
+    in_use = "in use" in m["reason"]
+    raise BusError(f"cannot listen on {m['endpoint']}: {m['reason'].lower()}{hint if in_use else ''}")
 
 
 class _Declared:

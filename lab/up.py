@@ -71,7 +71,7 @@ def up(
     angles = np.full((n, 2), np.nan)
     outcome = _Outcome()
     children: dict[str, subprocess.Popen[bytes]] = {}
-    with bus.open_session(hub) as session:
+    with bus.open_session(hub, router=True) as session:
         events = bus.Fifo(session, msgs.key(msgs.Event, hub.rig))
         states = bus.Fifo(session, msgs.key(msgs.RigState, hub.rig))
         start_pub = bus.Publisher(session, msgs.key(msgs.Event, hub.rig), bus.Flow.EVENT, "application/json")

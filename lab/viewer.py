@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import math
 import os
 import sys
 import time
@@ -151,7 +152,7 @@ def echo(
     try:
         if writer is not None:
             writer.writerow(columns(types[0]))
-        with bus.open_session(cfg, read_only=True) as session, bus.Fifo(session, expr) as fifo:
+        with bus.open_session(cfg, read_only=True, wait_s=math.inf) as session, bus.Fifo(session, expr) as fifo:
             while count is None or shown < count:
                 received = fifo.get(POLL_S)
                 if received is None:

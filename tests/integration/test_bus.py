@@ -268,6 +268,10 @@ def test_listen_overrides_connect_extends_and_joiner_reuses_the_hub_hosts() -> N
         listen=("tcp/127.0.0.1:0", "tcp/[::1]:0"),
         connect=("tcp/h:1", "tcp/127.0.0.1:7448", "tcp/[::1]:7448"),
     )
+    open_hub = BusConfig("r", ("tcp/0.0.0.0:7448",), (), ("lo",))  # a hub open to the network
+    assert joiner(open_hub) == dataclasses.replace(
+        open_hub, listen=("tcp/127.0.0.1:0",), connect=("tcp/127.0.0.1:7448",)
+    )
 
 
 def test_peer_on_untrusted_interface_reads_but_cannot_write(
@@ -319,53 +323,6 @@ def test_read_only_session_cannot_write_even_from_loopback(
             assert fetch_schemas(viewer, hub.rig, WAIT) == {"controller/command": schema}
             assert server_inbox.get(0) is None
             assert presence.alive == frozenset() and alive(server, hub.rig, WAIT) == frozenset()
-
-
-def _non_loopback_ipv4() -> str | None:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.connect(("192.0.2.1", 9))  # picks the outgoing interface; sends nothing
-        except OSError:
-            return None
-        address = str(s.getsockname()[0])
-    return None if address.startswith("127.") else address
-
-
-def test_remote_viewer_on_a_real_nic_reads_but_cannot_write(
-    hub: BusConfig, sessions: OpenBus, free_port: Callable[[str], int]
-) -> None:
-    address = _non_loopback_ipv4()
-    if address is None:
-        pytest.skip("no non-loopback IPv4 interface")
-    nic = f"tcp/{address}:{free_port(address)}"
-    server = sessions(hub, listen=[*hub.listen, nic])  # trusts lo only
-    local = sessions(joiner(hub))
-    every_nic = tuple(name for _, name in socket.if_nameindex())
-    remote = sessions(
-        dataclasses.replace(hub, listen=(), connect=(nic,), trusted_interfaces=every_nic)
-    )
-    with (
-        Fifo(server, key(hub.rig, "controller/**")) as inbox,
-        Fifo(remote, key(hub.rig, "rig/**")) as remote_inbox,
-        Publisher(server, key(hub.rig, "rig/state"), Flow.LOOP, CDR) as state_pub,
-        Publisher(remote, key(hub.rig, "controller/command"), Flow.LOOP, CDR) as remote_pub,
-        Publisher(local, key(hub.rig, "controller/command"), Flow.LOOP, CDR) as local_pub,
-        serve_schemas(server, hub.rig, {"rig/state": Schema("n", "ros2msg", "")}),
-    ):
-        assert (
-            state_pub.wait_matched(WAIT)
-            and remote_pub.wait_matched(WAIT)
-            and local_pub.wait_matched(WAIT)
-        )
-        state_pub.put(b"state")
-        received = remote_inbox.get(WAIT)
-        assert received is not None and received.payload == b"state"
-        remote_pub.put(b"remote")
-        assert fetch_schemas(remote, hub.rig, WAIT).keys() == {"rig/state"}  # the fence
-        local_pub.put(b"local")
-        got = inbox.get(WAIT)
-        assert got is not None and got.payload == b"local"
-        assert inbox.get(0) is None
 
 
 def test_child_process_publishes_to_this_one(

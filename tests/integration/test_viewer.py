@@ -50,7 +50,7 @@ def lab(children: Children, hub: BusConfig, command: str, *args: str) -> Child:
 
 def wait_running(sessions: OpenBus, hub: BusConfig, names: tuple[str, ...], sample: int = 0) -> None:
     """Wait until ``names`` are alive and the rig has published state ``sample``."""
-    session = sessions(joiner(hub), read_only=True)
+    session = sessions(joiner(hub), read_only=True, wait_s=STARTUP_S)
     with Presence(session, hub.rig) as presence:
         assert not presence.wait_alive(names, STARTUP_S), "daemons not alive"
     with Fifo(session, msgs.key(msgs.RigState, hub.rig)) as states:
