@@ -77,29 +77,42 @@ def _time(df: pd.DataFrame) -> np.ndarray:
     return df.index.to_numpy(np.float64)
 
 
-def plot_joints(frames: Frames, path: Path, title: str) -> Path | None:
-    """Joint angles of each frame against the reference of the first (paper Figs 17-19)."""
-    if not _has(frames, [f"{j}_{c}" for j in JOINTS for c in ("deg", "ref_deg")]):
+def _plot_signal(
+    frames: Frames,
+    path: Path,
+    title: str,
+    ylabel: str,
+    suffix: str,
+    *,
+    reference: str | None = None,
+    zero_line: bool = False,
+    linewidth: float = 1.0,
+) -> Path | None:
+    """Column ``<joint>_<suffix>`` of each frame against time, one panel per joint, with the
+    first frame's ``<joint>_<reference>`` behind it; None if a frame lacks the columns."""
+    columns = [f"{j}_{c}" for j in JOINTS for c in (suffix, *([reference] if reference else []))]
+    if not _has(frames, columns):
         return None
-    fig, axes = _per_joint(title, "angle [deg]")
+    fig, axes = _per_joint(title, ylabel)
     first = next(iter(frames.values()))
     for ax, joint in zip(axes, JOINTS):
-        ax.plot(*_envelope(_time(first), first[f"{joint}_ref_deg"].to_numpy()), **REFERENCE)
+        if zero_line:
+            ax.axhline(0.0, color="black", linewidth=0.6)
+        if reference:
+            ax.plot(*_envelope(_time(first), first[f"{joint}_{reference}"].to_numpy()), **REFERENCE)
         for label, df in frames.items():
-            ax.plot(*_envelope(_time(df), df[f"{joint}_deg"].to_numpy()), linewidth=1.0, label=label)
+            ax.plot(*_envelope(_time(df), df[f"{joint}_{suffix}"].to_numpy()), linewidth=linewidth, label=label)
     return _save(fig, path)
+
+
+def plot_joints(frames: Frames, path: Path, title: str) -> Path | None:
+    """Joint angles of each frame against the reference of the first (paper Figs 17-19)."""
+    return _plot_signal(frames, path, title, "angle [deg]", "deg", reference="ref_deg")
 
 
 def plot_errors(frames: Frames, path: Path, title: str) -> Path | None:
     """Angle error (reference - encoder) of each frame against time (paper Figs 20-22)."""
-    if not _has(frames, [f"{j}_err_deg" for j in JOINTS]):
-        return None
-    fig, axes = _per_joint(title, "error [deg]")
-    for ax, joint in zip(axes, JOINTS):
-        ax.axhline(0.0, color="black", linewidth=0.6)
-        for label, df in frames.items():
-            ax.plot(*_envelope(_time(df), df[f"{joint}_err_deg"].to_numpy()), linewidth=1.0, label=label)
-    return _save(fig, path)
+    return _plot_signal(frames, path, title, "error [deg]", "err_deg", zero_line=True)
 
 
 def plot_path(frames: Frames, path: Path, title: str) -> Path | None:
@@ -124,14 +137,7 @@ def plot_path(frames: Frames, path: Path, title: str) -> Path | None:
 
 def plot_duty(frames: Frames, path: Path, title: str) -> Path | None:
     """PWM duty of each frame (-1..1) against time."""
-    if not _has(frames, [f"{j}_duty" for j in JOINTS]):
-        return None
-    fig, axes = _per_joint(title, "duty [-]")
-    for ax, joint in zip(axes, JOINTS):
-        for label, df in frames.items():
-            ax.plot(*_envelope(_time(df), df[f"{joint}_duty"].to_numpy()), linewidth=0.8, label=label)
-    return _save(fig, path)
-
+    return _plot_signal(frames, path, title, "duty [-]", "duty", linewidth=0.8)
 
 def plot_pressures(df: pd.DataFrame, path: Path, title: str) -> Path | None:
     """Chamber pressures A and B of each joint's cylinder (simulator truth), in MPa."""
