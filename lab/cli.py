@@ -140,7 +140,6 @@ def _factor(x: float) -> str:
 
 def _print_metrics(summary: dict[str, Any]) -> None:
     from rich.console import Console
-    from rich.table import Table
 
     title = (
         f"{summary['controller']} on {summary['trajectory']} ({summary['model']} model, {summary['mode']}): "
@@ -149,19 +148,23 @@ def _print_metrics(summary: dict[str, Any]) -> None:
     )
     console = Console()
     console.print(title, highlight=False, soft_wrap=True)
-    table = Table()
-    table.add_column("joint")
-    for col in ("max |e| deg", "RMS e deg", "IAE deg s", "p-p e deg"):
-        table.add_column(col, justify="right")
-    for joint, m in summary["metrics"].items():
-        table.add_row(
-            joint,
-            f"{m['max_abs_error_deg']:.3f}",
-            f"{m['rms_error_deg']:.3f}",
-            f"{m['iae_deg_s']:.3f}",
-            f"{m['p2p_error_deg']:.3f}",
-        )
-    console.print(table)
+    console.print(_metrics_table(summary["metrics"]))
+
+
+METRIC_COLUMNS = {"max_abs_error_deg": "max |e| deg", "rms_error_deg": "RMS e deg", "iae_deg_s": "IAE deg s",
+                  "p2p_error_deg": "p-p e deg"}  # fmt: skip
+
+
+def _metrics_table(metrics: dict[str, dict[str, float]]) -> Any:
+    """The per-joint tracking metrics as a rich table, as every command prints them."""
+    from rich.table import Table
+
+    table = Table("joint")
+    for heading in METRIC_COLUMNS.values():
+        table.add_column(heading, justify="right")
+    for joint, m in metrics.items():
+        table.add_row(joint, *(f"{m[k]:.3f}" for k in METRIC_COLUMNS))
+    return table
 
 
 @app.command()
@@ -371,10 +374,7 @@ def _print_info(out: dict[str, Any]) -> None:
         topics.add_row(name, t["type"], str(t["count"]), f"{t['rate_hz']:.1f}", str(t.get("gaps", "")), str(t.get("missing", "")))
     console.print(topics)
     if out.get("metrics"):
-        metrics = Table("joint", "max |e| deg", "RMS e deg", "IAE deg s", "p-p e deg")
-        for joint, m in out["metrics"].items():
-            metrics.add_row(joint, *(f"{m[k]:.3f}" for k in ("max_abs_error_deg", "rms_error_deg", "iae_deg_s", "p2p_error_deg")))
-        console.print(metrics)
+        console.print(_metrics_table(out["metrics"]))
 
 
 @app.command()
