@@ -54,7 +54,10 @@ def run(d: Daemon) -> None:
             d.poll_events()
             if received is None:
                 continue
-            state = msgs.decode(msgs.RigState, received.payload)
+            try:
+                state = msgs.decode(msgs.RigState, received.payload)
+            except msgs.MessageError:
+                continue  # malformed input on the bus moves nothing
             k = state.sample
             if pending:
                 kind = pending[-1]
@@ -67,7 +70,10 @@ def run(d: Daemon) -> None:
             while k not in refs:
                 received_ref = references.get(REFERENCE_WAIT_S)
                 if received_ref is not None:
-                    ref = msgs.decode(msgs.Reference, received_ref.payload)
+                    try:
+                        ref = msgs.decode(msgs.Reference, received_ref.payload)
+                    except msgs.MessageError:
+                        continue
                     refs[ref.sample] = np.array(ref.angle)
                 else:
                     d.check_stop()

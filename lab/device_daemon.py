@@ -35,7 +35,6 @@ def run(d: Daemon) -> None:
     cfg, dt = plan.config, plan.dt
     n = len(plan.reference)
     plant = rig.Rig(cfg.rig, (float(plan.reference.angle[0, 0]), float(plan.reference.angle[0, 1])))
-    rad_per_count = rig.rad_per_count(cfg.rig)
     state_pub = d.publisher(msgs.RigState, bus.Flow.LOOP)
     truth_pub = d.publisher(msgs.RigTruth, bus.Flow.TELEMETRY)
     commands = bus.Latest(d.session, msgs.key(msgs.Command, d.rig))
@@ -52,18 +51,16 @@ def run(d: Daemon) -> None:
         t0 = time.monotonic_ns()
         last_command_ns = time.time_ns()  # the watchdog counts silence from the start
         period_ns = int(round(dt * 1e9))
+        wait_ns = int(cfg.run.command_deadline * period_ns) if realtime else int(cfg.run.lockstep_timeout_s * 1e9)
         for k in range(n):
-            counts = plant.counts()
+            counts, angles = plant.encoder()
             now = time.time_ns()
-            state = msgs.RigState(msgs.stamp_from_ns(now), k, k * dt, tuple(counts * rad_per_count), tuple(counts))
+            state = msgs.RigState(msgs.stamp_from_ns(now), k, k * dt, tuple(angles), tuple(counts))
             truth = plant.truth()
             state_pub.put(msgs.encode(state), k)
             sent_ns[k] = now
             truth_pub.put(msgs.encode(msgs.RigTruth(msgs.stamp_from_ns(now), k, *(tuple(truth[i : i + 2]) for i in range(0, rig.NTRUTH, 2)))), k)
-            if realtime:
-                deadline = t0 + k * period_ns + int(cfg.run.command_deadline * period_ns)
-            else:
-                deadline = time.monotonic_ns() + int(cfg.run.lockstep_timeout_s * 1e9)
+            deadline = (t0 + k * period_ns if realtime else time.monotonic_ns()) + wait_ns
             got = False
             while True:
                 wait = max((deadline - time.monotonic_ns()) / 1e9, 0.0)
@@ -73,7 +70,10 @@ def run(d: Daemon) -> None:
                         break
                     d.check_stop()
                     continue
-                command = msgs.decode(msgs.Command, received.payload)
+                try:
+                    command = msgs.decode(msgs.Command, received.payload)
+                except msgs.MessageError:
+                    continue  # malformed input on the bus moves nothing
                 if 0 <= command.sample < n and latency_ns[command.sample] < 0:
                     latency_ns[command.sample] = received.received_ns - sent_ns[command.sample]
                 if command.sample == k:

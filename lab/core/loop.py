@@ -52,7 +52,6 @@ def _run(
     sc: np.ndarray,
     ref: np.ndarray,
     dt: float,
-    rad_per_count: float,
     counts: np.ndarray,
     measured: np.ndarray,
     duty: np.ndarray,
@@ -62,7 +61,7 @@ def _run(
     for k in range(ref.shape[0]):
         rig.counts(x, prig, counts[k])
         for j in range(2):
-            measured[k, j] = counts[k, j] * rad_per_count
+            measured[k, j] = rig.counts_to_angle(counts[k, j], prig)
         rig.truth(x, prig, truth[k])
         ctl.step_kernel(kind, pc, sc, measured[k], ref[k], dt, duty[k], terms[k])
         rig.step(x, duty[k], dt, prig)
@@ -94,7 +93,6 @@ def simulate(
         controller.state,
         np.ascontiguousarray(reference.angle, dtype=np.float64),
         dt,
-        rig.rad_per_count(rig_params),
         counts,
         measured,
         duty,
@@ -116,7 +114,6 @@ def warm_up(rig_params: rig.RigParams, controllers: ctl.ControllersConfig) -> No
         controller.state,
         np.zeros((0, 2)),
         1e-3,
-        1.0,
         np.zeros((0, 2), dtype=np.int64),
         np.zeros((0, 2)),
         np.zeros((0, 2)),

@@ -368,9 +368,14 @@ class Rig:
         counts(self.x, self.p, self._counts)
         return self._counts.copy()
 
+    def encoder(self) -> tuple[np.ndarray, np.ndarray]:
+        """What the encoder reads: counts (int64[2]) and the angles they stand for (rad[2])."""
+        c = self.counts()
+        return c, np.array([counts_to_angle(c[0], self.p), counts_to_angle(c[1], self.p)])
+
     def angles(self) -> np.ndarray:
         """Encoder angles, rad[2]."""
-        return self.counts() * self.params.encoder.rad_per_count
+        return self.encoder()[1]
 
     def truth(self) -> np.ndarray:
         """Ground truth, float64[NTRUTH] in TRUTH_FIELDS order."""
