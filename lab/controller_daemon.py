@@ -41,7 +41,8 @@ def run(d: Daemon) -> None:
         if name in ctl.Kind.__members__:
             pending.append(ctl.Kind[name])
         else:
-            d.emit("fault", error=f"switch: unknown controller {event.detail.get('controller')!r}")
+            # bad input from the bus: refused, not a fault of the run (lab up fails on faults)
+            d.emit("switch_refused", error=f"unknown controller {event.detail.get('controller')!r}")
 
     d.handlers["switch"] = on_switch
     refs: dict[int, np.ndarray] = {}

@@ -182,7 +182,7 @@ def _done(outcome: _Outcome, record: Path | None, children: dict[str, subprocess
     if outcome.faults:
         return True
     finished = outcome.finished is not None and (record is None or outcome.recorded is not None)
-    return finished or all(child.poll() is not None for child in children.values()) and bool(children)
+    return finished or (bool(children) and all(child.poll() is not None for child in children.values()))
 
 
 def _reap(children: dict[str, subprocess.Popen[bytes]], timeout: float) -> dict[str, int]:

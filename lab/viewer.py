@@ -265,9 +265,8 @@ def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = CONFIRM_S) ->
                 continue
             if reply.kind == "switched" and reply.detail.get("controller") == name:
                 return f"switched to {name} at sample {reply.sample}"
-            error = str(reply.detail.get("error", ""))
-            if reply.kind == "fault" and reply.daemon == "controller" and error.startswith("switch"):
-                raise NotConfirmed(error)
+            if reply.kind == "switch_refused" and reply.daemon == "controller":
+                raise NotConfirmed(f"switch refused: {reply.detail.get('error', '')}")
     raise NotConfirmed(
         f"no controller confirmed the switch to {name} within {timeout_s:g} s "
         "(only a trusted interface may switch: [bus] trusted_interfaces)"
