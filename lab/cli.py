@@ -265,10 +265,9 @@ def daemon(
     from lab import bus
     from lab.daemon import Run, serve
 
-    opts = _options(controller, trajectory, mode, model, duration, config, rig, None, connect)
+    opts = _options(controller, trajectory, mode, model, duration, config, rig, listen, connect)
     plan = opts.plan()
-    hub = opts.bus(plan.config)
-    joined = bus.joiner(bus.override(hub, listen or None))
+    joined = bus.joiner(opts.bus(plan.config))
     run = Run(plan, joined, mode.value, tuple(n.strip() for n in expect.split(",") if n.strip()))
     if name is DaemonName.recorder:
         from lab import recorder
