@@ -82,6 +82,13 @@ def run(d: Daemon, path: Path) -> None:
     loop_keys = [msgs.key(c, d.rig) for c in LOSSLESS]
     final: int | None = None
     drain_until = float("inf")
+
+    def on_finished(event: msgs.Event) -> None:
+        nonlocal final
+        if event.daemon == "device":
+            final = event.sample
+
+    d.handlers["finished"] = on_finished
     try:
         writer.start(run_metadata(d), d.run.plan.config_path, time_ns=time.time_ns())
         d.ready()
@@ -90,8 +97,6 @@ def run(d: Daemon, path: Path) -> None:
             now = time.time_ns()
             if received is not None:
                 writer.write(received.key, received.payload, received.received_ns, received.sent_ns, received.seq)
-                if received.key == events_key and final is None:
-                    final = _finished(received.payload)
             writer.maybe_flush(now)
             d.poll_events()
             if final is not None and drain_until == float("inf"):
@@ -112,11 +117,3 @@ def run(d: Daemon, path: Path) -> None:
             counts={k: t.count for k, t in summary.topics.items()},
         )
 
-
-def _finished(payload: bytes) -> int | None:
-    """The last sample index, if ``payload`` is the device's ``finished`` event."""
-    try:
-        event = msgs.decode(msgs.Event, payload)
-    except msgs.MessageError:
-        return None
-    return event.sample if event.kind == "finished" and event.daemon == "device" else None
