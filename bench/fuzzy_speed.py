@@ -115,15 +115,20 @@ def main() -> None:
     results = [(name, *per_eval_s(fn, e, de, args.repeats, n)) for name, fn, n in evaluators]
     base_s, base_u = results[0][1], results[0][2]
 
-    print(f"{args.points} random points in [-1, 1]^2, median of {args.repeats} repeats, "
-          f"skfuzzy universe of {N_UNIVERSE} points")
+    print(
+        f"{args.points} random points in [-1, 1]^2, median of {args.repeats} repeats, "
+        f"skfuzzy universe of {N_UNIVERSE} points"
+    )
     print(f"{'evaluator':34s} {'time/eval':>12s} {'speed-up':>10s} {'max |u - u_sk|':>15s}")
     for name, t, u in results:
         gap = np.max(np.abs(u - base_u))
         print(f"{name:34s} {t * 1e6:9.3f} us {base_s / t:9.0f}x {gap:15.2e}")
-    print("speed-up and u_sk are relative to skfuzzy, one compute() per point; "
-          f"target >= 1000x: {'met' if base_s / results[2][1] >= 1000 else 'NOT met'} "
-          "from Python")
+    print(
+        "speed-up and u_sk are relative to skfuzzy, one compute() per point; "
+        f"target >= 1000x: {'met' if base_s / results[2][1] >= 1000 else 'NOT met'} "
+        "from Python"
+    )
+
 
 if __name__ == "__main__":
     main()

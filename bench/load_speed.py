@@ -37,8 +37,11 @@ from lab.recording import RecordingWriter
 RIG = "excavator"
 T0 = 1_700_000_000_000_000_000  # ns: wall clock at sample 0
 LATENCY_NS = {  # receive time after the sample's stamp, per topic
-    m.RigState.SUFFIX: 40_000, m.RigTruth.SUFFIX: 45_000, m.Reference.SUFFIX: 60_000,
-    m.Command.SUFFIX: 180_000, m.Telemetry.SUFFIX: 190_000,
+    m.RigState.SUFFIX: 40_000,
+    m.RigTruth.SUFFIX: 45_000,
+    m.Reference.SUFFIX: 60_000,
+    m.Command.SUFFIX: 180_000,
+    m.Telemetry.SUFFIX: 190_000,
 }
 
 
@@ -46,17 +49,29 @@ def make_recording(path: Path, minutes: float) -> int:
     """Record a simulated FN circle run of ``minutes``; returns the number of samples."""
     plan = runplan.plan("fn", "circle", duration_s=minutes * 60.0)
     loop.warm_up(plan.config.rig, plan.config.controllers)
-    result = loop.simulate(plan.config.rig, plan.config.controllers, plan.kind, plan.reference, plan.dt)
+    result = loop.simulate(
+        plan.config.rig, plan.config.controllers, plan.kind, plan.reference, plan.dt
+    )
     tables = analysis.sim_tables(result)
     n, dt_ns = len(result.measured), round(plan.dt * 1e9)
     stamps = T0 + np.arange(n, dtype=np.int64) * dt_ns
     rows = {}
     for suffix, table in tables.items():
         table["stamp"]["sec"], table["stamp"]["nanosec"] = divmod(stamps, 10**9)
-        rows[m.key(m.REGISTRY[suffix], RIG)] = (table.view(np.uint8).reshape(n, -1), LATENCY_NS[suffix])
+        rows[m.key(m.REGISTRY[suffix], RIG)] = (
+            table.view(np.uint8).reshape(n, -1),
+            LATENCY_NS[suffix],
+        )
     events = m.key(m.Event, RIG)
-    run = {"controller": "fn", "trajectory": "circle", "model": plan.model, "mode": "lockstep",
-           "sample_time_s": str(plan.dt), "rig": RIG, "command_line": "bench/load_speed.py"}
+    run = {
+        "controller": "fn",
+        "trajectory": "circle",
+        "model": plan.model,
+        "mode": "lockstep",
+        "sample_time_s": str(plan.dt),
+        "rig": RIG,
+        "command_line": "bench/load_speed.py",
+    }
     with RecordingWriter(path) as writer:
         writer.start(run, time_ns=T0)
         for k in range(n):
@@ -89,7 +104,9 @@ def plain(path: Path) -> pd.DataFrame:
     return analysis.frame(tables, float(run["sample_time_s"]), (analysis.L1_M, analysis.L2_M))
 
 
-def timed(fn: Callable[[Path], pd.DataFrame], path: Path, repeats: int) -> tuple[float, float, pd.DataFrame]:
+def timed(
+    fn: Callable[[Path], pd.DataFrame], path: Path, repeats: int
+) -> tuple[float, float, pd.DataFrame]:
     """Median wall and CPU time (s) of ``fn(path)``, and its frame."""
     wall, cpu = [], []
     for _ in range(repeats):
@@ -114,18 +131,27 @@ def main() -> None:
             path = args.keep or Path(tmp) / "bench.mcap"
             start = time.perf_counter()
             n = make_recording(path, args.minutes)
-            print(f"recorded {n} samples in {time.perf_counter() - start:.1f} s: {path} "
-                  f"({path.stat().st_size / 1e6:.0f} MB)")
+            print(
+                f"recorded {n} samples in {time.perf_counter() - start:.1f} s: {path} "
+                f"({path.stat().st_size / 1e6:.0f} MB)"
+            )
         analysis.load(path)  # warm-up: page cache, numba cache
         ours_s, ours_cpu, ours = timed(analysis.load, path, args.repeats)
         base_s, base_cpu, base = timed(plain, path, args.baseline_repeats)
         pd.testing.assert_frame_equal(ours, base)
         rows = len(ours)
         messages = analysis.scan_file(path).message_count
-        print(f"{rows} samples, {messages} messages; medians of {args.repeats} and {args.baseline_repeats} runs")
-        for name, s, cpu in (("lab.analysis.load", ours_s, ours_cpu), ("mcap iter_messages + decode", base_s, base_cpu)):
-            print(f"  {name:28s} {s:8.3f} s (cpu {cpu:7.3f} s)  {rows / s / 1e6:7.3f} M samples/s  "
-                  f"{messages / s / 1e6:7.3f} M messages/s")
+        print(
+            f"{rows} samples, {messages} messages; medians of {args.repeats} and {args.baseline_repeats} runs"
+        )
+        for name, s, cpu in (
+            ("lab.analysis.load", ours_s, ours_cpu),
+            ("mcap iter_messages + decode", base_s, base_cpu),
+        ):
+            print(
+                f"  {name:28s} {s:8.3f} s (cpu {cpu:7.3f} s)  {rows / s / 1e6:7.3f} M samples/s  "
+                f"{messages / s / 1e6:7.3f} M messages/s"
+            )
         print(f"  ratio {base_s / ours_s:.1f}x")
 
 

@@ -21,9 +21,22 @@ from pathlib import Path
 
 
 def run(mode: str, controller: str, duration: float | None, port: int, out: Path) -> dict:
-    lab = shutil.which("lab") or sys.exit("bench: the `lab` command is not on PATH; pip install . first")
-    cmd = [lab, "up", "--controller", controller, "--mode", mode, "--listen", f"tcp/127.0.0.1:{port}", "--json",
-           "--record", str(out / f"{mode}.mcap")]  # fmt: skip
+    lab = shutil.which("lab") or sys.exit(
+        "bench: the `lab` command is not on PATH; pip install . first"
+    )
+    cmd = [
+        lab,
+        "up",
+        "--controller",
+        controller,
+        "--mode",
+        mode,
+        "--listen",
+        f"tcp/127.0.0.1:{port}",
+        "--json",
+        "--record",
+        str(out / f"{mode}.mcap"),
+    ]
     if duration is not None:
         cmd += ["--duration", str(duration)]
     return json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
@@ -32,15 +45,24 @@ def run(mode: str, controller: str, duration: float | None, port: int, out: Path
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--controller", default="fpid")
-    parser.add_argument("--duration", type=float, default=None, help="s of sim (default: the whole circle)")
-    parser.add_argument("--repeats", type=int, default=1, help="realtime runs; the median ratio is printed")
+    parser.add_argument(
+        "--duration", type=float, default=None, help="s of sim (default: the whole circle)"
+    )
+    parser.add_argument(
+        "--repeats", type=int, default=1, help="realtime runs; the median ratio is printed"
+    )
     parser.add_argument("--port", type=int, default=7651)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         base = run("lockstep", args.controller, args.duration, args.port, Path(tmp))
-        runs = [run("realtime", args.controller, args.duration, args.port, Path(tmp)) for _ in range(args.repeats)]
-    print(f"lab up --controller {args.controller} on the circle, {base['samples']} samples; "
-          f"lockstep took {base['wall_s']:.1f} s, realtime {statistics.median(r['wall_s'] for r in runs):.1f} s")  # fmt: skip
+        runs = [
+            run("realtime", args.controller, args.duration, args.port, Path(tmp))
+            for _ in range(args.repeats)
+        ]
+    print(
+        f"lab up --controller {args.controller} on the circle, {base['samples']} samples; "
+        f"lockstep took {base['wall_s']:.1f} s, realtime {statistics.median(r['wall_s'] for r in runs):.1f} s"
+    )
     print(f"{'joint':6} {'metric':18} {'lockstep':>9} {'realtime':>9} {'ratio':>6}")
     worst = 0.0
     for joint, metrics in base["metrics"].items():
@@ -50,9 +72,13 @@ def main() -> None:
             worst = max(worst, abs(ratio - 1))
             print(f"{joint:6} {name:18} {value:9.3f} {rt:9.3f} {ratio:6.3f}")
     loop = runs[len(runs) // 2]["loop"]
-    print(f"realtime loop: {loop['late_commands']} late, {loop['missing_commands']} missing of {loop['samples']}; "
-          f"latency p50 {loop['latency_p50_us']:.0f} us, p99 {loop['latency_p99_us']:.0f} us")  # fmt: skip
-    print(f"largest deviation from lockstep: {100 * worst:.1f} % (target <= 10 %): {'met' if worst <= 0.1 else 'MISSED'}")
+    print(
+        f"realtime loop: {loop['late_commands']} late, {loop['missing_commands']} missing of {loop['samples']}; "
+        f"latency p50 {loop['latency_p50_us']:.0f} us, p99 {loop['latency_p99_us']:.0f} us"
+    )
+    print(
+        f"largest deviation from lockstep: {100 * worst:.1f} % (target <= 10 %): {'met' if worst <= 0.1 else 'MISSED'}"
+    )
 
 
 if __name__ == "__main__":

@@ -24,7 +24,9 @@ TARGETS = {"full": 20.0, "reduced": 200.0}
 
 
 def realtime_factor(model: str, duration: float | None, env: dict[str, str]) -> float:
-    lab = shutil.which("lab") or sys.exit("bench: the `lab` command is not on PATH; pip install . first")
+    lab = shutil.which("lab") or sys.exit(
+        "bench: the `lab` command is not on PATH; pip install . first"
+    )
     cmd = [lab, "sim", "--controller", "fn", "--trajectory", "steps", "--model", model, "--json"]
     if duration is not None:
         cmd += ["--duration", str(duration)]
@@ -35,17 +37,23 @@ def realtime_factor(model: str, duration: float | None, env: dict[str, str]) -> 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--baseline-s", type=float, default=0.3, help="sim seconds of the interpreted run")
+    parser.add_argument(
+        "--baseline-s", type=float, default=0.3, help="sim seconds of the interpreted run"
+    )
     args = parser.parse_args()
     jit_env = dict(os.environ)
     plain_env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     print(f"lab sim --controller fn --trajectory steps (120 s), median of {args.repeats} runs")
-    print(f"{'model':8} {'real-time factor':>17} {'target':>7} {'interpreted':>12} {'jit / interpreted':>18}")
+    print(
+        f"{'model':8} {'real-time factor':>17} {'target':>7} {'interpreted':>12} {'jit / interpreted':>18}"
+    )
     for model, target in TARGETS.items():
         rtf = statistics.median(realtime_factor(model, None, jit_env) for _ in range(args.repeats))
         plain = realtime_factor(model, args.baseline_s, plain_env)
         verdict = "met" if rtf >= target else "MISSED"
-        print(f"{model:8} {rtf:16.1f}x {target:6.0f}x {plain:11.3f}x {rtf / plain:17.0f}x  {verdict}")
+        print(
+            f"{model:8} {rtf:16.1f}x {target:6.0f}x {plain:11.3f}x {rtf / plain:17.0f}x  {verdict}"
+        )
 
 
 if __name__ == "__main__":

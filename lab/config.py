@@ -82,7 +82,10 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
         for name, field in fields.items():
             if name in value:
                 kwargs[name] = _convert(hints[name], value[name], f"{where}.{name}")
-            elif field.default is dataclasses.MISSING and field.default_factory is dataclasses.MISSING:
+            elif (
+                field.default is dataclasses.MISSING
+                and field.default_factory is dataclasses.MISSING
+            ):
                 raise ConfigError(f"{where}.{name}: missing key")
         try:
             return tp(**kwargs)

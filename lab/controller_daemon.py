@@ -15,8 +15,8 @@ import numpy as np
 from lab import bus
 from lab.core import controllers as ctl
 from lab.core import messages as msgs
-from lab.daemon import Daemon
 from lab.errors import LabError
+from lab.runtime.daemon import Daemon
 
 REFERENCE_WAIT_S = 0.1  # slice of waiting for a reference, between checks for a stop
 
@@ -84,7 +84,9 @@ def run(d: Daemon) -> None:
                 del refs[old]
             duty = controller.step(np.array(state.angle), refs.pop(k), dt)
             stamp = msgs.stamp_from_ns(time.time_ns())
-            command_pub.put(msgs.encode(msgs.Command(stamp, k, tuple(duty), int(controller.kind))), k)
+            command_pub.put(
+                msgs.encode(msgs.Command(stamp, k, tuple(duty), int(controller.kind))), k
+            )
             t = controller.terms
             telemetry = msgs.Telemetry(
                 stamp,

@@ -22,8 +22,8 @@ import numpy as np
 from lab import bus
 from lab.core import messages as msgs
 from lab.core import rig
-from lab.daemon import Daemon
 from lab.errors import LabError
+from lab.runtime.daemon import Daemon
 
 
 class LockstepTimeout(LabError):
@@ -51,7 +51,11 @@ def run(d: Daemon) -> None:
         t0 = time.monotonic_ns()
         last_command_ns = time.time_ns()  # the watchdog counts silence from the start
         period_ns = int(round(dt * 1e9))
-        wait_ns = int(cfg.run.command_deadline * period_ns) if realtime else int(cfg.run.lockstep_timeout_s * 1e9)
+        wait_ns = (
+            int(cfg.run.command_deadline * period_ns)
+            if realtime
+            else int(cfg.run.lockstep_timeout_s * 1e9)
+        )
         for k in range(n):
             counts, angles = plant.encoder()
             now = time.time_ns()
@@ -59,7 +63,16 @@ def run(d: Daemon) -> None:
             truth = plant.truth()
             state_pub.put(msgs.encode(state), k)
             sent_ns[k] = now
-            truth_pub.put(msgs.encode(msgs.RigTruth(msgs.stamp_from_ns(now), k, *(tuple(truth[i : i + 2]) for i in range(0, rig.NTRUTH, 2)))), k)
+            truth_pub.put(
+                msgs.encode(
+                    msgs.RigTruth(
+                        msgs.stamp_from_ns(now),
+                        k,
+                        *(tuple(truth[i : i + 2]) for i in range(0, rig.NTRUTH, 2)),
+                    )
+                ),
+                k,
+            )
             deadline = (t0 + k * period_ns if realtime else time.monotonic_ns()) + wait_ns
             got = False
             while True:
@@ -83,7 +96,9 @@ def run(d: Daemon) -> None:
                     break
             if not got:
                 if not realtime:
-                    raise LockstepTimeout(f"no command for sample {k} within {cfg.run.lockstep_timeout_s:g} s")
+                    raise LockstepTimeout(
+                        f"no command for sample {k} within {cfg.run.lockstep_timeout_s:g} s"
+                    )
                 late += 1
                 if not tripped and time.time_ns() - last_command_ns > watchdog_ns:
                     tripped = True

@@ -23,8 +23,15 @@ from pathlib import Path
 
 from lab import bus
 from lab.core import messages as msgs
-from lab.daemon import COMMAND_LINE_ENV, Daemon
-from lab.recording import Recording, RecordingError, RecordingWriter, TruncatedRecordingWarning, is_unfinished, recover
+from lab.recording import (
+    Recording,
+    RecordingError,
+    RecordingWriter,
+    TruncatedRecordingWarning,
+    is_unfinished,
+    recover,
+)
+from lab.runtime.daemon import COMMAND_LINE_ENV, Daemon
 
 DRAIN_S = 1.0  # after the last loop sample or a stop, how long samples may still trickle in
 LOSSLESS = (msgs.RigState, msgs.Command, msgs.Reference)
@@ -96,7 +103,13 @@ def run(d: Daemon, path: Path) -> None:
             received = tap.get(0.1)
             now = time.time_ns()
             if received is not None:
-                writer.write(received.key, received.payload, received.received_ns, received.sent_ns, received.seq)
+                writer.write(
+                    received.key,
+                    received.payload,
+                    received.received_ns,
+                    received.sent_ns,
+                    received.seq,
+                )
             writer.maybe_flush(now)
             d.poll_events()
             if final is not None and drain_until == float("inf"):
@@ -116,4 +129,3 @@ def run(d: Daemon, path: Path) -> None:
             drops={k: t.missing for k, t in summary.topics.items() if k != events_key},
             counts={k: t.count for k, t in summary.topics.items()},
         )
-

@@ -55,13 +55,20 @@ def plan(
         raise ConfigError(f"--duration must be > 0 s, got {duration_s}")
     links = cfg.rig.links
     ref = trajectory.build(
-        trajectory_spec, cfg.trajectory, cfg.run.sample_time_s, duration_s, l1=links.boom_length_m, l2=links.arm_length_m
+        trajectory_spec,
+        cfg.trajectory,
+        cfg.run.sample_time_s,
+        duration_s,
+        l1=links.boom_length_m,
+        l2=links.arm_length_m,
     )
     trajectory.check(ref, rig.joint_limits(cfg.rig))
     return RunPlan(cfg, config_path, Kind[controller.upper()], trajectory_spec, ref)
 
 
-def summary(p: RunPlan, mode: str, metrics: dict[str, JointMetrics], wall_s: float) -> dict[str, Any]:
+def summary(
+    p: RunPlan, mode: str, metrics: dict[str, JointMetrics], wall_s: float
+) -> dict[str, Any]:
     """The JSON summary of a run, with the keys `lab sim --json` and `lab up --json` share."""
     sim_time = len(p.reference) * p.dt
     return {
@@ -101,7 +108,14 @@ class RunOptions:
 
     def argv(self) -> list[str]:
         """These options as command-line arguments."""
-        args = ["--controller", self.controller, "--trajectory", self.trajectory, "--mode", self.mode]
+        args = [
+            "--controller",
+            self.controller,
+            "--trajectory",
+            self.trajectory,
+            "--mode",
+            self.mode,
+        ]
         if self.model is not None:
             args += ["--model", self.model]
         if self.duration_s is not None:

@@ -15,7 +15,7 @@ import time
 
 from lab import bus
 from lab.core import messages as msgs
-from lab.daemon import Daemon
+from lab.runtime.daemon import Daemon
 
 WINDOW = 1000  # samples published ahead of the rig's latest state
 POLL_S = 0.02  # how often it looks at the rig's progress

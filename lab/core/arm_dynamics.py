@@ -48,7 +48,13 @@ class LinkParams:
 
 def pack_links(p: LinkParams) -> np.ndarray:
     """The NDYN-float parameter block."""
-    l1, m1, l2, m2, g = p.boom_length_m, p.boom_mass_kg, p.arm_length_m, p.arm_mass_kg, p.gravity_m_s2
+    l1, m1, l2, m2, g = (
+        p.boom_length_m,
+        p.boom_mass_kg,
+        p.arm_length_m,
+        p.arm_mass_kg,
+        p.gravity_m_s2,
+    )
     lc1, lc2 = l1 / 2, l2 / 2
     i1, i2 = m1 * l1 * l1 / 12, m2 * l2 * l2 / 12
     m22 = m2 * lc2 * lc2 + i2

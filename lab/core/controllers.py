@@ -177,7 +177,12 @@ def pack(kind: Kind, cfg: ControllersConfig) -> np.ndarray:
         p[P_TAUD], p[P_K1], p[P_K2] = n.derivative_filter_s, n.k1_per_deg, n.k2_s_per_deg
         p[P_W0 : P_W0 + 3] = n.w0
         p[P_ETA], p[P_DELTA], p[P_LEAK] = n.eta, n.delta, n.leakage
-        p[P_WMIN], p[P_WMAX], p[P_KPD], p[P_KDD] = n.w_min, n.w_max, n.kpd_v_per_deg, n.kdd_v_s_per_deg
+        p[P_WMIN], p[P_WMAX], p[P_KPD], p[P_KDD] = (
+            n.w_min,
+            n.w_max,
+            n.kpd_v_per_deg,
+            n.kdd_v_s_per_deg,
+        )
         p[P_EDZ], p[P_LITERAL] = n.dead_zone_deg, float(n.form == "literal")
         p[P_DCH] = float(n.derivative_channel)
     return p
@@ -273,9 +278,15 @@ def step_kernel(
                 if abs(e) > p[P_EDZ]:
                     gain = p[P_ETA] * upd / norm
                     leak = p[P_ETA] * p[P_LEAK]
-                    w[0] = min(max(w[0] + gain * x0 - leak * (w[0] - p[P_W0]), p[P_WMIN]), p[P_WMAX])
-                    w[1] = min(max(w[1] + gain * x1 - leak * (w[1] - p[P_W0 + 1]), p[P_WMIN]), p[P_WMAX])
-                    w[2] = min(max(w[2] + gain * x2 - leak * (w[2] - p[P_W0 + 2]), p[P_WMIN]), p[P_WMAX])
+                    w[0] = min(
+                        max(w[0] + gain * x0 - leak * (w[0] - p[P_W0]), p[P_WMIN]), p[P_WMAX]
+                    )
+                    w[1] = min(
+                        max(w[1] + gain * x1 - leak * (w[1] - p[P_W0 + 1]), p[P_WMIN]), p[P_WMAX]
+                    )
+                    w[2] = min(
+                        max(w[2] + gain * x2 - leak * (w[2] - p[P_W0 + 2]), p[P_WMIN]), p[P_WMAX]
+                    )
                 tj[T_W : T_W + 3] = w
             sj[S_UF1] = uf
             sj[S_DUF] = duf
@@ -335,7 +346,9 @@ class _KernelController:
         return self._duty.copy()
 
     def reset(self, duty0: np.ndarray | None = None) -> None:
-        start = np.zeros(2) if duty0 is None else np.clip(np.asarray(duty0, dtype=np.float64), -1, 1)
+        start = (
+            np.zeros(2) if duty0 is None else np.clip(np.asarray(duty0, dtype=np.float64), -1, 1)
+        )
         reset_kernel(self.params, self.state, start)
 
     @property
@@ -361,7 +374,11 @@ class FuzzyNeural(_KernelController):
     kind = Kind.FN
 
 
-CLASSES: dict[Kind, type[_KernelController]] = {Kind.PID: Pid, Kind.FPID: FuzzyPid, Kind.FN: FuzzyNeural}
+CLASSES: dict[Kind, type[_KernelController]] = {
+    Kind.PID: Pid,
+    Kind.FPID: FuzzyPid,
+    Kind.FN: FuzzyNeural,
+}
 
 
 def make(kind: Kind, cfg: ControllersConfig) -> Controller:

@@ -77,9 +77,7 @@ def reachable(x: Any, y: Any, l1: float = L1_M, l2: float = L2_M) -> npt.NDArray
     return np.asarray(np.abs(_cos_q2(x, y, l1, l2)) <= 1.0 + _EDGE_TOL)
 
 
-def first_unreachable(
-    x: Any, y: Any, l1: float = L1_M, l2: float = L2_M
-) -> tuple[int, ...] | None:
+def first_unreachable(x: Any, y: Any, l1: float = L1_M, l2: float = L2_M) -> tuple[int, ...] | None:
     """Index (a tuple, C order; empty for scalars) of the first point outside the annulus."""
     return _first(~reachable(x, y, l1, l2))
 

@@ -102,7 +102,6 @@ def simulate(
     return SimResult(dt, kind, reference, counts, measured, duty, terms, truth)
 
 
-
 def warm_up(rig_params: rig.RigParams, controllers: ctl.ControllersConfig) -> None:
     """Compile (or load from numba's cache) the loop on zero samples, so timing a run excludes it."""
     controller = ctl.make(ctl.Kind.PID, controllers)

@@ -315,9 +315,7 @@ def _fits(value: Any, spec: Mapping[str, Any]) -> bool:
     """Whether ``value`` satisfies the subset of JSON schema used in ``_JSON_TYPES``."""
     kind = spec["type"]
     if kind == "integer":
-        return (
-            type(value) is int and spec["minimum"] <= value <= spec["maximum"]
-        )
+        return type(value) is int and spec["minimum"] <= value <= spec["maximum"]
     if kind == "string":
         return type(value) is str
     if type(value) is not dict:

@@ -97,9 +97,15 @@ class MmpParams:
 
     def __post_init__(self) -> None:
         nonneg = {
-            "viscous_n_m_s", "coulomb_n_m", "internal_leak_m3_s_pa", "external_leak_m3_s_pa",
-            "shuttle_deadband_pa", "seal_coulomb_n", "seal_viscous_n_s_m", "stop_damping_n_s_m",
-        }  # fmt: skip
+            "viscous_n_m_s",
+            "coulomb_n_m",
+            "internal_leak_m3_s_pa",
+            "external_leak_m3_s_pa",
+            "shuttle_deadband_pa",
+            "seal_coulomb_n",
+            "seal_viscous_n_s_m",
+            "stop_damping_n_s_m",
+        }
         for f in fields(self):
             value = getattr(self, f.name)
             if not (value >= 0 if f.name in nonneg else value > 0) or not math.isfinite(value):
@@ -125,19 +131,46 @@ class MmpParams:
 
 def pack_mmp(p: MmpParams) -> np.ndarray:
     """The NMMP-float parameter block."""
-    return np.array([
-        p.stroke_m, p.cap_area_m2, p.rod_area_m2, p.resistance_ohm, p.inductance_h,
-        p.back_emf_v_s_rad, p.torque_n_m_a, p.inertia_kg_m2, p.viscous_n_m_s, p.coulomb_n_m,
-        p.coulomb_speed_rad_s, p.resistance_ohm * p.current_limit_a, p.displacement_m3_rad,
-        p.internal_leak_m3_s_pa, p.external_leak_m3_s_pa, p.bulk_modulus_pa, p.dead_volume_m3,
-        p.check_m3_s_pa, p.shuttle_m3_s_pa, p.shuttle_deadband_pa, p.shuttle_width_pa,
-        p.relief_pa, p.relief_m3_s_pa, p.seal_coulomb_n, p.seal_static_n, p.stribeck_m_s,
-        p.seal_viscous_n_s_m, p.seal_speed_m_s, p.stop_stiffness_n_m, p.stop_damping_n_s_m,
-    ])  # fmt: skip
+    return np.array(
+        [
+            p.stroke_m,
+            p.cap_area_m2,
+            p.rod_area_m2,
+            p.resistance_ohm,
+            p.inductance_h,
+            p.back_emf_v_s_rad,
+            p.torque_n_m_a,
+            p.inertia_kg_m2,
+            p.viscous_n_m_s,
+            p.coulomb_n_m,
+            p.coulomb_speed_rad_s,
+            p.resistance_ohm * p.current_limit_a,
+            p.displacement_m3_rad,
+            p.internal_leak_m3_s_pa,
+            p.external_leak_m3_s_pa,
+            p.bulk_modulus_pa,
+            p.dead_volume_m3,
+            p.check_m3_s_pa,
+            p.shuttle_m3_s_pa,
+            p.shuttle_deadband_pa,
+            p.shuttle_width_pa,
+            p.relief_pa,
+            p.relief_m3_s_pa,
+            p.seal_coulomb_n,
+            p.seal_static_n,
+            p.stribeck_m_s,
+            p.seal_viscous_n_s_m,
+            p.seal_speed_m_s,
+            p.stop_stiffness_n_m,
+            p.stop_damping_n_s_m,
+        ]
+    )
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def motor(p: np.ndarray, base: int, v: float, i: float, w: float, dpress: float) -> tuple[float, float]:
+def motor(
+    p: np.ndarray, base: int, v: float, i: float, w: float, dpress: float
+) -> tuple[float, float]:
     """di/dt (A/s) and dw/dt (rad/s^2) at supply voltage v (V) and pump pressure rise dpress (Pa)."""
     emf = p[base + M_KE] * w
     vt = min(max(v, emf - p[base + M_RIMAX]), emf + p[base + M_RIMAX])
@@ -154,7 +187,11 @@ def motor(p: np.ndarray, base: int, v: float, i: float, w: float, dpress: float)
 @numba.njit(cache=True, error_model="numpy", inline="always")
 def _valves(p: np.ndarray, base: int, pi: float, po: float) -> float:
     """Net flow (m^3/s) into a line at pi from tank: make-up check + shuttle - relief - leak."""
-    q = p[base + M_KC] * max(0.0, -pi) - p[base + M_CE] * pi - p[base + M_KR] * max(0.0, pi - p[base + M_PREL])
+    q = (
+        p[base + M_KC] * max(0.0, -pi)
+        - p[base + M_CE] * pi
+        - p[base + M_KR] * max(0.0, pi - p[base + M_PREL])
+    )
     opening = min(1.0, max(0.0, (po - pi - p[base + M_DP0]) / p[base + M_DPW]))
     return q - p[base + M_KS] * opening * pi
 
@@ -281,7 +318,10 @@ def implicit_seal_friction(
             s = 1.0
             while s > 1e-3:
                 change = s * (lin1 * d1 + lin2 * d2) + s * s * quad
-                change += eps * (g1 * (_logcosh((y1 + s * d1) / eps) - lc1) + g2 * (_logcosh((y2 + s * d2) / eps) - lc2))
+                change += eps * (
+                    g1 * (_logcosh((y1 + s * d1) / eps) - lc1)
+                    + g2 * (_logcosh((y2 + s * d2) / eps) - lc2)
+                )
                 if change <= 1e-4 * s * slope:
                     break
                 s *= 0.5

@@ -95,8 +95,15 @@ NX = 14
 
 NTRUTH = 16
 TRUTH_FIELDS = (
-    "angle", "rate", "stroke", "pressure_a", "pressure_b", "motor_speed", "current", "voltage"
-)  # fmt: skip
+    "angle",
+    "rate",
+    "stroke",
+    "pressure_a",
+    "pressure_b",
+    "motor_speed",
+    "current",
+    "voltage",
+)
 """Names of the NTRUTH truth values, two each (boom, arm), in order; SI units."""
 
 
@@ -156,22 +163,33 @@ class RigParams:
 def pack(params: RigParams) -> np.ndarray:
     """The float64 parameter vector P the kernels read (model choice included)."""
     r = params.reduced
-    return np.concatenate([
-        [MODEL_FULL if params.model == "full" else MODEL_REDUCED, params.substep_s],
-        pack_links(params.links),
-        pack_mount(params.boom),
-        pack_mount(params.arm),
-        pack_mmp(params.mmp),
-        [r.gain_extend_m_s_v, r.gain_retract_m_s_v, r.time_constant_s, r.shift_deadzone_v, r.creep_m_s],
-        pack_sensors(params.encoder, params.pwm),
-    ])  # fmt: skip
+    return np.concatenate(
+        [
+            [MODEL_FULL if params.model == "full" else MODEL_REDUCED, params.substep_s],
+            pack_links(params.links),
+            pack_mount(params.boom),
+            pack_mount(params.arm),
+            pack_mmp(params.mmp),
+            [
+                r.gain_extend_m_s_v,
+                r.gain_retract_m_s_v,
+                r.time_constant_s,
+                r.shift_deadzone_v,
+                r.creep_m_s,
+            ],
+            pack_sensors(params.encoder, params.pwm),
+        ]
+    )
 
 
 def joint_limits(params: RigParams) -> tuple[tuple[float, float], tuple[float, float]]:
     """(min, max) joint angle (rad) of boom and arm that the cylinder strokes allow."""
     s = params.mmp.stroke_m
     b, a = params.boom, params.arm
-    return (b.angle_at_stroke(0.0), b.angle_at_stroke(s)), (a.angle_at_stroke(0.0), a.angle_at_stroke(s))
+    return (b.angle_at_stroke(0.0), b.angle_at_stroke(s)), (
+        a.angle_at_stroke(0.0),
+        a.angle_at_stroke(s),
+    )
 
 
 def rad_per_count(params: RigParams) -> float:
@@ -208,7 +226,9 @@ def initial_state(params: RigParams, q0: tuple[float, float]) -> np.ndarray:
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _joint(x: np.ndarray, p: np.ndarray, j: int, c: float, s: float, f: float, out: np.ndarray) -> tuple[float, float]:
+def _joint(
+    x: np.ndarray, p: np.ndarray, j: int, c: float, s: float, f: float, out: np.ndarray
+) -> tuple[float, float]:
     """Actuator rates of joint j into ``out``; returns its lever arm r (m) and torque (N m).
 
     c, s: cosine and sine of the joint angle; f: seal friction force (N) held on the piston.
@@ -223,7 +243,9 @@ def _joint(x: np.ndarray, p: np.ndarray, j: int, c: float, s: float, f: float, o
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _deriv(x: np.ndarray, p: np.ndarray, f1: float, f2: float, out: np.ndarray) -> tuple[float, float, float, float, float]:
+def _deriv(
+    x: np.ndarray, p: np.ndarray, f1: float, f2: float, out: np.ndarray
+) -> tuple[float, float, float, float, float]:
     """dx/dt of the full model into ``out`` with seal friction forces f1, f2 (N) held.
 
     Returns M11, M12, M22 (kg m^2) and the lever arms r1, r2 (m) at x.
@@ -343,7 +365,12 @@ def truth(x: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
         stroke, _ = cylinder(p, OFF_GEOM + j * NGEOM, math.cos(q), math.sin(q))
         out[j], out[2 + j], out[4 + j], out[14 + j] = q, x[X_QD + j], stroke, x[X_V + j]
         if full:
-            out[6 + j], out[8 + j], out[10 + j], out[12 + j] = x[X_PA + j], x[X_PB + j], x[X_W + j], x[X_I + j]
+            out[6 + j], out[8 + j], out[10 + j], out[12 + j] = (
+                x[X_PA + j],
+                x[X_PB + j],
+                x[X_W + j],
+                x[X_I + j],
+            )
         else:
             out[6 + j], out[8 + j], out[10 + j], out[12 + j] = 0.0, 0.0, 0.0, 0.0
 

@@ -327,4 +327,3 @@ def _numbers(path: Path, number: int, cells: list[str]) -> list[float]:
             raise TrajectoryError(f"{path} line {number}: {cell!r} is not a finite number")
         values.append(value)
     return values
-

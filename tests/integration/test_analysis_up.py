@@ -31,12 +31,30 @@ def lab_cmd(*args: str) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def recording(module_children: Children, tmp_path_factory: pytest.TempPathFactory, free_port) -> Path:  # type: ignore[no-untyped-def]
+def recording(
+    module_children: Children, tmp_path_factory: pytest.TempPathFactory, free_port
+) -> Path:  # type: ignore[no-untyped-def]
     path = tmp_path_factory.mktemp("up") / "fn-circle.mcap"
     child = module_children.run(
-        lab_cmd("up", "-c", "fn", "-t", "circle", "--mode", "lockstep", "--duration", "0.5", "--record", str(path),
-                "--rig", f"r{uuid.uuid4().hex[:8]}", "--listen", f"tcp/127.0.0.1:{free_port('127.0.0.1')}", "--json")
-    )  # fmt: skip
+        lab_cmd(
+            "up",
+            "-c",
+            "fn",
+            "-t",
+            "circle",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "0.5",
+            "--record",
+            str(path),
+            "--rig",
+            f"r{uuid.uuid4().hex[:8]}",
+            "--listen",
+            f"tcp/127.0.0.1:{free_port('127.0.0.1')}",
+            "--json",
+        )
+    )
     assert child.proc.wait(RUN_TIMEOUT_S) == 0, child.stderr_tail()
     return path
 
@@ -45,10 +63,21 @@ def test_load_gives_what_was_published(recording: Path) -> None:
     """The frame of the recording equals the frame of the same run simulated in process."""
     df = lab.load(recording)
     p = plan("fn", "circle", None, 0.5)
-    expected = frame_from_sim(simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt))
+    expected = frame_from_sim(
+        simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
+    )
     assert len(df) == 501
-    for column in ("boom_deg", "arm_ref_deg", "arm_err_deg", "boom_duty", "arm_pressure_a_mpa", "boom_w1"):
-        np.testing.assert_array_equal(df[column].to_numpy(), expected[column].to_numpy(), err_msg=column)
+    for column in (
+        "boom_deg",
+        "arm_ref_deg",
+        "arm_err_deg",
+        "boom_duty",
+        "arm_pressure_a_mpa",
+        "boom_w1",
+    ):
+        np.testing.assert_array_equal(
+            df[column].to_numpy(), expected[column].to_numpy(), err_msg=column
+        )
     pd.testing.assert_frame_equal(lab.metrics(df), lab.metrics(expected))
 
 
@@ -56,12 +85,18 @@ def test_info_json_describes_the_run(children: Children, recording: Path) -> Non
     child = children.run(lab_cmd("info", str(recording), "--json"))
     assert child.proc.wait(60) == 0
     out = json.loads(child.expect("{", 10))
-    assert out["samples"] == 501 and out["run"]["controller"] == "fn" and out["run"]["mode"] == "lockstep"
+    assert (
+        out["samples"] == 501
+        and out["run"]["controller"] == "fn"
+        and out["run"]["mode"] == "lockstep"
+    )
     assert all(t.get("missing", 0) == 0 for t in out["topics"].values())
     assert set(out["metrics"]) == {"boom", "arm"}
 
 
-def test_report_writes_figures_and_a_page(children: Children, recording: Path, tmp_path: Path) -> None:
+def test_report_writes_figures_and_a_page(
+    children: Children, recording: Path, tmp_path: Path
+) -> None:
     child = children.run(lab_cmd("report", str(recording), "--out", str(tmp_path)))
     assert child.proc.wait(120) == 0, child.stderr_tail()
     pngs = sorted(tmp_path.glob("*.png"))
@@ -70,9 +105,17 @@ def test_report_writes_figures_and_a_page(children: Children, recording: Path, t
     assert all(p.name in page for p in pngs)
 
 
-def test_compare_in_lockstep_runs_each_controller(children: Children, tmp_path: Path, free_port) -> None:  # type: ignore[no-untyped-def]
-    child = children.run(lab_cmd("compare", "--mode", "lockstep", "--duration", "0.3", "--out", str(tmp_path)))
+def test_compare_in_lockstep_runs_each_controller(
+    children: Children, tmp_path: Path, free_port
+) -> None:  # type: ignore[no-untyped-def]
+    child = children.run(
+        lab_cmd("compare", "--mode", "lockstep", "--duration", "0.3", "--out", str(tmp_path))
+    )
     assert child.proc.wait(3 * RUN_TIMEOUT_S) == 0, child.stderr_tail()
-    assert sorted(p.name for p in tmp_path.glob("*.mcap")) == ["fn-circle.mcap", "fpid-circle.mcap", "pid-circle.mcap"]
+    assert sorted(p.name for p in tmp_path.glob("*.mcap")) == [
+        "fn-circle.mcap",
+        "fpid-circle.mcap",
+        "pid-circle.mcap",
+    ]
     page = (tmp_path / "compare.md").read_text()
     assert "paper" in page.lower() and "FPID" in page

@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import socket
 import time
-from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import pytest

@@ -64,9 +64,22 @@ def test_a_viewer_on_another_host_watches_the_joints_but_cannot_move_the_rig(
     children: Children, hosts: tuple[str, str, str]
 ) -> None:
     rig, viewer, address = hosts
-    run = lab_in(children, rig, "up", "--mode", "realtime", "--duration", "15", "--no-record",
-                 "--listen", "tcp/0.0.0.0:7448", "--json")  # fmt: skip
-    echo = lab_in(children, viewer, "echo", "rig/state", "--connect", f"tcp/{address}:7448", "--count", "5")
+    run = lab_in(
+        children,
+        rig,
+        "up",
+        "--mode",
+        "realtime",
+        "--duration",
+        "15",
+        "--no-record",
+        "--listen",
+        "tcp/0.0.0.0:7448",
+        "--json",
+    )
+    echo = lab_in(
+        children, viewer, "echo", "rig/state", "--connect", f"tcp/{address}:7448", "--count", "5"
+    )
     first = echo.expect("rig/state sample=", STARTUP_S)
     assert first.startswith("lab/excavator/rig/state sample=")
     assert echo.proc.wait(timeout=60) == 0

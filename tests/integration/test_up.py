@@ -41,9 +41,16 @@ DURATION_S = 0.5  # of sim: 501 samples
 RUN_TIMEOUT_S = 180.0  # a lockstep run: generous, a cold numba cache compiles for tens of seconds
 STOP_TIMEOUT_S = 15.0  # from a stop (Ctrl-C, a crash) to `lab up`'s exit
 SIM_KEYS = {
-    "controller", "trajectory", "model", "mode", "samples",
-    "sim_time_s", "wall_s", "realtime_factor", "metrics",
-}  # fmt: skip
+    "controller",
+    "trajectory",
+    "model",
+    "mode",
+    "samples",
+    "sim_time_s",
+    "wall_s",
+    "realtime_factor",
+    "metrics",
+}
 METRIC_KEYS = {"max_abs_error_deg", "rms_error_deg", "iae_deg_s", "p2p_error_deg"}
 LOOP_KEYS = {"samples", "late_commands", "missing_commands", "latency_p50_us", "latency_p99_us"}
 CDR_TYPES = tuple(c for c in msgs.TYPES if c.ENCODING == "cdr")
@@ -111,7 +118,9 @@ def running(proc: Proc) -> bool:
 # ---- waiting on the bus ------------------------------------------------------------------
 
 
-def wait_state(session: Any, rig: str, child: Child, at_least: int, timeout: float) -> msgs.RigState:
+def wait_state(
+    session: Any, rig: str, child: Child, at_least: int, timeout: float
+) -> msgs.RigState:
     """Wait for a ``rig/state`` of ``rig`` with sample >= ``at_least``; fail if ``child`` exits first."""
     states = Fifo(session, msgs.key(msgs.RigState, rig))
     try:
@@ -123,7 +132,9 @@ def wait_state(session: Any, rig: str, child: Child, at_least: int, timeout: flo
                 if state.sample >= at_least:
                     return state
             elif child.proc.poll() is not None:
-                pytest.fail(f"lab up exited ({child.proc.returncode}) before a state: {child.stderr_tail()}")
+                pytest.fail(
+                    f"lab up exited ({child.proc.returncode}) before a state: {child.stderr_tail()}"
+                )
         pytest.fail(f"no state sample {at_least} within {timeout:.0f} s")
     finally:
         states.close()
@@ -168,7 +179,9 @@ def started_run(
 class Recorded:
     """What the plain ``mcap`` reader sees in a recording."""
 
-    schemas: dict[str, tuple[str, str, str]]  # topic: (message encoding, schema name, schema encoding)
+    schemas: dict[
+        str, tuple[str, str, str]
+    ]  # topic: (message encoding, schema name, schema encoding)
     sequences: dict[str, list[int]]  # topic: MCAP sequence of each message, in file order
     payloads: dict[str, list[bytes]]
     metadata: dict[str, dict[str, str]]
@@ -183,7 +196,11 @@ def read_recording(path: Path) -> Recorded:
         info = reader.get_summary()
         assert info is not None, f"{path} has no summary section"
         schemas = {
-            ch.topic: (ch.message_encoding, info.schemas[ch.schema_id].name, info.schemas[ch.schema_id].encoding)
+            ch.topic: (
+                ch.message_encoding,
+                info.schemas[ch.schema_id].name,
+                info.schemas[ch.schema_id].encoding,
+            )
             for ch in info.channels.values()
         }
         sequences: dict[str, list[int]] = {t: [] for t in schemas}
@@ -211,7 +228,9 @@ class UpRun:
 
 @pytest.fixture(scope="module")
 def lockstep(
-    module_children: Children, tmp_path_factory: pytest.TempPathFactory, free_port: Callable[[str], int]
+    module_children: Children,
+    tmp_path_factory: pytest.TempPathFactory,
+    free_port: Callable[[str], int],
 ) -> Callable[[str, str], UpRun]:
     """``lockstep(controller, trajectory)``: a lockstep run of DURATION_S, run once per module."""
     runs: dict[tuple[str, str], UpRun] = {}
@@ -223,9 +242,20 @@ def lockstep(
             hub = f"tcp/127.0.0.1:{free_port('127.0.0.1')}"
             child = module_children.run(
                 up_argv(
-                    rig, hub, "--controller", controller, "--trajectory", trajectory, "--mode", "lockstep",
-                    "--duration", str(DURATION_S), "--record", str(path), "--json",
-                )  # fmt: skip
+                    rig,
+                    hub,
+                    "--controller",
+                    controller,
+                    "--trajectory",
+                    trajectory,
+                    "--mode",
+                    "lockstep",
+                    "--duration",
+                    str(DURATION_S),
+                    "--record",
+                    str(path),
+                    "--json",
+                )
             )
             code = child.proc.wait(timeout=RUN_TIMEOUT_S)
             assert code == 0, f"lab up exited with {code}: {child.stderr_tail()}"
@@ -251,11 +281,16 @@ def test_lockstep_summary_has_the_keys_of_lab_sim_and_the_loop(
     assert SIM_KEYS | {"record", "drops", "loop"} <= out.keys()
     n = out["samples"]
     assert (out["controller"], out["trajectory"], out["mode"], out["model"]) == (
-        controller, trajectory, "lockstep", "full",
-    )  # fmt: skip
+        controller,
+        trajectory,
+        "lockstep",
+        "full",
+    )
     assert n == round(DURATION_S / 1e-3) + 1
     assert out["sim_time_s"] == pytest.approx(n * 1e-3)
-    assert out["wall_s"] > 0 and out["realtime_factor"] == pytest.approx(out["sim_time_s"] / out["wall_s"])
+    assert out["wall_s"] > 0 and out["realtime_factor"] == pytest.approx(
+        out["sim_time_s"] / out["wall_s"]
+    )
     assert set(out["metrics"]) == {"boom", "arm"}
     for joint in out["metrics"].values():
         assert set(joint) == METRIC_KEYS and all(np.isfinite(v) and v >= 0 for v in joint.values())
@@ -281,7 +316,11 @@ def test_lockstep_recording_has_six_topics_and_every_sample_once(
         s = msgs.schema(cls)
         expected[msgs.key(cls, run.rig)] = (s.message_encoding, s.name, s.encoding)
     assert recorded.schemas == expected
-    assert recorded.schemas[msgs.key(msgs.Event, run.rig)] == ("json", "lab_msgs/msg/Event", "jsonschema")
+    assert recorded.schemas[msgs.key(msgs.Event, run.rig)] == (
+        "json",
+        "lab_msgs/msg/Event",
+        "jsonschema",
+    )
     state = msgs.key(msgs.RigState, run.rig)
     assert recorded.sequences[state] == list(range(n))
     samples = msgs.decode_many(msgs.RigState, recorded.payloads[state])["sample"]
@@ -290,9 +329,14 @@ def test_lockstep_recording_has_six_topics_and_every_sample_once(
     assert stats.rejected == {}
     for cls in CDR_TYPES:
         topic = stats.topics[msgs.key(cls, run.rig)]
-        assert (topic.missing, topic.gaps, topic.backwards, topic.malformed) == (0, 0, 0, 0), cls.NAME
+        assert (topic.missing, topic.gaps, topic.backwards, topic.malformed) == (0, 0, 0, 0), (
+            cls.NAME
+        )
     assert stats.topics[state].count == n
-    assert (recorded.metadata["run"]["controller"], recorded.metadata["run"]["mode"]) == (controller, "lockstep")
+    assert (recorded.metadata["run"]["controller"], recorded.metadata["run"]["mode"]) == (
+        controller,
+        "lockstep",
+    )
 
 
 @pytest.mark.parametrize(("controller", "trajectory"), every_case())
@@ -331,13 +375,17 @@ def test_lockstep_up_equals_lab_sim_bit_for_bit(
     recorded = read_recording(run.path)
     state = msgs.decode_many(msgs.RigState, recorded.payloads[msgs.key(msgs.RigState, run.rig)])
     command = msgs.decode_many(msgs.Command, recorded.payloads[msgs.key(msgs.Command, run.rig)])
-    reference = msgs.decode_many(msgs.Reference, recorded.payloads[msgs.key(msgs.Reference, run.rig)])
+    reference = msgs.decode_many(
+        msgs.Reference, recorded.payloads[msgs.key(msgs.Reference, run.rig)]
+    )
     n = len(p.reference)
     assert len(state) == len(command) == len(reference) == n
     np.testing.assert_array_equal(command["sample"], np.arange(n))
     np.testing.assert_array_equal(reference["angle"], p.reference.angle)
     np.testing.assert_array_equal(state["counts"], sim.counts)
-    np.testing.assert_array_equal(state["angle"], sim.measured)  # exact: assert_array_equal has no tolerance
+    np.testing.assert_array_equal(
+        state["angle"], sim.measured
+    )  # exact: assert_array_equal has no tolerance
     np.testing.assert_array_equal(command["duty"], sim.duty)
     sim_out = summary(p, "sim", tracking(sim.error_deg, p.dt), 1.0)
     assert sim_out.keys() == SIM_KEYS <= run.out.keys()
@@ -367,14 +415,27 @@ def _config(tmp_path: Path, text: str) -> str:
         (lambda tmp: ["--only", "device,bogus"], "bogus"),
     ],
     ids=[
-        "controller", "config-missing", "config-syntax", "config-key", "config-range", "trajectory", "only", "only-some",
-    ],  # fmt: skip
+        "controller",
+        "config-missing",
+        "config-syntax",
+        "config-key",
+        "config-range",
+        "trajectory",
+        "only",
+        "only-some",
+    ],
 )
 def test_bad_input_is_one_line_and_exit_2_before_any_process(
-    children: Children, hub: BusConfig, tmp_path: Path, args: Callable[[Path], list[str]], message: str
+    children: Children,
+    hub: BusConfig,
+    tmp_path: Path,
+    args: Callable[[Path], list[str]],
+    message: str,
 ) -> None:
     record = tmp_path / "out" / "run.mcap"
-    child = children.run(up_argv(hub.rig, hub.listen[0], *args(tmp_path), "--record", str(record), "--json"))
+    child = children.run(
+        up_argv(hub.rig, hub.listen[0], *args(tmp_path), "--record", str(record), "--json")
+    )
     assert child.proc.wait(timeout=60) == 2
     lines = stderr_lines(child)
     assert len(lines) == 1 and lines[0].startswith("lab: ") and message in lines[0], lines
@@ -382,11 +443,17 @@ def test_bad_input_is_one_line_and_exit_2_before_any_process(
     assert not record.parent.exists()  # no recorder ever ran
 
 
-def test_an_unwritable_record_path_is_one_line_and_exit_2(children: Children, hub: BusConfig) -> None:
-    child = children.run(up_argv(hub.rig, hub.listen[0], "--record", "/proc/no/such/run.mcap", "--duration", "0.1"))
+def test_an_unwritable_record_path_is_one_line_and_exit_2(
+    children: Children, hub: BusConfig
+) -> None:
+    child = children.run(
+        up_argv(hub.rig, hub.listen[0], "--record", "/proc/no/such/run.mcap", "--duration", "0.1")
+    )
     assert child.proc.wait(timeout=60) == 2
     lines = stderr_lines(child)
-    assert len(lines) == 1 and lines[0].startswith("lab: --record: cannot create /proc/no/such"), lines
+    assert len(lines) == 1 and lines[0].startswith("lab: --record: cannot create /proc/no/such"), (
+        lines
+    )
 
 
 def test_a_daemon_that_dies_before_the_start_fails_the_run(
@@ -396,9 +463,18 @@ def test_a_daemon_that_dies_before_the_start_fails_the_run(
     here = ("device", "controller", "trajectory")
     child = children.run(
         up_argv(
-            hub.rig, hub.listen[0], "--mode", "lockstep", "--duration", "30", "--only", ",".join(here),
-            "--record", str(tmp_path / "run.mcap"), "--json",
-        )  # fmt: skip
+            hub.rig,
+            hub.listen[0],
+            "--mode",
+            "lockstep",
+            "--duration",
+            "30",
+            "--only",
+            ",".join(here),
+            "--record",
+            str(tmp_path / "run.mcap"),
+            "--json",
+        )
     )
     session = sessions(joiner(hub))
     with Presence(session, hub.rig) as presence:
@@ -419,12 +495,26 @@ def test_a_daemon_that_dies_mid_run_fails_the_run_and_the_rest_stop(
 ) -> None:
     path = tmp_path / "run.mcap"
     run = started_run(
-        children, sessions, hub, "--mode", "lockstep", "--duration", "30", "--record", str(path), "--json"
+        children,
+        sessions,
+        hub,
+        "--mode",
+        "lockstep",
+        "--duration",
+        "30",
+        "--record",
+        str(path),
+        "--json",
     )
     os.kill(run.daemons["controller"].pid, signal.SIGKILL)
     assert run.child.proc.wait(timeout=STOP_TIMEOUT_S) == 1
     out = json_out(run.child)
-    assert out["daemons"] == {"device": 0, "controller": -signal.SIGKILL, "trajectory": 0, "recorder": 0}
+    assert out["daemons"] == {
+        "device": 0,
+        "controller": -signal.SIGKILL,
+        "trajectory": 0,
+        "recorder": 0,
+    }
     assert any("controller" in fault for fault in out["faults"]), out["faults"]
     assert not [d for d in run.daemons.values() if running(d)]
     assert not is_unfinished(path)
@@ -446,7 +536,16 @@ def test_ctrl_c_stops_every_process_and_finishes_the_recording(
     """
     path = tmp_path / "run.mcap"
     run = started_run(
-        children, sessions, hub, "--mode", "realtime", "--duration", "30", "--record", str(path), at_least=200
+        children,
+        sessions,
+        hub,
+        "--mode",
+        "realtime",
+        "--duration",
+        "30",
+        "--record",
+        str(path),
+        at_least=200,
     )
     if to_group:
         os.killpg(run.child.pid, signal.SIGINT)

@@ -21,7 +21,7 @@ from typer.testing import CliRunner
 from lab.bus import BusConfig, Fifo, Flow, Presence, Publisher, joiner, key
 from lab.cli import app
 from lab.core import messages as msgs
-from lab.daemon import DAEMONS
+from lab.runtime.daemon import DAEMONS
 
 if TYPE_CHECKING:  # fixtures' types; tests/ is not a package
     from conftest import Child, Children, OpenBus
@@ -34,12 +34,25 @@ EXIT_S = 60.0  # s: a short run's end and its daemons' shutdown
 FPID, FN = 1, 2  # the Command.controller ids
 MAX_SWITCH_JUMP = 0.05  # duty: bumpless means no step larger than 5 % at the switch
 MAX_ERROR_DEG = 5.0  # bounded: a realtime run on a shared 2-core box, not a tuned figure
-LINE = re.compile(r"lab/\S+/rig/state sample=(?P<sample>\d+) sim_time=\S+ angle=(?P<angle>\[.*?\]) counts=\[.*\]")
+LINE = re.compile(
+    r"lab/\S+/rig/state sample=(?P<sample>\d+) sim_time=\S+ angle=(?P<angle>\[.*?\]) counts=\[.*\]"
+)
 
 
 def lab_up(children: Children, hub: BusConfig, *args: str) -> Child:
     """`lab up` in realtime as this test's hub, printing its summary as JSON."""
-    argv = [*LAB, "up", "--mode", "realtime", "--rig", hub.rig, "--listen", hub.listen[0], "--json", *args]
+    argv = [
+        *LAB,
+        "up",
+        "--mode",
+        "realtime",
+        "--rig",
+        hub.rig,
+        "--listen",
+        hub.listen[0],
+        "--json",
+        *args,
+    ]
     return children.run(argv)
 
 
@@ -48,7 +61,9 @@ def lab(children: Children, hub: BusConfig, command: str, *args: str) -> Child:
     return children.run([*LAB, command, *args, "--rig", hub.rig, "--connect", hub.listen[0]])
 
 
-def wait_running(sessions: OpenBus, hub: BusConfig, names: tuple[str, ...], sample: int = 0) -> None:
+def wait_running(
+    sessions: OpenBus, hub: BusConfig, names: tuple[str, ...], sample: int = 0
+) -> None:
     """Wait until ``names`` are alive and the rig has published state ``sample``."""
     session = sessions(joiner(hub), read_only=True, wait_s=STARTUP_S)
     with Presence(session, hub.rig) as presence:
@@ -97,7 +112,9 @@ def test_switch_without_a_run_fails_with_one_line(children: Children, hub: BusCo
     assert "no controller" in err
 
 
-def test_remote_echo_sees_rig_state_while_a_realtime_run_goes(children: Children, hub: BusConfig) -> None:
+def test_remote_echo_sees_rig_state_while_a_realtime_run_goes(
+    children: Children, hub: BusConfig
+) -> None:
     up = lab_up(children, hub, "--duration", "5", "--no-record")
     echo = lab(children, hub, "echo", "rig/state", "--count", "20")  # joins once the hub is up
     as_csv = lab(children, hub, "echo", "controller/command", "--csv", "--count", "3")
@@ -111,7 +128,15 @@ def test_remote_echo_sees_rig_state_while_a_realtime_run_goes(children: Children
     angles = [json.loads(m["angle"]) for m in parsed if m]
     assert all(len(a) == 2 and all(0 < q < np.pi for q in a) for a in angles)  # rad, as on the wire
     header = as_csv.expect("key,", EXIT_S).split(",")
-    assert header == ["key", "stamp_sec", "stamp_nanosec", "sample", "duty_boom", "duty_arm", "controller"]
+    assert header == [
+        "key",
+        "stamp_sec",
+        "stamp_nanosec",
+        "sample",
+        "duty_boom",
+        "duty_arm",
+        "controller",
+    ]
     rows = [as_csv.expect(msgs.key(msgs.Command, hub.rig), EXIT_S).split(",") for _ in range(3)]
     assert all(len(r) == len(header) and r[-1] == "1" for r in rows)  # fpid, the default
     assert as_csv.proc.wait(timeout=EXIT_S) == 0
@@ -122,7 +147,9 @@ def test_remote_echo_sees_rig_state_while_a_realtime_run_goes(children: Children
 def test_status_lists_the_live_daemons_and_the_state_rate(
     children: Children, hub: BusConfig, sessions: OpenBus, tmp_path: Path
 ) -> None:
-    lab_up(children, hub, "--duration", "60", "--record", str(tmp_path / "run.mcap"))  # killed at teardown
+    lab_up(
+        children, hub, "--duration", "60", "--record", str(tmp_path / "run.mcap")
+    )  # killed at teardown
     wait_running(sessions, hub, DAEMONS)
     as_json, as_table = lab(children, hub, "status", "--json"), lab(children, hub, "status")
     report = json.loads(as_json.expect('"alive"', EXIT_S))
@@ -149,7 +176,9 @@ def test_switch_during_a_run_is_bumpless_and_the_run_completes(
     assert again.exit_code == 0 and "controller already fn" in again.stdout, again.output
     summary = json.loads(up.expect('"controller"', EXIT_S))
     assert up.proc.wait(timeout=EXIT_S) == 0, summary.get("faults")
-    assert all(m["max_abs_error_deg"] < MAX_ERROR_DEG for m in summary["metrics"].values()), summary["metrics"]
+    assert all(m["max_abs_error_deg"] < MAX_ERROR_DEG for m in summary["metrics"].values()), (
+        summary["metrics"]
+    )
 
     with record.open("rb") as f:
         commands = [
@@ -166,7 +195,9 @@ def test_switch_during_a_run_is_bumpless_and_the_run_completes(
     assert jump <= MAX_SWITCH_JUMP, f"duty jumps by {jump:.3f} at the switch"
 
 
-def test_a_running_lab_answers_schema_queries(children: Children, hub: BusConfig, sessions: OpenBus) -> None:
+def test_a_running_lab_answers_schema_queries(
+    children: Children, hub: BusConfig, sessions: OpenBus
+) -> None:
     """A viewer without lab's message classes can learn every topic's schema from the run."""
     from lab.bus import fetch_schemas
 
@@ -179,6 +210,9 @@ def test_a_running_lab_answers_schema_queries(children: Children, hub: BusConfig
     assert set(found) == {c.SUFFIX for c in msgs.TYPES}
     for cls in msgs.TYPES:
         expected = msgs.schema(cls)
-        assert (found[cls.SUFFIX].name, found[cls.SUFFIX].encoding) == (expected.name, expected.encoding)
+        assert (found[cls.SUFFIX].name, found[cls.SUFFIX].encoding) == (
+            expected.name,
+            expected.encoding,
+        )
         assert found[cls.SUFFIX].text == expected.data.decode()
     assert run.proc.wait(timeout=EXIT_S) == 0

@@ -13,8 +13,8 @@ from mcap.writer import Writer
 
 from lab import analysis as la
 from lab import runplan
-from lab.core import loop, rig
 from lab.core import controllers as ctl
+from lab.core import loop, rig
 from lab.core import messages as m
 from lab.core.loop import SimResult
 from lab.recording import RecordingError, RecordingWriter, TruncatedRecordingWarning
@@ -38,23 +38,52 @@ def messages_of(r: SimResult, k: int) -> list[m.Message]:
     fields = {name: pair(truth[2 * f : 2 * f + 2]) for f, name in enumerate(rig.TRUTH_FIELDS)}
     ref = r.reference
     return [
-        m.RigState(stamp, k, float(ref.t[k]), pair(r.measured[k]), (int(r.counts[k, 0]), int(r.counts[k, 1]))),
-        m.Reference(stamp, k, pair(ref.angle[k]), pair(ref.rate[k]), float(ref.x[k]), float(ref.y[k])),
+        m.RigState(
+            stamp,
+            k,
+            float(ref.t[k]),
+            pair(r.measured[k]),
+            (int(r.counts[k, 0]), int(r.counts[k, 1])),
+        ),
+        m.Reference(
+            stamp, k, pair(ref.angle[k]), pair(ref.rate[k]), float(ref.x[k]), float(ref.y[k])
+        ),
         m.RigTruth(stamp, k, **fields),
         m.Command(stamp, k, pair(r.duty[k]), int(r.kind)),
-        m.Telemetry(stamp, k, int(r.kind), pair(terms[:, ctl.T_ERR]), pair(terms[:, ctl.T_P]),
-                    pair(terms[:, ctl.T_I]), pair(terms[:, ctl.T_D]), pair(terms[:, ctl.T_FUZZY]),
-                    tuple(float(w) for w in terms[:, ctl.T_W : ctl.T_W + 3].reshape(-1)),
-                    pair(terms[:, ctl.T_VOLT])),
-    ]  # fmt: skip
+        m.Telemetry(
+            stamp,
+            k,
+            int(r.kind),
+            pair(terms[:, ctl.T_ERR]),
+            pair(terms[:, ctl.T_P]),
+            pair(terms[:, ctl.T_I]),
+            pair(terms[:, ctl.T_D]),
+            pair(terms[:, ctl.T_FUZZY]),
+            tuple(float(w) for w in terms[:, ctl.T_W : ctl.T_W + 3].reshape(-1)),
+            pair(terms[:, ctl.T_VOLT]),
+        ),
+    ]
 
 
-def record(path: Path, r: SimResult, *, skip: dict[str, range] | None = None, compression: str = "zstd",
-           copy_at: tuple[int, Path] | None = None, rig_name: str = RIG) -> None:  # fmt: skip
+def record(
+    path: Path,
+    r: SimResult,
+    *,
+    skip: dict[str, range] | None = None,
+    compression: str = "zstd",
+    copy_at: tuple[int, Path] | None = None,
+    rig_name: str = RIG,
+) -> None:
     """Record run r as the recorder would (log time = stamp + 100 us); ``skip`` drops the
     given samples of topics (by suffix); ``copy_at`` copies the open file mid-run (a kill)."""
-    run = {"controller": "fn", "trajectory": "circle", "mode": "lockstep", "rig": rig_name,
-           "sample_time_s": repr(r.dt), "command_line": "pytest"}  # fmt: skip
+    run = {
+        "controller": "fn",
+        "trajectory": "circle",
+        "mode": "lockstep",
+        "rig": rig_name,
+        "sample_time_s": repr(r.dt),
+        "command_line": "pytest",
+    }
     with RecordingWriter(path, compression=compression, flush_interval_ns=50 * DT_NS) as w:
         w.start(run, time_ns=T0)
         for k in range(len(r.measured)):
@@ -62,7 +91,13 @@ def record(path: Path, r: SimResult, *, skip: dict[str, range] | None = None, co
                 if k not in (skip or {}).get(type(msg).SUFFIX, ()):
                     w.write(m.key(type(msg), rig_name), m.encode(msg), T0 + k * DT_NS + 100_000)
             if k in (0, len(r.measured) - 1):
-                event = m.Event(m.stamp_from_ns(T0 + k * DT_NS), k, "device", "started" if k == 0 else "finished", {})
+                event = m.Event(
+                    m.stamp_from_ns(T0 + k * DT_NS),
+                    k,
+                    "device",
+                    "started" if k == 0 else "finished",
+                    {},
+                )
                 w.write(m.key(m.Event, rig_name), m.encode(event), T0 + k * DT_NS + 50_000)
             if copy_at and k == copy_at[0]:
                 shutil.copy(path, copy_at[1])
@@ -76,12 +111,41 @@ def recording(result: SimResult, tmp_path_factory: pytest.TempPathFactory) -> Pa
 
 
 COLUMNS = {
-    "sample", "ref_x_m", "ref_y_m", "x_m", "y_m", "controller",
-    *(f"{j}_{c}" for j in ("boom", "arm") for c in (
-        "deg", "counts", "ref_deg", "ref_rate_deg_s", "err_deg", "true_deg", "rate_deg_s", "stroke_mm",
-        "pressure_a_mpa", "pressure_b_mpa", "motor_rpm", "current_a", "voltage_v", "duty", "p_v", "i_v",
-        "d_v", "fuzzy", "w1", "w2", "w3", "u_v")),
-}  # fmt: skip
+    "sample",
+    "ref_x_m",
+    "ref_y_m",
+    "x_m",
+    "y_m",
+    "controller",
+    *(
+        f"{j}_{c}"
+        for j in ("boom", "arm")
+        for c in (
+            "deg",
+            "counts",
+            "ref_deg",
+            "ref_rate_deg_s",
+            "err_deg",
+            "true_deg",
+            "rate_deg_s",
+            "stroke_mm",
+            "pressure_a_mpa",
+            "pressure_b_mpa",
+            "motor_rpm",
+            "current_a",
+            "voltage_v",
+            "duty",
+            "p_v",
+            "i_v",
+            "d_v",
+            "fuzzy",
+            "w1",
+            "w2",
+            "w3",
+            "u_v",
+        )
+    ),
+}
 
 
 @pytest.mark.parametrize("compression", ["zstd", "lz4", ""])
@@ -98,17 +162,27 @@ def test_load_gives_the_published_values_in_named_units(
     rad, ok = 180.0 / math.pi, dict(rtol=1e-14, atol=0)
     np.testing.assert_allclose(df[["boom_deg", "arm_deg"]], result.measured * rad, **ok)
     np.testing.assert_array_equal(df[["boom_counts", "arm_counts"]], result.counts)
-    np.testing.assert_allclose(df[["boom_ref_deg", "arm_ref_deg"]], result.reference.angle * rad, **ok)
-    np.testing.assert_allclose(df[["boom_err_deg", "arm_err_deg"]], result.error_deg, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        df[["boom_ref_deg", "arm_ref_deg"]], result.reference.angle * rad, **ok
+    )
+    np.testing.assert_allclose(
+        df[["boom_err_deg", "arm_err_deg"]], result.error_deg, rtol=1e-12, atol=1e-12
+    )
     np.testing.assert_array_equal(df[["boom_duty", "arm_duty"]], result.duty)
-    np.testing.assert_allclose(df[["boom_pressure_a_mpa", "arm_pressure_a_mpa"]], result.truth[:, 6:8] / 1e6, **ok)
+    np.testing.assert_allclose(
+        df[["boom_pressure_a_mpa", "arm_pressure_a_mpa"]], result.truth[:, 6:8] / 1e6, **ok
+    )
     np.testing.assert_allclose(df["arm_motor_rpm"], result.truth[:, 11] * 60 / (2 * math.pi), **ok)
     np.testing.assert_array_equal(df["arm_w2"], result.terms[:, 1, ctl.T_W + 1])
     np.testing.assert_array_equal(df["boom_u_v"], result.terms[:, 0, ctl.T_VOLT])
     np.testing.assert_array_equal(df["ref_x_m"], result.reference.x)
-    assert (df["controller"] == "fn").all() and isinstance(df["controller"].dtype, pd.CategoricalDtype)
+    assert (df["controller"] == "fn").all() and isinstance(
+        df["controller"].dtype, pd.CategoricalDtype
+    )
     x, y = df.loc[0.0, ["x_m", "y_m"]]
-    assert math.hypot(x - df["ref_x_m"].iloc[0], y - df["ref_y_m"].iloc[0]) < 2e-3  # within the encoder counts
+    assert (
+        math.hypot(x - df["ref_x_m"].iloc[0], y - df["ref_y_m"].iloc[0]) < 2e-3
+    )  # within the encoder counts
 
 
 def test_load_and_frame_from_sim_agree(result: SimResult, recording: Path) -> None:
@@ -136,7 +210,9 @@ def test_load_topics_keeps_times_and_fields_apart(result: SimResult, recording: 
     assert list(events["kind"]) == ["started", "finished"] and list(events["sample"]) == [0, N - 1]
 
 
-def test_a_truncated_copy_loads_every_intact_sample_with_a_warning(result: SimResult, tmp_path: Path) -> None:
+def test_a_truncated_copy_loads_every_intact_sample_with_a_warning(
+    result: SimResult, tmp_path: Path
+) -> None:
     cut = tmp_path / "cut.mcap"
     record(tmp_path / "run.mcap", result, copy_at=(N // 2, cut))
     with pytest.warns(TruncatedRecordingWarning, match="intact messages"):
@@ -147,9 +223,13 @@ def test_a_truncated_copy_loads_every_intact_sample_with_a_warning(result: SimRe
         assert la.info(cut)["complete"] is False
 
 
-def test_samples_a_topic_lacks_are_nan_and_counted_as_gaps(result: SimResult, tmp_path: Path) -> None:
+def test_samples_a_topic_lacks_are_nan_and_counted_as_gaps(
+    result: SimResult, tmp_path: Path
+) -> None:
     path = tmp_path / "gaps.mcap"
-    record(path, result, skip={m.Telemetry.SUFFIX: range(100, 110), m.RigState.SUFFIX: range(N - 5, N)})
+    record(
+        path, result, skip={m.Telemetry.SUFFIX: range(100, 110), m.RigState.SUFFIX: range(N - 5, N)}
+    )
     df = la.load(path)
     assert len(df) == N
     assert df["boom_p_v"].iloc[100:110].isna().all() and df["boom_p_v"].notna().sum() == N - 10
@@ -164,8 +244,18 @@ def test_samples_a_topic_lacks_are_nan_and_counted_as_gaps(result: SimResult, tm
 
 def test_topics_narrow_the_frame(recording: Path) -> None:
     df = la.load(recording, topics=["rig/state", m.key(m.Command, RIG)])
-    assert set(df.columns) == {"sample", "boom_deg", "arm_deg", "boom_counts", "arm_counts", "x_m", "y_m",
-                               "boom_duty", "arm_duty", "controller"}  # fmt: skip
+    assert set(df.columns) == {
+        "sample",
+        "boom_deg",
+        "arm_deg",
+        "boom_counts",
+        "arm_counts",
+        "x_m",
+        "y_m",
+        "boom_duty",
+        "arm_duty",
+        "controller",
+    }
 
 
 def test_an_unchunked_file_loads(tmp_path: Path) -> None:
@@ -174,7 +264,11 @@ def test_an_unchunked_file_loads(tmp_path: Path) -> None:
     with open(path, "wb") as f:
         w = Writer(f, use_chunking=False)
         w.start("lab", "test")
-        channel = w.register_channel(m.key(m.Command, RIG), "cdr", w.register_schema(schema.name, schema.encoding, schema.data))
+        channel = w.register_channel(
+            m.key(m.Command, RIG),
+            "cdr",
+            w.register_schema(schema.name, schema.encoding, schema.data),
+        )
         for k in range(5):
             msg = m.Command(m.stamp_from_ns(k), k, (0.1 * k, -0.1 * k), 1)
             w.add_message(channel, k, m.encode(msg), k, k)
@@ -226,14 +320,24 @@ def frame(t: np.ndarray, **cols: np.ndarray) -> pd.DataFrame:
 
 
 def test_metrics_match_hand_computed_values() -> None:
-    df = frame(np.arange(4) * 0.1, boom_err_deg=np.array([1.0, -1.0, 2.0, 0.0]),
-               arm_err_deg=np.array([0.5, 0.5, -0.5, np.nan]))  # fmt: skip
+    df = frame(
+        np.arange(4) * 0.1,
+        boom_err_deg=np.array([1.0, -1.0, 2.0, 0.0]),
+        arm_err_deg=np.array([0.5, 0.5, -0.5, np.nan]),
+    )
     out = la.metrics(df)  # the NaN row is left out of both joints
     assert list(out.index) == ["boom", "arm"]
     assert out.loc["boom"].to_dict() == pytest.approx(
-        {"max_abs_error_deg": 2.0, "rms_error_deg": math.sqrt(2.0), "iae_deg_s": 0.4, "p2p_error_deg": 3.0})
+        {
+            "max_abs_error_deg": 2.0,
+            "rms_error_deg": math.sqrt(2.0),
+            "iae_deg_s": 0.4,
+            "p2p_error_deg": 3.0,
+        }
+    )
     assert out.loc["arm"].to_dict() == pytest.approx(
-        {"max_abs_error_deg": 0.5, "rms_error_deg": 0.5, "iae_deg_s": 0.15, "p2p_error_deg": 1.0})
+        {"max_abs_error_deg": 0.5, "rms_error_deg": 0.5, "iae_deg_s": 0.15, "p2p_error_deg": 1.0}
+    )
 
 
 def test_metrics_need_the_errors() -> None:
@@ -249,22 +353,40 @@ def test_step_metrics_match_hand_computed_values() -> None:
     y[100:110] = [0, 2, 4, 6, 8, 10, 12, 11, 10.5, 10.1]
     y[600:] = 3.9
     y[600:602] = [10.1, 7.0]
-    df = frame(np.arange(n) * 0.1, boom_ref_deg=ref, boom_deg=y, arm_ref_deg=np.full(n, 5.0), arm_deg=np.full(n, 5.0))
+    df = frame(
+        np.arange(n) * 0.1,
+        boom_ref_deg=ref,
+        boom_deg=y,
+        arm_ref_deg=np.full(n, 5.0),
+        arm_deg=np.full(n, 5.0),
+    )
     out = la.step_metrics(df)
     assert list(out.index) == [("boom", 1), ("boom", 2)] and tuple(out.columns) == la.STEP_COLUMNS
     first, second = out.loc[("boom", 1)], out.loc[("boom", 2)]
-    assert first.to_dict() == pytest.approx({
-        "t_s": 10.0, "from_deg": 0.0, "to_deg": 10.0,
-        "rise_time_s": 0.4,  # 10 % (2 deg) at +0.1 s, 90 % (>= 9 deg) at +0.5 s
-        "overshoot_deg": 2.0, "overshoot_pct": 20.0,
-        "settling_time_s": 0.9,  # last outside the 0.2 deg band at +0.8 s
-        "final_error_deg": -0.1,
-    })  # fmt: skip
-    assert second.to_dict() == pytest.approx({
-        "t_s": 60.0, "from_deg": 10.0, "to_deg": 4.0, "rise_time_s": 0.1,
-        "overshoot_deg": 0.1, "overshoot_pct": 100 * 0.1 / 6.1, "settling_time_s": 0.2,
-        "final_error_deg": 0.1,
-    })  # fmt: skip
+    assert first.to_dict() == pytest.approx(
+        {
+            "t_s": 10.0,
+            "from_deg": 0.0,
+            "to_deg": 10.0,
+            "rise_time_s": 0.4,  # 10 % (2 deg) at +0.1 s, 90 % (>= 9 deg) at +0.5 s
+            "overshoot_deg": 2.0,
+            "overshoot_pct": 20.0,
+            "settling_time_s": 0.9,  # last outside the 0.2 deg band at +0.8 s
+            "final_error_deg": -0.1,
+        }
+    )
+    assert second.to_dict() == pytest.approx(
+        {
+            "t_s": 60.0,
+            "from_deg": 10.0,
+            "to_deg": 4.0,
+            "rise_time_s": 0.1,
+            "overshoot_deg": 0.1,
+            "overshoot_pct": 100 * 0.1 / 6.1,
+            "settling_time_s": 0.2,
+            "final_error_deg": 0.1,
+        }
+    )
 
 
 def test_a_moving_reference_has_no_steps(recording: Path) -> None:
@@ -274,7 +396,9 @@ def test_a_moving_reference_has_no_steps(recording: Path) -> None:
 
 def test_step_metrics_of_a_simulated_step_run() -> None:
     p = runplan.plan("pid", "steps", model="reduced", duration_s=20.0)
-    df = la.frame_from_sim(loop.simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt))
+    df = la.frame_from_sim(
+        loop.simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
+    )
     out = la.step_metrics(df)
     assert list(out.index) == [("boom", 1), ("arm", 1)]  # Table 3's first step, at 15 s
     assert (out["t_s"] == 15.0).all() and list(out["to_deg"]) == pytest.approx([21.0, 30.0])

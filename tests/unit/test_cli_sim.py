@@ -15,7 +15,9 @@ METRIC_KEYS = {"max_abs_error_deg", "rms_error_deg", "iae_deg_s", "p2p_error_deg
 
 
 def test_sim_json_prints_one_object_with_the_contract() -> None:
-    result = runner.invoke(app, ["sim", "--controller", "fn", "--trajectory", "circle", "--duration", "1", "--json"])
+    result = runner.invoke(
+        app, ["sim", "--controller", "fn", "--trajectory", "circle", "--duration", "1", "--json"]
+    )
     assert result.exit_code == 0, result.output
     out = json.loads(result.stdout)
     assert out["controller"] == "fn" and out["trajectory"] == "circle" and out["mode"] == "sim"
@@ -28,7 +30,9 @@ def test_sim_json_prints_one_object_with_the_contract() -> None:
 
 
 def test_sim_table_names_the_joints() -> None:
-    result = runner.invoke(app, ["sim", "-c", "pid", "-t", "steps", "--model", "reduced", "--duration", "1"])
+    result = runner.invoke(
+        app, ["sim", "-c", "pid", "-t", "steps", "--model", "reduced", "--duration", "1"]
+    )
     assert result.exit_code == 0, result.output
     assert "boom" in result.stdout and "arm" in result.stdout and "max |e|" in result.stdout
 
@@ -89,6 +93,8 @@ def test_config_override_changes_the_run(tmp_path: Path) -> None:
     soft = tmp_path / "soft.toml"
     soft.write_text("[controllers.pid]\nkp_v_per_deg = 0.2\n")
     base = runner.invoke(app, ["sim", "-c", "pid", "--duration", "2", "--json"])
-    changed = runner.invoke(app, ["sim", "-c", "pid", "--duration", "2", "--json", "--config", str(soft)])
+    changed = runner.invoke(
+        app, ["sim", "-c", "pid", "--duration", "2", "--json", "--config", str(soft)]
+    )
     a, b = json.loads(base.stdout)["metrics"], json.loads(changed.stdout)["metrics"]
     assert b["arm"]["max_abs_error_deg"] > a["arm"]["max_abs_error_deg"]

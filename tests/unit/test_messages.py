@@ -21,10 +21,14 @@ from lab.errors import LabError, MessageError
 CDR_TYPES = [c for c in m.TYPES if c.ENCODING == "cdr"]
 
 _JSON_VALUES = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False, allow_infinity=False)
+    st.none()
+    | st.booleans()
+    | st.integers()
+    | st.floats(allow_nan=False, allow_infinity=False)
     | st.text(max_size=8),
-    lambda inner: st.lists(inner, max_size=3)
-    | st.dictionaries(st.text(max_size=8), inner, max_size=3),
+    lambda inner: (
+        st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8), inner, max_size=3)
+    ),
     max_leaves=8,
 )
 _SCALARS: dict[str, st.SearchStrategy[Any]] = {
@@ -106,8 +110,12 @@ def test_known_layout() -> None:
     """Command: header, stamp at 0, sample at 8, duty at 16, then a uint8, no end padding."""
     msg = m.Command(m.Time(1, 2), 3, (0.5, -0.25), 2)
     expected = (
-        b"\x00\x01\x00\x00" + (1).to_bytes(4, "little") + (2).to_bytes(4, "little")
-        + (3).to_bytes(8, "little") + np.array([0.5, -0.25], "<f8").tobytes() + b"\x02"
+        b"\x00\x01\x00\x00"
+        + (1).to_bytes(4, "little")
+        + (2).to_bytes(4, "little")
+        + (3).to_bytes(8, "little")
+        + np.array([0.5, -0.25], "<f8").tobytes()
+        + b"\x02"
     )
     assert m.encode(msg) == expected
 
@@ -139,7 +147,7 @@ def test_mcap_ros2_decodes_the_same(tmp_path: Path) -> None:
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         for schema, channel, record, decoded in reader.iter_decoded_messages(log_time_order=False):
-            cls = next(c for c in CDR_TYPES if c.NAME == channel.topic)
+            cls = next(c for c in CDR_TYPES if channel.topic == c.NAME)
             assert schema is not None and schema.name == f"lab_msgs/msg/{cls.NAME}"
             values = {f.name: _plain(getattr(decoded, f.name)) for f in dataclasses.fields(cls)}
             got.setdefault(cls.NAME, []).append(cls(**values))
@@ -204,8 +212,13 @@ def test_message_error_is_a_lab_value_error() -> None:
 
 def test_event_json() -> None:
     jsonschema = pytest.importorskip("jsonschema")  # an independent check of the schema
-    event = m.Event(m.stamp_from_ns(1_700_000_000_123_456_789), 42, "controller", "switched",
-                    {"from": "pid", "to": "fn"})
+    event = m.Event(
+        m.stamp_from_ns(1_700_000_000_123_456_789),
+        42,
+        "controller",
+        "switched",
+        {"from": "pid", "to": "fn"},
+    )
     payload = m.encode(event)
     obj = json.loads(payload)
     assert obj["stamp"] == {"sec": 1_700_000_000, "nanosec": 123_456_789}
@@ -265,8 +278,19 @@ def test_keys(cls: type[m.Message]) -> None:
 
 
 @pytest.mark.parametrize(
-    "key", ["", "lab", "lab/x", "lab/x/", "lab/x/rig", "lab//rig/state", "lab/*/rig/state",
-            "lab/x/rig/state/extra", "other/x/rig/state", "lab/x/alive/device"],
+    "key",
+    [
+        "",
+        "lab",
+        "lab/x",
+        "lab/x/",
+        "lab/x/rig",
+        "lab//rig/state",
+        "lab/*/rig/state",
+        "lab/x/rig/state/extra",
+        "other/x/rig/state",
+        "lab/x/alive/device",
+    ],
 )
 def test_bad_keys(key: str) -> None:
     with pytest.raises(MessageError, match="^key "):

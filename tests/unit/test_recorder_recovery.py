@@ -14,7 +14,9 @@ def _truncated(path: Path, profile: str, samples: int = 3000) -> None:
     writer.start({"controller": "pid"}, time_ns=1)
     key = msgs.key(msgs.RigState, "excavator")
     for k in range(samples):
-        state = msgs.RigState(msgs.stamp_from_ns(10**9 + k * 10**6), k, k * 1e-3, (0.1, 0.2), (1, 2))
+        state = msgs.RigState(
+            msgs.stamp_from_ns(10**9 + k * 10**6), k, k * 1e-3, (0.1, 0.2), (1, 2)
+        )
         writer.write(key, msgs.encode(state), 10**9 + k * 10**6)
         writer.maybe_flush(10**9 + k * 10**6)
     writer.flush(10**10)

@@ -38,20 +38,45 @@ def synthetic(k: int) -> list[m.Message]:
     stamp, a = m.stamp_from_ns(k * DT), 0.001 * k
     msgs: list[m.Message] = [
         m.RigState(stamp, k, k * 1e-3, (a, -a), (k, -k)),
-        m.RigTruth(stamp, k, (a, -a), (1.0, 2.0), (0.1, 0.2), (1e5, 2e5), (3e5, 4e5), (5.0, 6.0),
-                   (0.5, 0.6), (12.0, -12.0)),
+        m.RigTruth(
+            stamp,
+            k,
+            (a, -a),
+            (1.0, 2.0),
+            (0.1, 0.2),
+            (1e5, 2e5),
+            (3e5, 4e5),
+            (5.0, 6.0),
+            (0.5, 0.6),
+            (12.0, -12.0),
+        ),
         m.Reference(stamp, k, (a, a), (0.0, 0.1), 1.5 + a, -0.5),
         m.Command(stamp, k, (0.5, -0.5), k % 3),
-        m.Telemetry(stamp, k, 2, (a, a), (1.0, 1.0), (2.0, 2.0), (3.0, 3.0), (0.1, -0.1),
-                    (1.0, 2.0, 3.0, 4.0, 5.0, 6.0), (6.0, -6.0)),
+        m.Telemetry(
+            stamp,
+            k,
+            2,
+            (a, a),
+            (1.0, 1.0),
+            (2.0, 2.0),
+            (3.0, 3.0),
+            (0.1, -0.1),
+            (1.0, 2.0, 3.0, 4.0, 5.0, 6.0),
+            (6.0, -6.0),
+        ),
     ]
     if k % 500 == 0:
         msgs.append(m.Event(stamp, k, "device", "started" if k == 0 else "limit", {"k": k}))
     return msgs
 
 
-def record(path: Path, samples: range, config: Path | None = None,
-           kill_at: tuple[int, Path] | None = None, flush_interval_ns: int = 10**9) -> Sent:
+def record(
+    path: Path,
+    samples: range,
+    config: Path | None = None,
+    kill_at: tuple[int, Path] | None = None,
+    flush_interval_ns: int = 10**9,
+) -> Sent:
     """Write every type for each sample at 1 kHz; optionally copy the file mid-run (a kill)."""
     sent = Sent([])
     writer = r.RecordingWriter(path, flush_interval_ns=flush_interval_ns)
@@ -108,7 +133,10 @@ def test_plain_mcap_reader_sees_everything(run: tuple[Path, Sent]) -> None:
         assert stats["count"] == 1000 and stats["missing"] == 0 and stats["last"] == 999
         [attachment] = list(reader.iter_attachments())
         assert (attachment.name, attachment.media_type, attachment.data) == (
-            "run.toml", "application/toml", CONFIG)
+            "run.toml",
+            "application/toml",
+            CONFIG,
+        )
 
 
 def test_mcap_ros2_decodes_the_recording(run: tuple[Path, Sent]) -> None:
@@ -173,7 +201,12 @@ def test_gaps_and_refusals_are_counted(tmp_path: Path) -> None:
     assert summary is not None
     stats = summary.topics[state]
     assert (stats.count, stats.missing, stats.gaps, stats.backwards, stats.malformed) == (
-        len(samples), 6, 2, 1, 1)
+        len(samples),
+        6,
+        2,
+        1,
+        1,
+    )
     assert (stats.first, stats.last) == (0, 299)
     assert summary.topics[m.key(m.Event, RIG)].malformed == 1
     assert summary.rejected == {"lab/excavator/nonsense": 1, "not/a/key": 1}
@@ -225,7 +258,11 @@ def test_recover_a_killed_recording(tmp_path: Path, config: Path) -> None:
     report = r.recover(killed, fixed)
     assert not report.complete and report.problems
     assert (report.messages, report.channels, report.metadata, report.attachments) == (
-        len(intact), len(m.TYPES), 1, 1)
+        len(intact),
+        len(m.TYPES),
+        1,
+        1,
+    )
     with open(fixed, "rb") as f:  # an indexed file the plain seeking reader takes
         reader = make_reader(f)
         summary = reader.get_summary()

@@ -1,4 +1,4 @@
-"""lab.report and lab.compare write valid, non-blank PNG figures and a markdown page."""
+"""lab.analysis.report and lab.analysis.compare write valid, non-blank PNG figures and a markdown page."""
 
 from __future__ import annotations
 
@@ -10,18 +10,21 @@ import pytest
 from matplotlib.image import imread
 
 from lab import analysis as la
-from lab import compare, report, runplan
+from lab import runplan
+from lab.analysis import compare, report
 from lab.core import loop
+from lab.core import messages as m
 from lab.errors import LabError
 from lab.recording import RecordingWriter
-from lab.core import messages as m
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
 def sim(controller: str, trajectory: str, duration: float, model: str = "full") -> pd.DataFrame:
     p = runplan.plan(controller, trajectory, model, duration)
-    return la.frame_from_sim(loop.simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt))
+    return la.frame_from_sim(
+        loop.simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
+    )
 
 
 def assert_picture(path: Path) -> None:
@@ -36,9 +39,18 @@ def assert_picture(path: Path) -> None:
 
 def test_report_writes_the_figures_and_a_page(tmp_path: Path) -> None:
     df = sim("fn", "circle", 2.0)
-    files = report.write_report(df, tmp_path / "out", "FN circle", {"controller": "fn", "nested": {"x": 1}})
+    files = report.write_report(
+        df, tmp_path / "out", "FN circle", {"controller": "fn", "nested": {"x": 1}}
+    )
     names = [f.name for f in files]
-    assert names == ["joints.png", "errors.png", "path.png", "duty.png", "pressures.png", "report.md"]
+    assert names == [
+        "joints.png",
+        "errors.png",
+        "path.png",
+        "duty.png",
+        "pressures.png",
+        "report.md",
+    ]
     for f in files[:-1]:
         assert_picture(f)
     page = files[-1].read_text()
@@ -67,7 +79,11 @@ def test_report_file_reads_a_recording(tmp_path: Path) -> None:
         w.start({"controller": "pid", "trajectory": "circle", "sample_time_s": "0.001"}, time_ns=0)
         for k in range(300):
             a = (0.3 + 1e-4 * k, 0.9 - 1e-4 * k)
-            w.write(m.key(m.RigState, "r1"), m.encode(m.RigState(m.Time(0, k), k, k * 1e-3, a, (0, 0))), k)
+            w.write(
+                m.key(m.RigState, "r1"),
+                m.encode(m.RigState(m.Time(0, k), k, k * 1e-3, a, (0, 0))),
+                k,
+            )
             ref = m.Reference(m.Time(0, k), k, (a[0] + 0.01, a[1] - 0.01), (0.0, 0.0), 0.6, 0.5)
             w.write(m.key(m.Reference, "r1"), m.encode(ref), k)
     files = report.report_file(path)
@@ -81,7 +97,12 @@ def test_report_file_reads_a_recording(tmp_path: Path) -> None:
 def test_compare_on_the_circle_stands_beside_the_paper(tmp_path: Path) -> None:
     result = compare.compare("circle", "sim", tmp_path, duration=2.0)
     assert [f.name for f in result.files] == [
-        "compare_joints.png", "compare_errors.png", "compare_path.png", "compare_duty.png", "compare.md"]
+        "compare_joints.png",
+        "compare_errors.png",
+        "compare_path.png",
+        "compare_duty.png",
+        "compare.md",
+    ]
     for f in result.files[:-1]:
         assert_picture(f)
     t = result.table
@@ -91,7 +112,9 @@ def test_compare_on_the_circle_stands_beside_the_paper(tmp_path: Path) -> None:
     assert t.loc[("arm", "max_reduction_pct"), "FN paper"] == 80.0
     ours = {c: la.metrics(df) for c, df in result.frames.items()}
     assert t.loc[("boom", "max_abs_error_deg"), "FN"] == ours["fn"].loc["boom", "max_abs_error_deg"]
-    expected = 100 * (1 - ours["fpid"].loc["arm", "p2p_error_deg"] / ours["pid"].loc["arm", "p2p_error_deg"])
+    expected = 100 * (
+        1 - ours["fpid"].loc["arm", "p2p_error_deg"] / ours["pid"].loc["arm", "p2p_error_deg"]
+    )
     assert t.loc[("arm", "p2p_reduction_pct"), "FPID"] == pytest.approx(expected)
     assert np.isnan(t.loc[("boom", "max_reduction_pct"), "PID"])
     page = result.files[-1].read_text()
@@ -103,7 +126,11 @@ def test_compare_on_steps_shows_ours_and_the_step_responses(tmp_path: Path) -> N
     assert "PID paper" not in result.table.columns
     assert all(len(s) == 2 for s in result.steps.values())
     page = result.files[-1].read_text()
-    assert "## Step responses" in page and "### FN" in page and "paper" not in page.split("## Figures")[0]
+    assert (
+        "## Step responses" in page
+        and "### FN" in page
+        and "paper" not in page.split("## Figures")[0]
+    )
 
 
 def test_compare_runs_takes_any_runner(tmp_path: Path) -> None:

@@ -31,7 +31,9 @@ def _run(x: np.ndarray, duties: np.ndarray, p: np.ndarray, out: np.ndarray) -> N
         rig.truth(x, p, out[k])
 
 
-def simulate(model: str, q0: tuple[float, float], duty: tuple[float, float], seconds: float) -> np.ndarray:
+def simulate(
+    model: str, q0: tuple[float, float], duty: tuple[float, float], seconds: float
+) -> np.ndarray:
     """Truth after each 1 ms step, shape (n, NTRUTH)."""
     p = params(model)
     x = rig.initial_state(p, q0)
@@ -68,8 +70,8 @@ def test_reduced_model_holds_at_rest() -> None:
 def test_full_duty_speeds_match_model_md(model: str) -> None:
     """MODEL.md: 6.6-7.5 deg/s extending, 10-11 deg/s retracting (load-dependent, so 5 % / 15 %)."""
     extend, retract = mean_rate_deg_s(model, 1.0), -mean_rate_deg_s(model, -1.0)
-    assert np.all((6.6 * 0.95 <= extend) & (extend <= 7.5 * 1.05)), extend
-    assert np.all((10.0 * 0.85 <= retract) & (retract <= 11.0 * 1.15)), retract
+    assert np.all((extend >= 6.6 * 0.95) & (extend <= 7.5 * 1.05)), extend
+    assert np.all((retract >= 10.0 * 0.85) & (retract <= 11.0 * 1.15)), retract
 
 
 @pytest.mark.parametrize("duty", [1.0, -1.0])
@@ -80,7 +82,9 @@ def test_reduced_and_full_agree_on_speeds(duty: float) -> None:
 
 @pytest.mark.parametrize("model", MODELS)
 @pytest.mark.parametrize(("q0_deg", "duty"), [((60, 80), 1.0), ((-10, -15), -1.0)])
-def test_end_stops_stop_the_joint_inside_the_stroke(model: str, q0_deg: tuple[float, float], duty: float) -> None:
+def test_end_stops_stop_the_joint_inside_the_stroke(
+    model: str, q0_deg: tuple[float, float], duty: float
+) -> None:
     out = simulate(model, (q0_deg[0] * DEG, q0_deg[1] * DEG), (duty, duty), 4.0)
     stroke = BASE.mmp.stroke_m
     assert out[:, 4:6].min() > -1e-3 and out[:, 4:6].max() < stroke + 1e-3
@@ -115,7 +119,9 @@ def test_initial_state_outside_the_stroke_is_refused() -> None:
 
 
 def test_joint_limits_are_model_md_end_stop_ranges() -> None:
-    np.testing.assert_allclose(np.degrees(rig.joint_limits(BASE)), [[-19.5, 77.7], [-24.1, 88.8]], atol=0.1)
+    np.testing.assert_allclose(
+        np.degrees(rig.joint_limits(BASE)), [[-19.5, 77.7], [-24.1, 88.8]], atol=0.1
+    )
 
 
 @pytest.mark.parametrize("model", MODELS)

@@ -50,7 +50,9 @@ def test_rig_level_checks() -> None:
     with pytest.raises(ValueError, match="substep_s"):
         dataclasses.replace(BASE, substep_s=1e-3)
     with pytest.raises(ValueError, match="dead-volume chamber"):  # too stiff an oil for the substep
-        dataclasses.replace(BASE, substep_s=1e-4, mmp=dataclasses.replace(BASE.mmp, bulk_modulus_pa=1.2e9))
+        dataclasses.replace(
+            BASE, substep_s=1e-4, mmp=dataclasses.replace(BASE.mmp, bulk_modulus_pa=1.2e9)
+        )
     with pytest.raises(ValueError, match="boom"):  # the stroke no longer fits the mount
         dataclasses.replace(BASE, boom=dataclasses.replace(BASE.boom, retracted_length_m=0.5))
 
@@ -77,7 +79,14 @@ def test_encoder_quantises_to_0_09_deg(model: str) -> None:
     assert q == pytest.approx(0.09 * DEG)
     x = rig.initial_state(p, (0.0, 0.0))
     out = np.zeros(2, dtype=np.int64)
-    for angle, count in [(0.0, 0), (0.49 * q, 0), (0.51 * q, 1), (-0.51 * q, -1), (100.2 * q, 100), (-700.7 * q, -701)]:
+    for angle, count in [
+        (0.0, 0),
+        (0.49 * q, 0),
+        (0.51 * q, 1),
+        (-0.51 * q, -1),
+        (100.2 * q, 100),
+        (-700.7 * q, -701),
+    ]:
         x[rig.X_Q : rig.X_Q + 2] = angle, -angle
         a0, a1 = _counts_and_angles(x, rig.pack(p), out)
         assert list(out) == [count, -count]
@@ -87,7 +96,9 @@ def test_encoder_quantises_to_0_09_deg(model: str) -> None:
 def test_rig_angles_are_the_encoder_angles() -> None:
     r = rig.Rig(BASE, (12.34 * DEG, -5.67 * DEG))
     np.testing.assert_array_equal(r.angles(), r.counts() * rig.rad_per_count(BASE))
-    assert np.all(np.abs(r.angles() - np.array([12.34, -5.67]) * DEG) <= rig.rad_per_count(BASE) / 2)
+    assert np.all(
+        np.abs(r.angles() - np.array([12.34, -5.67]) * DEG) <= rig.rad_per_count(BASE) / 2
+    )
 
 
 @pytest.mark.parametrize("model", ["full", "reduced"])

@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lab.config import DEFAULT_PATH, build as build_config, load_section
+from lab.config import DEFAULT_PATH, load_section
+from lab.config import build as build_config
 from lab.core.kinematics import Singular, Unreachable, fk, ik, jacobian
 from lab.core.trajectory import (
     CircleConfig,
@@ -163,8 +164,14 @@ def test_joint_file_is_interpolated_with_exact_slopes(tmp_path: Path) -> None:
     path = _write(tmp_path, "# comment\nt,boom_deg,arm_deg\n0.5,10,20\n\n1.5,20,0\n2.0,20,0\n")
     ref = build(path, CFG, DT)
     assert len(ref) == 2001 and ref.source == str(path)
-    expected = {0: (10, 20, 0, 0), 500: (10, 20, 10, -20), 1000: (15, 10, 10, -20),
-                1499: (19.99, 0.02, 10, -20), 1500: (20, 0, 0, 0), 2000: (20, 0, 0, 0)}
+    expected = {
+        0: (10, 20, 0, 0),
+        500: (10, 20, 10, -20),
+        1000: (15, 10, 10, -20),
+        1499: (19.99, 0.02, 10, -20),
+        1500: (20, 0, 0, 0),
+        2000: (20, 0, 0, 0),
+    }
     for k, (boom, arm, boom_rate, arm_rate) in expected.items():
         np.testing.assert_allclose(np.degrees(ref.angle[k]), [boom, arm], atol=1e-9)
         np.testing.assert_allclose(np.degrees(ref.rate[k]), [boom_rate, arm_rate], atol=1e-9)

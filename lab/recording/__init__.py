@@ -624,8 +624,9 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
         for item in itertools.chain(() if first is header else (first,), items):
             if isinstance(item, RawMessage):
                 channel, stats, sequenced = channels[item.topic]
-                w.add_message(channel, item.log_time_ns, item.payload, item.publish_time_ns,
-                              item.sequence)
+                w.add_message(
+                    channel, item.log_time_ns, item.payload, item.publish_time_ns, item.sequence
+                )
                 stats.count += 1
                 if sequenced:
                     stats.add(item.sequence)
@@ -645,13 +646,22 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> Recover
         if "summary" not in metadata:
             stats = {topic: c[1] for topic, c in channels.items()}
             w.add_metadata("summary", Summary(stats, {}).to_metadata())
-        w.add_metadata("recovery", {
-            "source": str(src),
-            "complete": str(scan.complete).lower(),
-            "problems": "; ".join(scan.problems),
-        })
+        w.add_metadata(
+            "recovery",
+            {
+                "source": str(src),
+                "complete": str(scan.complete).lower(),
+                "problems": "; ".join(scan.problems),
+            },
+        )
         w.finish()
     return RecoveryReport(
-        src, dst, scan.complete, sum(c[1].count for c in channels.values()), len(channels),
-        len(metadata), attachments, tuple(scan.problems),
+        src,
+        dst,
+        scan.complete,
+        sum(c[1].count for c in channels.values()),
+        len(channels),
+        len(metadata),
+        attachments,
+        tuple(scan.problems),
     )

@@ -1,11 +1,11 @@
 """Recordings and in-process runs as pandas DataFrames, and the metrics of a run.
 
 ``load(path)`` gives one row per sample index, indexed by sim time in s (``t_s``), with
-the columns :mod:`lab.frames` describes; :func:`frame_from_sim` builds the same frame from
+the columns :mod:`lab.analysis.frames` describes; :func:`frame_from_sim` builds the same frame from
 a SimResult through the same code (:func:`frame`), so reports and comparisons have one path.
 
 Speed (bench/load_speed.py): a finished, indexed recording goes straight from its chunks
-into the frame (:func:`lab.mcap_arrays.open_indexed`), each chunk's payloads read into the
+into the frame (:func:`lab.recording.arrays.open_indexed`), each chunk's payloads read into the
 frame's one float64 block while the chunk is hot. Any other file (truncated, unindexed,
 damaged) takes :func:`scan_file`, which packs each topic's messages first, then the same
 reading.
@@ -24,21 +24,44 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from lab.analysis.frames import (
+    FRAME_TOPICS,
+    FrameBuilder,
+    frame,
+    frame_from_sim,
+    sim_tables,
+    topic_frame,
+)
 from lab.core import JOINTS
 from lab.core import messages as msgs
 from lab.core.kinematics import L1_M, L2_M
 from lab.core.metrics import tracking
 from lab.errors import LabError
-from lab.frames import FRAME_TOPICS, FrameBuilder, frame, frame_from_sim, sim_tables, topic_frame
-from lab.mcap_arrays import Payloads, Scan, TopicArrays, open_indexed, parse_topic, scan_file
 from lab.recording import RecordingError, Summary, TruncatedRecordingWarning
+from lab.recording.arrays import Payloads, Scan, TopicArrays, open_indexed, parse_topic, scan_file
 
 __all__ = [
-    "DEFAULT_SAMPLE_TIME_S", "FRAME_TOPICS", "L1_M", "L2_M", "SETTLING_BAND", "STEP_COLUMNS",
-    "AnalysisError", "Payloads", "frame", "frame_from_sim", "info", "is_stepwise", "load",
-    "load_topics", "load_with_info", "metrics", "sample_time", "scan_file", "sim_tables",
+    "DEFAULT_SAMPLE_TIME_S",
+    "FRAME_TOPICS",
+    "L1_M",
+    "L2_M",
+    "SETTLING_BAND",
+    "STEP_COLUMNS",
+    "AnalysisError",
+    "Payloads",
+    "frame",
+    "frame_from_sim",
+    "info",
+    "is_stepwise",
+    "load",
+    "load_topics",
+    "load_with_info",
+    "metrics",
+    "sample_time",
+    "scan_file",
+    "sim_tables",
     "step_metrics",
-]  # fmt: skip
+]
 
 DEFAULT_SAMPLE_TIME_S = 1e-3  # the paper's T, for a recording that does not say
 SETTLING_BAND = (0.02, 0.2)  # settled: within max(2 % of the step, 0.2 deg) of the target
@@ -51,7 +74,9 @@ class AnalysisError(LabError, ValueError):
 # ---- reading ----------------------------------------------------------------------------
 
 
-def _load_indexed(path: str | Path, topics: Iterable[str] | None, rig_name: str | None) -> pd.DataFrame | None:
+def _load_indexed(
+    path: str | Path, topics: Iterable[str] | None, rig_name: str | None
+) -> pd.DataFrame | None:
     """load() of a finished, indexed, intact recording, or None for any other.
 
     The MessageIndex records after each chunk give every topic's message count per chunk,
@@ -96,7 +121,9 @@ def _read(path: str | Path, rig_name: str | None = None) -> tuple[Scan, str | No
     return scan, _pick_rig(scan.path, scan.topics, _run(scan.metadata), rig_name)
 
 
-def _pick_rig(path: Path, topics: Iterable[str], run: Mapping[str, str], rig_name: str | None) -> str | None:
+def _pick_rig(
+    path: Path, topics: Iterable[str], run: Mapping[str, str], rig_name: str | None
+) -> str | None:
     """The rig asked for, else the run metadata's, else the only one (None: no topic of ours)."""
     rigs = sorted({r for r, _ in map(parse_topic, topics) if r is not None})
     rig_name = rig_name or run.get("rig") or (rigs[0] if len(rigs) == 1 else None)
@@ -105,7 +132,9 @@ def _pick_rig(path: Path, topics: Iterable[str], run: Mapping[str, str], rig_nam
     return rig_name
 
 
-def _chosen(topics: Iterable[str], rig_name: str | None, wanted: Iterable[str] | None) -> dict[str, str]:
+def _chosen(
+    topics: Iterable[str], rig_name: str | None, wanted: Iterable[str] | None
+) -> dict[str, str]:
     """The topics of the frame, ``{topic: suffix}``: the rig's, narrowed to ``wanted``
     (suffixes or full keys)."""
     keep = None if wanted is None else set(wanted)
@@ -153,22 +182,28 @@ def _sample_time(run: Mapping[str, str], state: TopicArrays | None) -> float:
         pass
     if state is not None and len(state) > 1:
         rows = state.rows
-        ends = msgs.decode_many(msgs.RigState, np.concatenate(
-            [rows.blocks[0][:1, rows.skip :], rows.blocks[-1][-1:, rows.skip :]]))
+        ends = msgs.decode_many(
+            msgs.RigState,
+            np.concatenate([rows.blocks[0][:1, rows.skip :], rows.blocks[-1][-1:, rows.skip :]]),
+        )
         span = float(ends["sample"][1]) - float(ends["sample"][0])
         if span > 0:
             return float(ends["sim_time"][1] - ends["sim_time"][0]) / span
     return DEFAULT_SAMPLE_TIME_S
 
 
-def _frame_of(scan: Scan, rig_name: str | None, topics: Iterable[str] | None = None) -> pd.DataFrame:
+def _frame_of(
+    scan: Scan, rig_name: str | None, topics: Iterable[str] | None = None
+) -> pd.DataFrame:
     chosen = {s: scan.topics[t] for t, s in _chosen(scan.topics, rig_name, topics).items()}
     run = _run(scan.metadata)
     tables = {s: d.rows for s, d in chosen.items()}
     return frame(tables, _sample_time(run, chosen.get(msgs.RigState.SUFFIX)), _links(run))
 
 
-def load(path: str | Path, topics: Iterable[str] | None = None, rig: str | None = None) -> pd.DataFrame:
+def load(
+    path: str | Path, topics: Iterable[str] | None = None, rig: str | None = None
+) -> pd.DataFrame:
     """The recording at ``path`` as one frame: a row per sample index, index ``t_s`` (s).
 
     ``topics`` limits the joined topics (suffixes such as ``"rig/state"``, or full keys);
@@ -182,9 +217,8 @@ def load(path: str | Path, topics: Iterable[str] | None = None, rig: str | None 
     return _frame_of(scan, rig_name, topics)
 
 
-
 def load_topics(path: str | Path) -> dict[str, pd.DataFrame]:
-    """Every topic apart, by channel topic (the full key), as :func:`lab.frames.topic_frame`
+    """Every topic apart, by channel topic (the full key), as :func:`lab.analysis.frames.topic_frame`
     gives it: ``log_time``, ``publish_time`` (int64 ns), ``sequence``, ``stamp_ns``, then the
     message fields with SI units in the names: ``angle_boom_rad``, ``weights_arm_2``, ``kind``...
     """
@@ -200,7 +234,9 @@ def _errors(df: pd.DataFrame) -> np.ndarray:
     cols = [f"{j}_err_deg" for j in JOINTS]
     missing = [c for c in cols if c not in df]
     if missing:
-        raise AnalysisError(f"no {', '.join(missing)}: the frame needs rig/state and trajectory/reference")
+        raise AnalysisError(
+            f"no {', '.join(missing)}: the frame needs rig/state and trajectory/reference"
+        )
     err = df[cols].to_numpy()
     err = err[~np.isnan(err).any(axis=1)]
     if not len(err):
@@ -227,8 +263,16 @@ def metrics(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame([result[j].as_dict() for j in JOINTS], pd.Index(JOINTS, name="joint"))
 
 
-STEP_COLUMNS = ("t_s", "from_deg", "to_deg", "rise_time_s", "overshoot_deg", "overshoot_pct",
-                "settling_time_s", "final_error_deg")  # fmt: skip
+STEP_COLUMNS = (
+    "t_s",
+    "from_deg",
+    "to_deg",
+    "rise_time_s",
+    "overshoot_deg",
+    "overshoot_pct",
+    "settling_time_s",
+    "final_error_deg",
+)
 
 
 def is_stepwise(df: pd.DataFrame) -> bool:
@@ -269,8 +313,9 @@ def step_metrics(df: pd.DataFrame) -> pd.DataFrame:
         for k, (k0, k1) in enumerate(zip(starts, [*starts[1:], len(r)]), 1):
             keys.append((joint, k))
             rows.append((t[k0], r[k0 - 1], r[k0], *_step(t[k0:k1] - t[k0], r[k0], y[k0:k1])))
-    return pd.DataFrame(rows, pd.MultiIndex.from_tuples(keys, names=["joint", "step"]),
-                        list(STEP_COLUMNS))  # fmt: skip
+    return pd.DataFrame(
+        rows, pd.MultiIndex.from_tuples(keys, names=["joint", "step"]), list(STEP_COLUMNS)
+    )
 
 
 def _step(t: np.ndarray, target: float, y: np.ndarray) -> tuple[float, ...]:
@@ -308,18 +353,21 @@ def _topic_info(data: TopicArrays, heads: np.ndarray, dt: float) -> dict[str, An
     n = len(heads)
     span_s = float(heads[:, 1].max() - heads[:, 1].min()) / 1e9 if n else 0.0
     out: dict[str, Any] = {
-        "type": data.cls.NAME, "count": n,
+        "type": data.cls.NAME,
+        "count": n,
         "rate_hz": (n - 1) / span_s if n > 1 and span_s > 0 else None,
-    }  # fmt: skip
+    }
     if data.cls.ENCODING == "cdr" and n:
         s = heads[:, 3]
         d = np.diff(s)
         out |= {
-            "first_sample": int(s[0]), "last_sample": int(s[-1]),
+            "first_sample": int(s[0]),
+            "last_sample": int(s[-1]),
             "sim_rate_hz": (n - 1) / ((s[-1] - s[0]) * dt) if s[-1] > s[0] else None,
-            "gaps": int(np.count_nonzero(d > 1)), "missing": int(np.sum(d[d > 1] - 1)),
+            "gaps": int(np.count_nonzero(d > 1)),
+            "missing": int(np.sum(d[d > 1] - 1)),
             "backwards": int(np.count_nonzero(d <= 0)),
-        }  # fmt: skip
+        }
     return out
 
 
@@ -351,26 +399,40 @@ def _describe(scan: Scan, rig_name: str | None, df: pd.DataFrame) -> dict[str, A
     wall = (max(x.max() for x in logs) - min(x.min() for x in logs)) / 1e9 if logs else 0.0
     events = [
         {"t_s": m.sample * dt, "daemon": m.daemon, "kind": m.kind, "detail": m.detail}
-        for d in scan.topics.values() for m in d.messages
-    ]  # fmt: skip
+        for d in scan.topics.values()
+        for m in d.messages
+    ]
     summary = scan.metadata.get("summary")
     try:
         recorder = Summary.from_metadata(summary) if summary else None
     except (ValueError, TypeError):
         recorder = None
     result: dict[str, Any] = {
-        "path": str(scan.path), "size_bytes": scan.size, "complete": scan.complete,
-        "problems": scan.problems, "rig": rig_name, "samples": len(df),
-        "sample_time_s": dt, "duration_s": len(df) and float(df.index[-1] - df.index[0]),
-        "wall_duration_s": float(wall), "topics": topics, "events": events,
-        "run": {k: _json_or_text(v) for k, v in run.items() if k not in ("config_json", "config_toml")},
-        "config": _config(run), "attachments": scan.attachments,
-        "recorder": None if recorder is None else {
+        "path": str(scan.path),
+        "size_bytes": scan.size,
+        "complete": scan.complete,
+        "problems": scan.problems,
+        "rig": rig_name,
+        "samples": len(df),
+        "sample_time_s": dt,
+        "duration_s": len(df) and float(df.index[-1] - df.index[0]),
+        "wall_duration_s": float(wall),
+        "topics": topics,
+        "events": events,
+        "run": {
+            k: _json_or_text(v) for k, v in run.items() if k not in ("config_json", "config_toml")
+        },
+        "config": _config(run),
+        "attachments": scan.attachments,
+        "recorder": None
+        if recorder is None
+        else {
             "rejected": recorder.rejected,
             "malformed": {t: s.malformed for t, s in recorder.topics.items() if s.malformed},
         },
-        "metrics": None, "steps": None,
-    }  # fmt: skip
+        "metrics": None,
+        "steps": None,
+    }
     try:
         result["metrics"] = metrics(df).to_dict("index")
     except AnalysisError:

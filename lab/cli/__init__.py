@@ -70,18 +70,25 @@ class ModelName(str, enum.Enum):
     reduced = "reduced"
 
 
-ControllerOpt = Annotated[ControllerName, typer.Option("--controller", "-c", help="Joint controller.")]
+ControllerOpt = Annotated[
+    ControllerName, typer.Option("--controller", "-c", help="Joint controller.")
+]
 TrajectoryOpt = Annotated[
     str, typer.Option("--trajectory", "-t", help="steps (Table 3), circle (Case 2) or a CSV file.")
 ]
 ModelOpt = Annotated[
-    ModelName | None, typer.Option("--model", help="Rig model (default from the config).", show_default=False)
+    ModelName | None,
+    typer.Option("--model", help="Rig model (default from the config).", show_default=False),
 ]
 DurationOpt = Annotated[
-    float | None, typer.Option("--duration", help="Run length, s (default: the trajectory's).", show_default=False)
+    float | None,
+    typer.Option(
+        "--duration", help="Run length, s (default: the trajectory's).", show_default=False
+    ),
 ]
 ConfigOpt = Annotated[
-    Path | None, typer.Option("--config", help="TOML file merged over the defaults.", show_default=False)
+    Path | None,
+    typer.Option("--config", help="TOML file merged over the defaults.", show_default=False),
 ]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 
@@ -98,13 +105,21 @@ class DaemonName(str, enum.Enum):
     recorder = "recorder"
 
 
-ModeOpt = Annotated[ModeName, typer.Option("--mode", help="realtime: 1 kHz wall clock; lockstep: deterministic.")]
-RigOpt = Annotated[str | None, typer.Option("--rig", help="Rig name: keys are lab/<rig>/...", show_default=False)]
+ModeOpt = Annotated[
+    ModeName, typer.Option("--mode", help="realtime: 1 kHz wall clock; lockstep: deterministic.")
+]
+RigOpt = Annotated[
+    str | None, typer.Option("--rig", help="Rig name: keys are lab/<rig>/...", show_default=False)
+]
 ListenOpt = Annotated[
-    list[str] | None, typer.Option("--listen", help="Zenoh endpoint to listen on (repeatable).", show_default=False)
+    list[str] | None,
+    typer.Option("--listen", help="Zenoh endpoint to listen on (repeatable).", show_default=False),
 ]
 ConnectOpt = Annotated[
-    list[str] | None, typer.Option("--connect", help="Zenoh endpoint to connect to (repeatable).", show_default=False)
+    list[str] | None,
+    typer.Option(
+        "--connect", help="Zenoh endpoint to connect to (repeatable).", show_default=False
+    ),
 ]
 
 
@@ -151,8 +166,12 @@ def _print_metrics(summary: dict[str, Any]) -> None:
     console.print(_metrics_table(summary["metrics"]))
 
 
-METRIC_COLUMNS = {"max_abs_error_deg": "max |e| deg", "rms_error_deg": "RMS e deg", "iae_deg_s": "IAE deg s",
-                  "p2p_error_deg": "p-p e deg"}  # fmt: skip
+METRIC_COLUMNS = {
+    "max_abs_error_deg": "max |e| deg",
+    "rms_error_deg": "RMS e deg",
+    "iae_deg_s": "IAE deg s",
+    "p2p_error_deg": "p-p e deg",
+}
 
 
 def _metrics_table(metrics: dict[str, dict[str, float]]) -> Any:
@@ -201,7 +220,10 @@ def up(
     model: ModelOpt = None,
     duration: DurationOpt = None,
     record: Annotated[
-        Path | None, typer.Option("--record", help="MCAP file (default recordings/<time>-<controller>-<trajectory>.mcap).")
+        Path | None,
+        typer.Option(
+            "--record", help="MCAP file (default recordings/<time>-<controller>-<trajectory>.mcap)."
+        ),
     ] = None,
     no_record: Annotated[bool, typer.Option("--no-record", help="Run without a recorder.")] = False,
     rig: RigOpt = None,
@@ -209,13 +231,17 @@ def up(
     listen: ListenOpt = None,
     connect: ConnectOpt = None,
     only: Annotated[
-        str | None, typer.Option("--only", help="Start only these daemons here (comma-separated); the rest join from elsewhere.")
+        str | None,
+        typer.Option(
+            "--only",
+            help="Start only these daemons here (comma-separated); the rest join from elsewhere.",
+        ),
     ] = None,
     json_out: JsonOpt = False,
 ) -> int:
     """Start the rig, controller, trajectory and recorder as zenoh processes and run the trajectory."""
-    from lab.up import default_record_path
-    from lab.up import up as run_up
+    from lab.runtime.up import default_record_path
+    from lab.runtime.up import up as run_up
 
     opts = _options(controller, trajectory, mode, model, duration, config, rig, listen, connect)
     if record is not None and no_record:
@@ -252,7 +278,9 @@ def daemon(
     mode: ModeOpt = ModeName.realtime,
     model: ModelOpt = None,
     duration: DurationOpt = None,
-    record: Annotated[Path | None, typer.Option("--record", help="recorder: the MCAP file to write.")] = None,
+    record: Annotated[
+        Path | None, typer.Option("--record", help="recorder: the MCAP file to write.")
+    ] = None,
     rig: RigOpt = None,
     config: ConfigOpt = None,
     listen: ListenOpt = None,
@@ -263,7 +291,7 @@ def daemon(
 ) -> int:
     """Run one daemon alone (lab up starts these); it joins the hub at [bus] listen or --connect."""
     from lab import bus
-    from lab.daemon import Run, serve
+    from lab.runtime.daemon import Run, serve
 
     opts = _options(controller, trajectory, mode, model, duration, config, rig, listen, connect)
     plan = opts.plan()
@@ -281,17 +309,23 @@ def daemon(
 @app.command()
 def echo(
     key: Annotated[
-        str, typer.Argument(help="Key expression: lab/<rig>/..., or a topic under lab/<rig>/ (rig/state, controller/*, '**').")
+        str,
+        typer.Argument(
+            help="Key expression: lab/<rig>/..., or a topic under lab/<rig>/ (rig/state, controller/*, '**')."
+        ),
     ],
     connect: ConnectOpt = None,
     rig: RigOpt = None,
-    csv_out: Annotated[bool, typer.Option("--csv", help="CSV rows under a header (one topic only).")] = False,
+    csv_out: Annotated[
+        bool, typer.Option("--csv", help="CSV rows under a header (one topic only).")
+    ] = False,
     count: Annotated[
-        int | None, typer.Option("--count", "-n", min=1, help="Exit after N samples.", show_default=False)
+        int | None,
+        typer.Option("--count", "-n", min=1, help="Exit after N samples.", show_default=False),
     ] = None,
 ) -> None:
     """Print decoded samples of KEY as they arrive (read-only viewer; Ctrl-C ends it)."""
-    from lab import viewer
+    from lab.runtime import viewer
 
     viewer.echo(viewer.joining_bus(rig, connect or ()), key, as_csv=csv_out, count=count)
 
@@ -299,7 +333,7 @@ def echo(
 @app.command()
 def status(rig: RigOpt = None, connect: ConnectOpt = None, json_out: JsonOpt = False) -> None:
     """Which daemons of the rig are alive, and the rate of each topic over about a second."""
-    from lab import viewer
+    from lab.runtime import viewer
 
     report = viewer.status(viewer.joining_bus(rig, connect or ()))
     if json_out:
@@ -327,7 +361,7 @@ def switch(
     connect: ConnectOpt = None,
 ) -> None:
     """Switch the running controller (bumpless) and wait for its confirmation (exit 1 if none)."""
-    from lab import viewer
+    from lab.runtime import viewer
 
     typer.echo(viewer.switch(viewer.joining_bus(rig, connect or ()), controller.value))
 
@@ -370,7 +404,14 @@ def _print_info(out: dict[str, Any]) -> None:
             console.print(f"  {key}: {run[key]}", highlight=False, soft_wrap=True)
     topics = Table("topic", "type", "messages", "rate Hz", "gaps", "missing")
     for name, t in out["topics"].items():
-        topics.add_row(name, t["type"], str(t["count"]), f"{t['rate_hz']:.1f}", str(t.get("gaps", "")), str(t.get("missing", "")))
+        topics.add_row(
+            name,
+            t["type"],
+            str(t["count"]),
+            f"{t['rate_hz']:.1f}",
+            str(t.get("gaps", "")),
+            str(t.get("missing", "")),
+        )
     console.print(topics)
     if out.get("metrics"):
         console.print(_metrics_table(out["metrics"]))
@@ -379,10 +420,12 @@ def _print_info(out: dict[str, Any]) -> None:
 @app.command()
 def report(
     path: RecordingArg,
-    out: Annotated[Path | None, typer.Option("--out", help="Folder (default FILE_report beside it).")] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Folder (default FILE_report beside it).")
+    ] = None,
 ) -> None:
     """PNG figures (joints, errors, x-y path, duty, pressures) and report.md of a recording."""
-    from lab.report import report_file
+    from lab.analysis.report import report_file
 
     for written in report_file(path, out):
         typer.echo(str(written))
@@ -391,19 +434,26 @@ def report(
 @app.command()
 def compare(
     trajectory: TrajectoryOpt = "circle",
-    mode: Annotated[CompareMode, typer.Option("--mode", help="sim: in process; lockstep: lab up per controller.")] = CompareMode.sim,
+    mode: Annotated[
+        CompareMode,
+        typer.Option("--mode", help="sim: in process; lockstep: lab up per controller."),
+    ] = CompareMode.sim,
     model: ModelOpt = None,
     duration: DurationOpt = None,
     config: ConfigOpt = None,
-    out: Annotated[Path, typer.Option("--out", help="Folder for compare.md and the figures.")] = Path("compare"),
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder for compare.md and the figures.")
+    ] = Path("compare"),
 ) -> None:
     """PID vs FPID vs FN on one trajectory and rig, beside the paper's figures (compare.md)."""
-    from lab.compare import compare as run_compare
+    from lab.analysis.compare import compare as run_compare
 
     runner = None
     if mode is CompareMode.lockstep:
         runner = _lockstep_runner(trajectory, model, duration, config, out)
-    result = run_compare(trajectory, mode.value, out, config, model.value if model else None, duration, runner)
+    result = run_compare(
+        trajectory, mode.value, out, config, model.value if model else None, duration, runner
+    )
     for written in result.files:
         typer.echo(str(written))
 
@@ -413,15 +463,27 @@ def _lockstep_runner(
 ) -> Any:
     """Runs `lab up --mode lockstep` for a controller and loads its recording."""
     from lab import analysis
-    from lab.up import RunFailed
-    from lab.up import up as run_up
+    from lab.runtime.up import RunFailed
+    from lab.runtime.up import up as run_up
 
     def run(controller: str) -> Any:
-        opts = _options(ControllerName(controller), trajectory, ModeName.lockstep, model, duration, config, None, None, None)
+        opts = _options(
+            ControllerName(controller),
+            trajectory,
+            ModeName.lockstep,
+            model,
+            duration,
+            config,
+            None,
+            None,
+            None,
+        )
         record = out / f"{controller}-{Path(trajectory).stem}.mcap"
         summary, code = run_up(opts, record, None, progress=False)
         if code != 0:
-            raise RunFailed(f"lab up --controller {controller} failed: {'; '.join(summary.get('faults', []))}")
+            raise RunFailed(
+                f"lab up --controller {controller} failed: {'; '.join(summary.get('faults', []))}"
+            )
         return analysis.load(record)
 
     return run
@@ -431,7 +493,10 @@ def _lockstep_runner(
 def recover(
     path: Annotated[Path, typer.Argument(help="A truncated MCAP recording.")],
     out: Annotated[
-        Path | None, typer.Option("--out", help="Where to write (default FILE.recovered.mcap).", show_default=False)
+        Path | None,
+        typer.Option(
+            "--out", help="Where to write (default FILE.recovered.mcap).", show_default=False
+        ),
     ] = None,
 ) -> None:
     """Rebuild an indexed, readable MCAP file from a truncated one (a killed recorder's)."""

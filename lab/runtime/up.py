@@ -24,9 +24,9 @@ import numpy as np
 from lab import bus
 from lab.core import messages as msgs
 from lab.core.metrics import tracking
-from lab.daemon import COMMAND_LINE_ENV, DAEMONS, READY_TIMEOUT_S
 from lab.errors import ConfigError, LabError
 from lab.runplan import RunOptions, RunPlan, summary
+from lab.runtime.daemon import COMMAND_LINE_ENV, DAEMONS, READY_TIMEOUT_S
 
 EXIT_WAIT_S = 10.0  # how long children get to exit after the run, before SIGTERM
 
@@ -47,7 +47,11 @@ class _Outcome:
 
 def default_record_path(plan: RunPlan) -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    name = Path(plan.trajectory).stem if plan.trajectory not in ("steps", "circle") else plan.trajectory
+    name = (
+        Path(plan.trajectory).stem
+        if plan.trajectory not in ("steps", "circle")
+        else plan.trajectory
+    )
     return Path("recordings") / f"{stamp}-{plan.kind.name.lower()}-{name}.mcap"
 
 
@@ -61,7 +65,9 @@ def up(
     local = expect if only is None else only
     unknown = sorted(set(local) - set(expect))
     if unknown:
-        raise ConfigError(f"--only: {', '.join(unknown)} is not a daemon of this run ({', '.join(expect)})")
+        raise ConfigError(
+            f"--only: {', '.join(unknown)} is not a daemon of this run ({', '.join(expect)})"
+        )
     if record is not None:
         try:
             record.parent.mkdir(parents=True, exist_ok=True)
@@ -74,7 +80,9 @@ def up(
     with bus.open_session(hub, router=True) as session:
         events = bus.Fifo(session, msgs.key(msgs.Event, hub.rig))
         states = bus.Fifo(session, msgs.key(msgs.RigState, hub.rig))
-        start_pub = bus.Publisher(session, msgs.key(msgs.Event, hub.rig), bus.Flow.EVENT, "application/json")
+        start_pub = bus.Publisher(
+            session, msgs.key(msgs.Event, hub.rig), bus.Flow.EVENT, "application/json"
+        )
         try:
             for name in local:
                 children[name] = _spawn(name, opts, expect, record)
@@ -108,7 +116,9 @@ def up(
         "latency_p99_us": finished.get("latency_p99_us"),
     }
     out["daemons"] = codes
-    failed = outcome.faults or [f"{name} exited with {code}" for name, code in codes.items() if code != 0]
+    failed = outcome.faults or [
+        f"{name} exited with {code}" for name, code in codes.items() if code != 0
+    ]
     if failed:
         out["faults"] = failed
     return out, 1 if failed else 0
@@ -118,7 +128,9 @@ def _event(kind: str, sample: int, **detail: Any) -> msgs.Event:
     return msgs.Event(msgs.stamp_from_ns(time.time_ns()), sample, "up", kind, detail)
 
 
-def _spawn(name: str, opts: RunOptions, expect: tuple[str, ...], record: Path | None) -> subprocess.Popen[bytes]:
+def _spawn(
+    name: str, opts: RunOptions, expect: tuple[str, ...], record: Path | None
+) -> subprocess.Popen[bytes]:
     args = [sys.executable, "-m", "lab", "daemon", name, *opts.argv(), "--expect", ",".join(expect)]
     if name == "recorder" and record is not None:
         args += ["--record", str(record)]
@@ -126,7 +138,9 @@ def _spawn(name: str, opts: RunOptions, expect: tuple[str, ...], record: Path | 
     return subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=sys.stderr, env=env)
 
 
-def _wait_ready(events: bus.Fifo, outcome: _Outcome, expect: tuple[str, ...], children: dict[str, Any]) -> None:
+def _wait_ready(
+    events: bus.Fifo, outcome: _Outcome, expect: tuple[str, ...], children: dict[str, Any]
+) -> None:
     deadline = time.monotonic() + READY_TIMEOUT_S
     while not set(expect) <= outcome.ready:
         _take_events(events, outcome, 0.1)
@@ -178,11 +192,15 @@ def _check_children(children: dict[str, subprocess.Popen[bytes]], outcome: _Outc
                 outcome.faults.append(fault)
 
 
-def _done(outcome: _Outcome, record: Path | None, children: dict[str, subprocess.Popen[bytes]]) -> bool:
+def _done(
+    outcome: _Outcome, record: Path | None, children: dict[str, subprocess.Popen[bytes]]
+) -> bool:
     if outcome.faults:
         return True
     finished = outcome.finished is not None and (record is None or outcome.recorded is not None)
-    return finished or (bool(children) and all(child.poll() is not None for child in children.values()))
+    return finished or (
+        bool(children) and all(child.poll() is not None for child in children.values())
+    )
 
 
 def _reap(children: dict[str, subprocess.Popen[bytes]], timeout: float) -> dict[str, int]:
@@ -215,9 +233,13 @@ class _Progress:
             from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
             self._progress = Progress(
-                TextColumn("samples"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                TimeElapsedColumn(), console=Console(stderr=True), transient=True,
-            )  # fmt: skip
+                TextColumn("samples"),
+                BarColumn(),
+                TextColumn("{task.completed}/{task.total}"),
+                TimeElapsedColumn(),
+                console=Console(stderr=True),
+                transient=True,
+            )
             self._progress.start()
             self._task = self._progress.add_task("run", total=self._total)
         return self

@@ -26,8 +26,8 @@ from lab.config import load_section
 from lab.core import JOINTS
 from lab.core import messages as msgs
 from lab.core.controllers import Kind
-from lab.daemon import DAEMONS
 from lab.errors import BusError, ConfigError, LabError, MessageError
+from lab.runtime.daemon import DAEMONS
 
 POLL_S = 0.2  # how often echo wakes while no sample arrives (Ctrl-C is handled either way)
 SETTLE_S = 0.5  # status: at most this long for the daemons' links before the rate window
@@ -121,7 +121,9 @@ def row(key: str, msg: msgs.Message) -> list[Any]:
         if isinstance(value, tuple):
             values.extend(value)
         else:
-            values.append(json.dumps(value, separators=(",", ":")) if isinstance(value, dict) else value)
+            values.append(
+                json.dumps(value, separators=(",", ":")) if isinstance(value, dict) else value
+            )
     return values
 
 
@@ -152,7 +154,10 @@ def echo(
     try:
         if writer is not None:
             writer.writerow(columns(types[0]))
-        with bus.open_session(cfg, read_only=True, wait_s=math.inf) as session, bus.Fifo(session, expr) as fifo:
+        with (
+            bus.open_session(cfg, read_only=True, wait_s=math.inf) as session,
+            bus.Fifo(session, expr) as fifo,
+        ):
             while count is None or shown < count:
                 received = fifo.get(POLL_S)
                 if received is None:
@@ -217,7 +222,8 @@ def status(cfg: bus.BusConfig, window_s: float = WINDOW_S) -> dict[str, Any]:
         "alive": sorted(alive),
         "window_s": window_s,
         "topics": {
-            k: {"samples": n, "rate_hz": n / window_s, "gaps": gaps.get(k, 0)} for k, n in sorted(samples.items())
+            k: {"samples": n, "rate_hz": n / window_s, "gaps": gaps.get(k, 0)}
+            for k, n in sorted(samples.items())
         },
     }
 
@@ -232,7 +238,9 @@ def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = CONFIRM_S) ->
     try:
         kind = Kind[controller.upper()]
     except KeyError:
-        raise ViewerError(f"controller {controller!r}: choose from {', '.join(k.name.lower() for k in Kind)}") from None
+        raise ViewerError(
+            f"controller {controller!r}: choose from {', '.join(k.name.lower() for k in Kind)}"
+        ) from None
     name = kind.name.lower()
     events_key = msgs.key(msgs.Event, cfg.rig)
     with (
@@ -243,7 +251,9 @@ def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = CONFIRM_S) ->
         bus.Publisher(session, events_key, bus.Flow.EVENT, "application/json") as publisher,
     ):
         if presence.wait_alive(["controller"], FIND_S):
-            raise NotConfirmed(f"no controller of rig {cfg.rig!r} is alive (is a run going? see --rig, --connect)")
+            raise NotConfirmed(
+                f"no controller of rig {cfg.rig!r} is alive (is a run going? see --rig, --connect)"
+            )
         publisher.wait_matched(FIND_S)
         current = commands.get(ACTIVE_WAIT_S)
         try:
@@ -252,7 +262,9 @@ def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = CONFIRM_S) ->
             command = None  # not ours to judge: the controller still gets the switch
         if command is not None and command.controller == kind:
             return f"controller already {name} (sample {command.sample})"
-        event = msgs.Event(msgs.stamp_from_ns(time.time_ns()), 0, "switch", "switch", {"controller": name})
+        event = msgs.Event(
+            msgs.stamp_from_ns(time.time_ns()), 0, "switch", "switch", {"controller": name}
+        )
         publisher.put(msgs.encode(event))
         deadline = time.monotonic() + timeout_s
         while (left := deadline - time.monotonic()) > 0:

@@ -76,25 +76,32 @@ def parse_topic(topic: str) -> tuple[str | None, type[msgs.Message] | None]:
     except msgs.MessageError:
         return None, None
 
+
 # ---- kernels ----------------------------------------------------------------------------
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _u64(b: np.ndarray, p: int) -> np.uint64:
     return (
-        np.uint64(b[p]) | (np.uint64(b[p + 1]) << np.uint64(8))
-        | (np.uint64(b[p + 2]) << np.uint64(16)) | (np.uint64(b[p + 3]) << np.uint64(24))
-        | (np.uint64(b[p + 4]) << np.uint64(32)) | (np.uint64(b[p + 5]) << np.uint64(40))
-        | (np.uint64(b[p + 6]) << np.uint64(48)) | (np.uint64(b[p + 7]) << np.uint64(56))
-    )  # fmt: skip
+        np.uint64(b[p])
+        | (np.uint64(b[p + 1]) << np.uint64(8))
+        | (np.uint64(b[p + 2]) << np.uint64(16))
+        | (np.uint64(b[p + 3]) << np.uint64(24))
+        | (np.uint64(b[p + 4]) << np.uint64(32))
+        | (np.uint64(b[p + 5]) << np.uint64(40))
+        | (np.uint64(b[p + 6]) << np.uint64(48))
+        | (np.uint64(b[p + 7]) << np.uint64(56))
+    )
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _u32(b: np.ndarray, p: int) -> np.uint64:
     return (
-        np.uint64(b[p]) | (np.uint64(b[p + 1]) << np.uint64(8))
-        | (np.uint64(b[p + 2]) << np.uint64(16)) | (np.uint64(b[p + 3]) << np.uint64(24))
-    )  # fmt: skip
+        np.uint64(b[p])
+        | (np.uint64(b[p + 1]) << np.uint64(8))
+        | (np.uint64(b[p + 2]) << np.uint64(16))
+        | (np.uint64(b[p + 3]) << np.uint64(24))
+    )
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -140,7 +147,11 @@ def _split(buf: np.ndarray) -> tuple:
     if not ok:
         return False, e, e, e, e, np.zeros(0, np.uint8), e, np.zeros((0, 3), np.int64)
     n, p = buf.size, 0
-    counts, widths, sums = np.zeros(top, np.int64), np.full(top, -2, np.int64), np.zeros(top, np.int64)
+    counts, widths, sums = (
+        np.zeros(top, np.int64),
+        np.full(top, -2, np.int64),
+        np.zeros(top, np.int64),
+    )
     while p < n:
         length = np.int64(_u64(buf, p + 1))
         if buf[p] == 5:
@@ -153,7 +164,10 @@ def _split(buf: np.ndarray) -> tuple:
     for c in range(1, counts.size):
         row[c], start[c] = row[c - 1] + counts[c - 1], start[c - 1] + sums[c - 1]
     bases = start.copy()
-    packed, lengths = np.empty(start[-1] + sums[-1], np.uint8), np.empty(row[-1] + counts[-1], np.int64)
+    packed, lengths = (
+        np.empty(start[-1] + sums[-1], np.uint8),
+        np.empty(row[-1] + counts[-1], np.int64),
+    )
     others = np.empty((nother, 3), np.int64)
     p, m = 0, 0
     while p < n:
@@ -189,7 +203,11 @@ def _index(buf: np.ndarray) -> tuple:
         e = np.zeros(0, np.int64)
         return False, e, e, e, e, np.zeros(0, np.bool_)
     n, p = buf.size, 0
-    counts, first, bad = np.zeros(top, np.int64), np.full(top, -1, np.int64), np.zeros(top, np.int64)
+    counts, first, bad = (
+        np.zeros(top, np.int64),
+        np.full(top, -1, np.int64),
+        np.zeros(top, np.int64),
+    )
     while p < n:
         length = np.int64(_u64(buf, p + 1))
         if buf[p] == 5:
@@ -257,8 +275,16 @@ def _columns(
                     out[d, i] = float(_u32(buf, p))
 
 
-def read_columns(buf: np.ndarray, starts: np.ndarray, offsets: np.ndarray, codes: np.ndarray,
-                 dest: np.ndarray, sample_offset: int, out: np.ndarray, samples: np.ndarray) -> None:  # fmt: skip
+def read_columns(
+    buf: np.ndarray,
+    starts: np.ndarray,
+    offsets: np.ndarray,
+    codes: np.ndarray,
+    dest: np.ndarray,
+    sample_offset: int,
+    out: np.ndarray,
+    samples: np.ndarray,
+) -> None:
     """``out[dest[f], i]`` = leaf f (at ``offsets[f]``, read as ``codes[f]``: see :func:`leaves`)
     of the payload at ``buf[starts[i]:]``, and ``samples[i]`` its sample index, the uint64 at
     payload byte ``sample_offset``. ``out``: float64 rows; ``buf``: uint8.
@@ -276,9 +302,14 @@ def _heads(rows: np.ndarray, sample_at: int) -> np.ndarray:
         out[i, 3] = _u64(r, sample_at)
     return out
 
+
 # ---- scanning a file: every intact message, packed by topic ------------------------------
 
-_RECORDS = {Opcode.CHANNEL: rec.Channel, Opcode.METADATA: rec.Metadata, Opcode.ATTACHMENT: rec.Attachment}
+_RECORDS = {
+    Opcode.CHANNEL: rec.Channel,
+    Opcode.METADATA: rec.Metadata,
+    Opcode.ATTACHMENT: rec.Attachment,
+}
 _RECORD = struct.Struct("<BQ")  # opcode, length
 _CHUNK = struct.Struct("<QQQII")  # start, end, uncompressed size, CRC, compression name length
 _BODY = 22  # message record body before the payload: channel, sequence, log and publish time
@@ -360,13 +391,18 @@ def _unpack(seg: _Segment) -> tuple[list[_Block], list[tuple[int, bytes]]]:
         raise ValueError("a record overruns its chunk")
     records = [(int(o), buf[a : a + n].tobytes()) for o, a, n in others if o in _RECORDS]
     blocks, r = [], 0
-    for cid, count, width, base in zip(ids.tolist(), counts.tolist(), widths.tolist(), bases.tolist()):
+    for cid, count, width, base in zip(
+        ids.tolist(), counts.tolist(), widths.tolist(), bases.tolist()
+    ):
         bodies: np.ndarray | list[bytes]
         if width >= 0:
             bodies = packed[base : base + count * width].reshape(count, width)
         else:
             ends = base + np.cumsum(lengths[r : r + count])
-            bodies = [packed[e - n : e].tobytes() for e, n in zip(ends.tolist(), lengths[r : r + count].tolist())]
+            bodies = [
+                packed[e - n : e].tobytes()
+                for e, n in zip(ends.tolist(), lengths[r : r + count].tolist())
+            ]
         blocks.append(_Block(cid, bodies))
         r += count
     return blocks, records
@@ -390,7 +426,9 @@ class TopicArrays:
         if self.cls.ENCODING == "json":
             return self.json_heads
         at = _BODY + leaves(self.cls, "sample")[0][0]
-        return np.concatenate([_heads(b, at) for b in self.rows.blocks] or [np.zeros((0, 4), np.int64)])
+        return np.concatenate(
+            [_heads(b, at) for b in self.rows.blocks] or [np.zeros((0, 4), np.int64)]
+        )
 
     def values(self) -> np.ndarray:
         """The CDR payloads decoded: a structured array of ``messages.dtype(cls)``."""
@@ -447,7 +485,9 @@ def _open(path: str | Path) -> tuple[Scan, memoryview]:
     try:
         with open(out.path, "rb") as f:
             out.size = os.fstat(f.fileno()).st_size
-            view = memoryview(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) if out.size else b"")
+            view = memoryview(
+                mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) if out.size else b""
+            )
     except OSError as exc:
         raise RecordingError(f"cannot read {out.path}: {exc.strerror}") from None
     if not MAGIC.startswith(view[: len(MAGIC)].tobytes()):
@@ -546,7 +586,10 @@ def _assemble(out: Scan, records: list[tuple[int, bytes]], blocks: list[_Block])
     for topic, group in by_topic.items():
         _, cls = parse_topic(topic)
         total = sum(len(b.bodies) for b in group)
-        if cls is None or channels[group[0].channel].message_encoding != msgs.schema(cls).message_encoding:
+        if (
+            cls is None
+            or channels[group[0].channel].message_encoding != msgs.schema(cls).message_encoding
+        ):
             out.foreign[topic] = total
             continue
         data = _json(topic, cls, group) if cls.ENCODING == "json" else _cdr(topic, cls, group)
@@ -570,7 +613,9 @@ def _json(topic: str, cls: type[msgs.Message], group: list[_Block]) -> TopicArra
         except msgs.MessageError:
             continue
         heads.append((*struct.unpack_from("<HIQQ", body)[1:], decoded[-1].sample))
-    return TopicArrays(topic, cls, Payloads((), _BODY), tuple(decoded), np.array(heads, np.int64).reshape(-1, 4))
+    return TopicArrays(
+        topic, cls, Payloads((), _BODY), tuple(decoded), np.array(heads, np.int64).reshape(-1, 4)
+    )
 
 
 def _cdr(topic: str, cls: type[msgs.Message], group: list[_Block]) -> TopicArrays:
@@ -609,8 +654,11 @@ class Indexed:
         """The messages on ``channel``, from the MessageIndex records."""
         return sum(seg.indexed.get(channel, 0) for seg in self.segments)
 
-    def read(self, chosen: Mapping[int, type[msgs.Message]],
-             read: Callable[[int, np.ndarray, np.ndarray, slice], None]) -> bool:  # fmt: skip
+    def read(
+        self,
+        chosen: Mapping[int, type[msgs.Message]],
+        read: Callable[[int, np.ndarray, np.ndarray, slice], None],
+    ) -> bool:
         """Hand every payload of the ``chosen`` channels (of those types) to
         ``read(channel, buf, starts, rows)``, chunk by chunk in two worker threads: ``buf``
         the chunk's uncompressed records (uint8), ``starts`` the offsets of the channel's
@@ -631,7 +679,9 @@ class Indexed:
             if not ok:
                 raise _Unfit
             r, found = 0, dict.fromkeys(where, 0)
-            for cid, count, size, good in zip(ids.tolist(), counts.tolist(), sizes.tolist(), uniform.tolist()):
+            for cid, count, size, good in zip(
+                ids.tolist(), counts.tolist(), sizes.tolist(), uniform.tolist()
+            ):
                 if cid in where:
                     r0, expected = where[cid]
                     if count != expected or not good or size != msgs.dtype(chosen[cid]).itemsize:

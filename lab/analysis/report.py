@@ -25,9 +25,11 @@ JOINT_TITLES = {"boom": "joint 1 (boom)", "arm": "joint 2 (arm)"}
 MAX_POINTS = 4000  # per line: longer series are drawn as their min/max envelope
 REFERENCE = {"color": "black", "linestyle": "--", "linewidth": 1.0, "label": "reference"}
 METRIC_HEADS = {
-    "max_abs_error_deg": "max |e| (deg)", "rms_error_deg": "RMS e (deg)",
-    "iae_deg_s": "IAE (deg s)", "p2p_error_deg": "peak-to-peak e (deg)",
-}  # fmt: skip
+    "max_abs_error_deg": "max |e| (deg)",
+    "rms_error_deg": "RMS e (deg)",
+    "iae_deg_s": "IAE (deg s)",
+    "p2p_error_deg": "peak-to-peak e (deg)",
+}
 
 Frames = Mapping[str, pd.DataFrame]
 
@@ -101,7 +103,11 @@ def _plot_signal(
         if reference:
             ax.plot(*_envelope(_time(first), first[f"{joint}_{reference}"].to_numpy()), **REFERENCE)
         for label, df in frames.items():
-            ax.plot(*_envelope(_time(df), df[f"{joint}_{suffix}"].to_numpy()), linewidth=linewidth, label=label)
+            ax.plot(
+                *_envelope(_time(df), df[f"{joint}_{suffix}"].to_numpy()),
+                linewidth=linewidth,
+                label=label,
+            )
     return _save(fig, path)
 
 
@@ -124,8 +130,14 @@ def plot_path(frames: Frames, path: Path, title: str) -> Path | None:
     ax = fig.subplots()
     fig.suptitle(title)
     first = next(iter(frames.values()))
-    for label, df, style in [("reference", first, REFERENCE)] + [(k, v, {}) for k, v in frames.items()]:
-        xy = df[["ref_x_m", "ref_y_m"] if label == "reference" else ["x_m", "y_m"]].dropna().to_numpy()
+    for label, df, style in [("reference", first, REFERENCE)] + [
+        (k, v, {}) for k, v in frames.items()
+    ]:
+        xy = (
+            df[["ref_x_m", "ref_y_m"] if label == "reference" else ["x_m", "y_m"]]
+            .dropna()
+            .to_numpy()
+        )
         xy = xy[:: max(1, len(xy) // (4 * MAX_POINTS))] * 1e3
         ax.plot(xy[:, 0], xy[:, 1], **({"linewidth": 1.0, "label": label} | style))
     ax.set_aspect("equal", adjustable="datalim")
@@ -139,6 +151,7 @@ def plot_duty(frames: Frames, path: Path, title: str) -> Path | None:
     """PWM duty of each frame (-1..1) against time."""
     return _plot_signal(frames, path, title, "duty [-]", "duty", linewidth=0.8)
 
+
 def plot_pressures(df: pd.DataFrame, path: Path, title: str) -> Path | None:
     """Chamber pressures A and B of each joint's cylinder (simulator truth), in MPa."""
     sides = {"a": "chamber A", "b": "chamber B"}
@@ -147,7 +160,11 @@ def plot_pressures(df: pd.DataFrame, path: Path, title: str) -> Path | None:
     fig, axes = _per_joint(title, "pressure [MPa]")
     for ax, joint in zip(axes, JOINTS):
         for side, label in sides.items():
-            ax.plot(*_envelope(_time(df), df[f"{joint}_pressure_{side}_mpa"].to_numpy()), linewidth=0.8, label=label)
+            ax.plot(
+                *_envelope(_time(df), df[f"{joint}_pressure_{side}_mpa"].to_numpy()),
+                linewidth=0.8,
+                label=label,
+            )
     return _save(fig, path)
 
 
@@ -177,8 +194,16 @@ def metrics_table(metrics: pd.DataFrame) -> str:
 
 def steps_table(steps: pd.DataFrame) -> str:
     """The per-step table of :func:`lab.analysis.step_metrics` as markdown."""
-    heads = ["start (s)", "from (deg)", "to (deg)", "rise 10-90 % (s)", "overshoot (deg)",
-             "overshoot (%)", "settling (s)", "final error (deg)"]  # fmt: skip
+    heads = [
+        "start (s)",
+        "from (deg)",
+        "to (deg)",
+        "rise 10-90 % (s)",
+        "overshoot (deg)",
+        "overshoot (%)",
+        "settling (s)",
+        "final error (deg)",
+    ]
     return markdown_table(
         ["joint", "step", *heads], [[j, k, *map(float, row)] for (j, k), row in steps.iterrows()]
     )
@@ -204,7 +229,9 @@ CAPTIONS = {
 }
 
 
-def write_report(df: pd.DataFrame, out_dir: Path, title: str, metadata: Mapping[str, Any] | None = None) -> list[Path]:
+def write_report(
+    df: pd.DataFrame, out_dir: Path, title: str, metadata: Mapping[str, Any] | None = None
+) -> list[Path]:
     """Write the PNG figures and ``report.md`` of one run into ``out_dir``; their paths,
     report.md last. ``metadata``: what to list about the run (scalar values are shown).
     """
@@ -215,7 +242,9 @@ def write_report(df: pd.DataFrame, out_dir: Path, title: str, metadata: Mapping[
     if pressures is not None:
         drawn["pressures"] = pressures
     lines = [f"# {title}", ""]
-    facts = [(k, v) for k, v in (metadata or {}).items() if isinstance(v, str | int | float) and v != ""]
+    facts = [
+        (k, v) for k, v in (metadata or {}).items() if isinstance(v, str | int | float) and v != ""
+    ]
     facts += [("samples", len(df)), ("sample time (s)", la.sample_time(df))]
     if len(df):
         facts.append(("sim time (s)", float(df.index[-1] - df.index[0])))
@@ -226,8 +255,14 @@ def write_report(df: pd.DataFrame, out_dir: Path, title: str, metadata: Mapping[
         lines += ["## Tracking error", "", f"Not available: {exc}.", ""]
     steps = la.step_metrics(df) if "boom_ref_deg" in df else pd.DataFrame()
     if len(steps):
-        lines += ["## Step responses", "", steps_table(steps), "",
-                  "Rise time 10-90 % of the step; settled within max(2 % of the step, 0.2 deg).", ""]  # fmt: skip
+        lines += [
+            "## Step responses",
+            "",
+            steps_table(steps),
+            "",
+            "Rise time 10-90 % of the step; settled within max(2 % of the step, 0.2 deg).",
+            "",
+        ]
     lines += ["## Figures", ""]
     for name, p in drawn.items():
         lines += [f"![{name}]({p.name})", "", CAPTIONS[name], ""]
@@ -243,8 +278,14 @@ def report_file(path: str | Path, out_dir: str | Path | None = None) -> list[Pat
     df, info = la.load_with_info(path)
     out = Path(out_dir) if out_dir is not None else path.with_name(f"{path.stem}_report")
     run = info["run"]
-    metadata = {"file": path.name, **{k: run[k] for k in ("controller", "trajectory", "model", "mode", "rig",
-                                                            "command_line") if k in run}}  # fmt: skip
+    metadata = {
+        "file": path.name,
+        **{
+            k: run[k]
+            for k in ("controller", "trajectory", "model", "mode", "rig", "command_line")
+            if k in run
+        },
+    }
     drops = {t: d["missing"] for t, d in info["topics"].items() if d.get("missing")}
     if drops:
         metadata["samples missing"] = ", ".join(f"{t}: {n}" for t, n in drops.items())

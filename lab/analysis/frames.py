@@ -15,7 +15,7 @@ column per signal with its unit in the name, degrees where the paper uses degree
 with j in (boom, arm). A sample a topic lacks is NaN in its columns. ``df.attrs`` holds
 ``sample_time_s``. Every frame is built by :class:`FrameBuilder`: the payloads are read, at
 the field offsets of ``messages.dtype``, into the frame's one float64 block
-(:func:`lab.mcap_arrays.read_columns`), so recordings and in-process runs take one path.
+(:func:`lab.recording.arrays.read_columns`), so recordings and in-process runs take one path.
 """
 
 from __future__ import annotations
@@ -29,12 +29,12 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lab import mcap_arrays as ma
 from lab.core import JOINTS, rig
 from lab.core import controllers as ctl
 from lab.core import messages as msgs
 from lab.core.kinematics import L1_M, L2_M, fk
 from lab.core.loop import SimResult
+from lab.recording import arrays as ma
 
 DEG = 180.0 / math.pi
 RPM = 60.0 / (2.0 * math.pi)
@@ -77,7 +77,9 @@ def _join(samples: Mapping[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.n
     where every topic has the same increasing samples: row i is message i).
     """
     first = next(iter(samples.values()), np.zeros(0, np.int64))
-    if all(np.array_equal(first, s) for s in samples.values()) and bool(np.all(first[1:] > first[:-1])):
+    if all(np.array_equal(first, s) for s in samples.values()) and bool(
+        np.all(first[1:] > first[:-1])
+    ):
         return first, None
     union = np.unique(np.concatenate(list(samples.values())))
     return union, {s: np.searchsorted(union, v) for s, v in samples.items()}
@@ -125,12 +127,14 @@ class FrameBuilder:
     """The frame's float64 block, filled topic by topic (:meth:`read`, from any thread),
     then made into the frame once (:meth:`finish`)."""
 
-    __slots__ = ("plan", "block", "samples")
+    __slots__ = ("block", "plan", "samples")
 
     def __init__(self, counts: Mapping[str, int]) -> None:
         """``counts``: the messages of each topic, by suffix (those not of a frame: ignored)."""
         self.plan = _plan(counts)
-        self.block = ma.fresh((self.plan.rows, max((counts[s] for s in self.plan.leaves), default=0)), np.float64)
+        self.block = ma.fresh(
+            (self.plan.rows, max((counts[s] for s in self.plan.leaves), default=0)), np.float64
+        )
         self.samples = {s: np.empty(counts[s], np.int64) for s in self.plan.leaves}
 
     @property
@@ -164,10 +168,19 @@ class FrameBuilder:
         col = dict(zip(plan.names, block))
         if "boom_err_deg" in col:
             for joint in JOINTS:
-                np.subtract(col[f"{joint}_ref_deg"], col[f"{joint}_deg"], out=col[f"{joint}_err_deg"])
+                np.subtract(
+                    col[f"{joint}_ref_deg"], col[f"{joint}_deg"], out=col[f"{joint}_err_deg"]
+                )
         if "x_m" in col:
-            col["x_m"][:], col["y_m"][:] = fk(np.radians(col["boom_deg"]), np.radians(col["arm_deg"]), *links)
-        df = pd.DataFrame(block[: len(plan.names)].T, pd.Index(sample * dt, name="t_s"), list(plan.names), copy=False)
+            col["x_m"][:], col["y_m"][:] = fk(
+                np.radians(col["boom_deg"]), np.radians(col["arm_deg"]), *links
+            )
+        df = pd.DataFrame(
+            block[: len(plan.names)].T,
+            pd.Index(sample * dt, name="t_s"),
+            list(plan.names),
+            copy=False,
+        )
         df.insert(0, "sample", sample)
         if plan.source is not None:
             code = block[len(plan.names)]
@@ -206,7 +219,9 @@ def sim_tables(result: SimResult) -> dict[str, np.ndarray]:
     n = len(result.measured)
     tables = {s: np.zeros(n, msgs.dtype(msgs.REGISTRY[s])) for s in FRAME_TOPICS}
     for t in tables.values():
-        t.view(np.uint8).reshape(n, -1)[:, : len(msgs.CDR_LE)] = np.frombuffer(msgs.CDR_LE, np.uint8)
+        t.view(np.uint8).reshape(n, -1)[:, : len(msgs.CDR_LE)] = np.frombuffer(
+            msgs.CDR_LE, np.uint8
+        )
         t["sample"] = np.arange(n)
     ref = result.reference
     state, truth, r = tables[_STATE], tables[_TRUTH], tables[_REF]
@@ -217,8 +232,13 @@ def sim_tables(result: SimResult) -> dict[str, np.ndarray]:
     tables[_CMD]["duty"], tables[_CMD]["controller"] = result.duty, int(result.kind)
     tel, terms = tables[_TEL], result.terms
     tel["controller"], tel["error"] = int(result.kind), terms[:, :, ctl.T_ERR]
-    for name, k in (("p", ctl.T_P), ("i", ctl.T_I), ("d", ctl.T_D), ("fuzzy", ctl.T_FUZZY),
-                    ("voltage", ctl.T_VOLT)):  # fmt: skip
+    for name, k in (
+        ("p", ctl.T_P),
+        ("i", ctl.T_I),
+        ("d", ctl.T_D),
+        ("fuzzy", ctl.T_FUZZY),
+        ("voltage", ctl.T_VOLT),
+    ):
         tel[name] = terms[:, :, k]
     tel["weights"] = terms[:, :, ctl.T_W : ctl.T_W + 3].reshape(n, 6)
     return tables
@@ -242,7 +262,11 @@ def topic_frame(data: ma.TopicArrays) -> pd.DataFrame:
     ``angle_boom_rad``, ``weights_arm_2``, ``kind``...
     """
     heads = data.heads()
-    cols: dict[str, Any] = {"log_time": heads[:, 1], "publish_time": heads[:, 2], "sequence": heads[:, 0]}
+    cols: dict[str, Any] = {
+        "log_time": heads[:, 1],
+        "publish_time": heads[:, 2],
+        "sequence": heads[:, 0],
+    }
     if data.messages:
         cols["stamp_ns"] = [msgs.stamp_to_ns(m.stamp) for m in data.messages]
         for f in dataclasses.fields(data.cls)[1:]:

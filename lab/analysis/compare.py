@@ -18,7 +18,8 @@ import numpy as np
 import pandas as pd
 
 from lab import analysis as la
-from lab import report, runplan
+from lab import runplan
+from lab.analysis import report
 from lab.core import JOINTS, loop
 from lab.errors import LabError
 
@@ -61,7 +62,10 @@ class CompareResult:
 
 
 def sim_runner(
-    trajectory: str, config_path: Path | None = None, model: str | None = None, duration: float | None = None
+    trajectory: str,
+    config_path: Path | None = None,
+    model: str | None = None,
+    duration: float | None = None,
 ) -> Runner:
     """The in-process runner: runplan.plan + loop.simulate + analysis.frame_from_sim."""
 
@@ -113,11 +117,17 @@ def _table(metrics: dict[str, pd.DataFrame], paper: bool) -> pd.DataFrame:
             m[["max_reduction_pct", "p2p_reduction_pct"]] = np.nan
         cols[LABELS[c]] = [float(m.loc[j, key]) for j in JOINTS for key, _ in ROWS]
         if paper:
-            quoted = PAPER_CASE2[c] | ({"max_reduction_pct": PAPER_REDUCTION[c]} if c in PAPER_REDUCTION else {})
+            quoted = PAPER_CASE2[c] | (
+                {"max_reduction_pct": PAPER_REDUCTION[c]} if c in PAPER_REDUCTION else {}
+            )
             cols[f"{LABELS[c]} paper"] = [
-                quoted[key][k] if key in quoted else np.nan for k in range(len(JOINTS)) for key, _ in ROWS
+                quoted[key][k] if key in quoted else np.nan
+                for k in range(len(JOINTS))
+                for key, _ in ROWS
             ]
-    index = pd.MultiIndex.from_tuples([(j, key) for j in JOINTS for key, _ in ROWS], names=["joint", "metric"])
+    index = pd.MultiIndex.from_tuples(
+        [(j, key) for j in JOINTS for key, _ in ROWS], names=["joint", "metric"]
+    )
     return pd.DataFrame(cols, index)
 
 
@@ -133,7 +143,8 @@ def _cell(v: float, metric: str, column: str) -> str | None:
 def _ranking(table: pd.DataFrame, column_of: Callable[[str], str]) -> dict[str, list[str]]:
     """Controllers from the smallest max error to the largest, per joint."""
     return {
-        j: sorted(CONTROLLERS, key=lambda c: table.loc[(j, "max_abs_error_deg"), column_of(c)]) for j in JOINTS
+        j: sorted(CONTROLLERS, key=lambda c: table.loc[(j, "max_abs_error_deg"), column_of(c)])
+        for j in JOINTS
     }
 
 
@@ -151,23 +162,46 @@ def compare_runs(run: Runner, trajectory: str, mode: str, out_dir: Path) -> Comp
     title = f"PID vs FPID vs FN, {trajectory} ({mode})"
     drawn = report.figures({LABELS[c]: df for c, df in frames.items()}, out_dir, title, "compare_")
     first = frames["pid"]
-    facts = [("trajectory", trajectory), ("mode", mode), ("model", first.attrs.get("model", "")),
-             ("sample time (s)", la.sample_time(first)),
-             ("sim time (s)", float(first.index[-1] - first.index[0]) if len(first) else 0.0)]  # fmt: skip
-    lines = [f"# {title}", "", report.markdown_table(["run", ""], [f for f in facts if f[1] != ""]), ""]
+    facts = [
+        ("trajectory", trajectory),
+        ("mode", mode),
+        ("model", first.attrs.get("model", "")),
+        ("sample time (s)", la.sample_time(first)),
+        ("sim time (s)", float(first.index[-1] - first.index[0]) if len(first) else 0.0),
+    ]
+    lines = [
+        f"# {title}",
+        "",
+        report.markdown_table(["run", ""], [f for f in facts if f[1] != ""]),
+        "",
+    ]
     heads = ["joint", "metric", *table.columns]
-    rows = [[report.JOINT_TITLES[j], dict(ROWS)[key], *(_cell(v, key, c) for c, v in row.items())]
-            for (j, key), row in table.iterrows()]  # fmt: skip
-    lines += ["## Tracking error, ours" + (" beside the paper's (section 5, Case 2)" if paper else ""), "",
-              report.markdown_table(heads, rows), ""]  # fmt: skip
+    rows = [
+        [report.JOINT_TITLES[j], dict(ROWS)[key], *(_cell(v, key, c) for c, v in row.items())]
+        for (j, key), row in table.iterrows()
+    ]
+    lines += [
+        "## Tracking error, ours" + (" beside the paper's (section 5, Case 2)" if paper else ""),
+        "",
+        report.markdown_table(heads, rows),
+        "",
+    ]
     if paper:  # (a step table's max error is the step itself: no ranking by it)
-        ours, theirs = _ranking(table, lambda c: LABELS[c]), _ranking(table, lambda c: f"{LABELS[c]} paper")
+        ours, theirs = (
+            _ranking(table, lambda c: LABELS[c]),
+            _ranking(table, lambda c: f"{LABELS[c]} paper"),
+        )
         for j in JOINTS:
             same = "same order" if ours[j] == theirs[j] else "a different order"
-            lines.append(f"- {report.JOINT_TITLES[j]}, by max error: ours {' < '.join(LABELS[c] for c in ours[j])}; "
-                         f"paper {' < '.join(LABELS[c] for c in theirs[j])} ({same})")  # fmt: skip
-        lines += ["", "Paper values are read from its text (Figs 20-22); reductions are as it claims "
-                  "them (its own numbers give 56/33 % for FPID and 62/80 % for FN)."]  # fmt: skip
+            lines.append(
+                f"- {report.JOINT_TITLES[j]}, by max error: ours {' < '.join(LABELS[c] for c in ours[j])}; "
+                f"paper {' < '.join(LABELS[c] for c in theirs[j])} ({same})"
+            )
+        lines += [
+            "",
+            "Paper values are read from its text (Figs 20-22); reductions are as it claims "
+            "them (its own numbers give 56/33 % for FPID and 62/80 % for FN).",
+        ]
     if any(len(s) for s in steps.values()):
         lines += ["", "## Step responses", ""]
         for c, s in steps.items():

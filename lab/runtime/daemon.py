@@ -30,7 +30,9 @@ from lab.runplan import RunPlan
 DAEMONS = ("device", "controller", "trajectory", "recorder")
 COMMAND_LINE_ENV = "LAB_COMMAND_LINE"  # the command that started the run, for the recording
 READY_TIMEOUT_S = 120.0  # a cold numba cache takes tens of seconds to compile on 2 cores
-SCHEMAS = {c.SUFFIX: (s.name, s.encoding, s.data.decode()) for c in msgs.TYPES for s in [msgs.schema(c)]}
+SCHEMAS = {
+    c.SUFFIX: (s.name, s.encoding, s.data.decode()) for c in msgs.TYPES for s in [msgs.schema(c)]
+}
 """What every daemon answers on ``lab/<rig>/schema/**``, so a viewer can decode without lab."""
 
 
@@ -59,7 +61,9 @@ class Daemon:
         self.stop = threading.Event()
         self.handlers: dict[str, Callable[[msgs.Event], None]] = {}
         self._events = bus.Fifo(self.session, msgs.key(msgs.Event, self.rig))
-        self._event_pub = bus.Publisher(self.session, msgs.key(msgs.Event, self.rig), bus.Flow.EVENT, "application/json")
+        self._event_pub = bus.Publisher(
+            self.session, msgs.key(msgs.Event, self.rig), bus.Flow.EVENT, "application/json"
+        )
         self._presence = bus.Presence(self.session, self.rig)
         self._schemas = bus.serve_schemas(self.session, self.rig, SCHEMAS)
         self._started = threading.Event()
@@ -71,7 +75,9 @@ class Daemon:
             self._previous[sig] = signal.signal(sig, self._on_signal)
         return self
 
-    def __exit__(self, t: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None) -> None:
+    def __exit__(
+        self, t: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
+    ) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._presence.close()
@@ -149,4 +155,3 @@ def serve(name: str, run: Run, body: Callable[[Daemon], None]) -> int:
     except LabError as exc:
         print(f"lab {name}: {exc}", file=sys.stderr, flush=True)
         return 1
-

@@ -172,34 +172,55 @@ def joiner(cfg: BusConfig) -> BusConfig:
 
 
 _ALL_MESSAGES = (
-    "put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
-    "liveliness_token", "liveliness_query", "declare_liveliness_subscriber",
-)  # fmt: skip
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "reply",
+    "declare_queryable",
+    "liveliness_token",
+    "liveliness_query",
+    "declare_liveliness_subscriber",
+)
 _OBSERVE = ("declare_subscriber", "declare_liveliness_subscriber", "liveliness_query")
 
 
 def _allow(rule_id: str, flow: str, messages: Iterable[str], keys: list[str]) -> dict[str, Any]:
-    return {"id": rule_id, "permission": "allow", "flows": [flow], "messages": [*messages],
-            "key_exprs": keys}  # fmt: skip
+    return {
+        "id": rule_id,
+        "permission": "allow",
+        "flows": [flow],
+        "messages": [*messages],
+        "key_exprs": keys,
+    }
 
 
 def _access_control(trusted: tuple[str, ...], read_only: bool) -> dict[str, Any]:
     """Allow rules over a default deny: all flows one way, only observing the other way."""
     open_flow, observe_flow = ("ingress", "egress") if read_only else ("egress", "ingress")
-    rules = [_allow("all", open_flow, _ALL_MESSAGES, ["**"]),
-             _allow("observe", observe_flow, _OBSERVE, ["**"]),
-             _allow("schemas", observe_flow, ["query"], [key("*", "schema/**")])]  # fmt: skip
+    rules = [
+        _allow("all", open_flow, _ALL_MESSAGES, ["**"]),
+        _allow("observe", observe_flow, _OBSERVE, ["**"]),
+        _allow("schemas", observe_flow, ["query"], [key("*", "schema/**")]),
+    ]
     subjects: list[dict[str, Any]] = [{"id": "anyone"}]
     policies = [{"rules": ["all", "observe", "schemas"], "subjects": ["anyone"]}]
     if trusted and not read_only:  # zenoh rejects an empty interface list
         rules.append(_allow("trusted", "ingress", _ALL_MESSAGES, ["**"]))
         subjects.append({"id": "trusted", "interfaces": list(trusted)})
         policies.append({"rules": ["trusted"], "subjects": ["trusted"]})
-    return {"enabled": True, "default_permission": "deny",
-            "rules": rules, "subjects": subjects, "policies": policies}  # fmt: skip
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
 
 
-def zenoh_config(cfg: BusConfig, *, read_only: bool = False, router: bool = False) -> dict[str, Any]:
+def zenoh_config(
+    cfg: BusConfig, *, read_only: bool = False, router: bool = False
+) -> dict[str, Any]:
     """The zenoh configuration (as JSON data) that ``open_session`` uses for ``cfg``."""
     return {
         "mode": "router" if router else "client" if read_only else "peer",
@@ -238,17 +259,23 @@ def open_session(
             return zenoh.open(zenoh.Config.from_json5(conf))
         except zenoh.ZError as exc:
             text = _one_line(exc)
-            if not (read_only and text.startswith("Unable to connect") and time.monotonic() < deadline):
+            if not (
+                read_only and text.startswith("Unable to connect") and time.monotonic() < deadline
+            ):
                 break
         time.sleep(CLIENT_RETRY_S)
     if read_only and text.startswith("Unable to connect"):
-        raise BusError(f"no lab hub at {', '.join(cfg.connect)} (is a run going? see --connect)") from None
+        raise BusError(
+            f"no lab hub at {', '.join(cfg.connect)} (is a run going? see --connect)"
+        ) from None
     m = _BIND_ERROR.search(text)
     if m is None:
         raise BusError(f"cannot open the zenoh session: {text}")
     hint = " (another lab hub on this port? join it with joiner(), or choose --listen)"
     in_use = "in use" in m["reason"]
-    raise BusError(f"cannot listen on {m['endpoint']}: {m['reason'].lower()}{hint if in_use else ''}")
+    raise BusError(
+        f"cannot listen on {m['endpoint']}: {m['reason'].lower()}{hint if in_use else ''}"
+    )
 
 
 class _Declared:
