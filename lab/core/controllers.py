@@ -38,6 +38,7 @@ import numba
 import numpy as np
 
 from lab.core.fuzzy import infer
+from lab.core.units import DEG_PER_RAD
 
 
 class Kind(enum.IntEnum):
@@ -157,8 +158,6 @@ T_ERR, T_P, T_I, T_D, T_FUZZY = range(5)
 T_W = 5
 T_VOLT = 8
 NTERMS = 9
-
-DEG_PER_RAD = 180.0 / np.pi
 
 
 def pack(kind: Kind, cfg: ControllersConfig) -> np.ndarray:

@@ -20,8 +20,7 @@ import numpy as np
 from lab.core import controllers as ctl
 from lab.core import rig
 from lab.core.trajectory import Reference
-
-DEG = 180.0 / np.pi
+from lab.core.units import DEG_PER_RAD
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,7 +39,7 @@ class SimResult:
     @property
     def error_deg(self) -> np.ndarray:
         """Reference minus encoder angle, degrees, shape (n, 2)."""
-        return (self.reference.angle - self.measured) * DEG
+        return (self.reference.angle - self.measured) * DEG_PER_RAD
 
 
 @numba.njit(cache=True)

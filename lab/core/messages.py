@@ -26,6 +26,7 @@ from typing import Any, ClassVar, NamedTuple, TypeVar
 
 import numpy as np
 
+from lab.core import JOINTS
 from lab.errors import MessageError
 
 NAMESPACE = "lab"
@@ -434,6 +435,26 @@ def dtype(cls: type[Message]) -> np.dtype:
 def schema(cls: type[Message]) -> Schema:
     """MCAP schema and message encoding of ``cls``."""
     return _CODECS[cls].schema
+
+
+def leaf_names(cls: type[Message]) -> list[str]:
+    """A name per scalar of ``cls``, in wire order: ``stamp_sec``, ``stamp_nanosec``, ``sample``,
+    ``angle_boom``, ``angle_arm``, ``weights_boom_1`` .. ``weights_arm_3``: the one flattening
+    that CSV rows and per-topic frames share.
+    """
+    names = []
+    for f in dataclasses.fields(cls):
+        ros, count = _split(f.metadata["ros"])
+        if ros in _STRUCTS:
+            names += [f"{f.name}_{member}" for member, _ in _STRUCTS[ros][1]]
+        elif count == len(JOINTS):
+            names += [f"{f.name}_{joint}" for joint in JOINTS]
+        elif count:
+            per = count // len(JOINTS)
+            names += [f"{f.name}_{joint}_{i + 1}" for joint in JOINTS for i in range(per)]
+        else:
+            names.append(f.name)
+    return names
 
 
 def _check_rig(rig: str) -> None:

@@ -22,6 +22,15 @@ class JointMetrics:
         return asdict(self)
 
 
+LABELS = {
+    "max_abs_error_deg": "max |e| (deg)",
+    "rms_error_deg": "RMS e (deg)",
+    "iae_deg_s": "IAE (deg s)",
+    "p2p_error_deg": "peak-to-peak e (deg)",
+}
+"""How every table and figure heads each field of JointMetrics."""
+
+
 def tracking(error_deg: np.ndarray, dt: float) -> dict[str, JointMetrics]:
     """Max |e|, RMS e, IAE = sum |e| dt (deg s) and peak-to-peak e, per joint.
 
