@@ -156,6 +156,9 @@ class Event(Message):
     detail: dict[str, Any] = wire("object")
 
 
+DAEMONS = ("device", "controller", "trajectory", "recorder")
+"""The daemons of a run, as they name themselves in ``Event.daemon`` and liveliness."""
+
 TYPES: tuple[type[Message], ...] = (RigState, RigTruth, Reference, Command, Telemetry, Event)
 REGISTRY: Mapping[str, type[Message]] = MappingProxyType({c.SUFFIX: c for c in TYPES})
 
@@ -462,16 +465,20 @@ def _check_rig(rig: str) -> None:
         raise MessageError(f"rig name {rig!r} must be non-empty, without / * $ ? #")
 
 
-def key(cls: type[Message], rig: str) -> str:
-    """Key expression of ``cls`` on ``rig``: ``lab/<rig>/<SUFFIX>``."""
+def rig_key(rig: str, suffix: str) -> str:
+    """Key expression ``lab/<rig>/<suffix>``: every key of lab is one of these."""
     _check_rig(rig)
-    return f"{NAMESPACE}/{rig}/{cls.SUFFIX}"
+    return f"{NAMESPACE}/{rig}/{suffix}"
+
+
+def key(cls: type[Message], rig: str) -> str:
+    """Key expression of ``cls`` on ``rig``: ``rig_key(rig, cls.SUFFIX)``."""
+    return rig_key(rig, cls.SUFFIX)
 
 
 def wildcard(rig: str) -> str:
     """Key expression matching every topic of ``rig``: ``lab/<rig>/**``."""
-    _check_rig(rig)
-    return f"{NAMESPACE}/{rig}/**"
+    return rig_key(rig, "**")
 
 
 def parse_key(key_expr: str) -> tuple[str, type[Message]]:
