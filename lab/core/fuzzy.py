@@ -43,7 +43,7 @@ RULE_TABLE.flags.writeable = False
 def _fuzzify(x: float) -> tuple[int, float]:
     """Grades of a clipped input x in [-1, 1]: set k gets 1 - m, set k + 1 gets m, others 0."""
     s = (x + 1.0) * 3.0
-    k = min(int(math.floor(s)), PL - 1)
+    k = min(math.floor(s), PL - 1)
     return k, s - k
 
 

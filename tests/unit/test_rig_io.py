@@ -60,7 +60,7 @@ def test_rig_level_checks() -> None:
 def test_bad_config_table_gives_config_error() -> None:
     table = config.raw()["rig"]
     table["mmp"] = dict(table["mmp"], stroke_m=-0.3)
-    with pytest.raises(ConfigError, match="rig.mmp"):
+    with pytest.raises(ConfigError, match=r"rig\.mmp"):
         config.build(rig.RigParams, table, "rig")
     with pytest.raises(ConfigError, match="model"):
         config.build(rig.RigParams, dict(table, model="medium"), "rig")
