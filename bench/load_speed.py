@@ -101,7 +101,7 @@ def plain(path: Path) -> pd.DataFrame:
             if f.name != "stamp":
                 table[f.name] = [getattr(x, f.name) for x in items]
         tables[cls.SUFFIX] = analysis.Payloads.of(table)
-    return analysis.frame(tables, float(run["sample_time_s"]), (analysis.L1_M, analysis.L2_M))
+    return analysis.frame(tables, float(run["sample_time_s"]), analysis.default_links())
 
 
 def timed(

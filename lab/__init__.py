@@ -2,11 +2,19 @@
 
 __version__ = "0.1.0"
 
+__all__ = ["load", "load_topics", "metrics"]
+"""The analysis entry points (:mod:`lab.analysis`), imported on first use: ``import lab``
+loads no pandas."""
+
 
 def __getattr__(name: str) -> object:
-    """``lab.load`` and ``lab.metrics``: the analysis entry points, imported on first use."""
-    if name in ("load", "load_topics", "metrics"):
+    """``lab.load``, ``lab.load_topics`` and ``lab.metrics``, from :mod:`lab.analysis`."""
+    if name in __all__:
         from lab import analysis
 
         return getattr(analysis, name)
     raise AttributeError(f"module 'lab' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *__all__])

@@ -20,11 +20,12 @@ import pandas as pd
 from lab import analysis as la
 from lab import runplan
 from lab.analysis import report
+from lab.analysis.frames import CONTROLLERS
 from lab.core import JOINTS, loop
+from lab.core import metrics as core_metrics
 from lab.errors import LabError
 
-CONTROLLERS = ("pid", "fpid", "fn")
-LABELS = {"pid": "PID", "fpid": "FPID", "fn": "FN"}
+LABELS = {c: c.upper() for c in CONTROLLERS}  # pid: "PID", ...
 
 PAPER_CASE2: dict[str, dict[str, tuple[float, float]]] = {
     # paper section 5, Case 2 (70 mm circle), deg, (boom = joint 1, arm = joint 2)
@@ -36,14 +37,15 @@ PAPER_REDUCTION: dict[str, tuple[float, float]] = {"fpid": (50.0, 30.0), "fn": (
 """Max-error reduction against PID the paper claims, %, (boom, arm) (its numbers give
 56/33 and 62/80)."""
 
-ROWS = (
-    ("max_abs_error_deg", "max |e| (deg)"),
-    ("p2p_error_deg", "peak-to-peak e (deg)"),
-    ("rms_error_deg", "RMS e (deg)"),
-    ("iae_deg_s", "IAE (deg s)"),
-    ("max_reduction_pct", "max |e| reduction vs PID (%)"),
-    ("p2p_reduction_pct", "peak-to-peak reduction vs PID (%)"),
-)
+ROWS = {
+    **{
+        k: core_metrics.LABELS[k]
+        for k in ("max_abs_error_deg", "p2p_error_deg", "rms_error_deg", "iae_deg_s")
+    },
+    "max_reduction_pct": "max |e| reduction vs PID (%)",
+    "p2p_reduction_pct": "peak-to-peak reduction vs PID (%)",
+}
+"""The rows of the table, in order, and their heads."""
 
 Runner = Callable[[str], pd.DataFrame]
 """Runs one controller ("pid", "fpid" or "fn") on the compared plan; returns its frame."""
@@ -73,7 +75,7 @@ def sim_runner(
         p = runplan.plan(controller, trajectory, model, duration, config_path)
         result = loop.simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
         links = p.config.rig.links
-        df = la.frame_from_sim(result, links.boom_length_m, links.arm_length_m)
+        df = la.frame_from_sim(result, (links.boom_length_m, links.arm_length_m))
         df.attrs["model"] = p.model
         return df
 
@@ -115,7 +117,7 @@ def _table(metrics: dict[str, pd.DataFrame], paper: bool) -> pd.DataFrame:
         )
         if c == "pid":
             m[["max_reduction_pct", "p2p_reduction_pct"]] = np.nan
-        cols[LABELS[c]] = [float(m.loc[j, key]) for j in JOINTS for key, _ in ROWS]
+        cols[LABELS[c]] = [float(m.loc[j, key]) for j in JOINTS for key in ROWS]
         if paper:
             quoted = PAPER_CASE2[c] | (
                 {"max_reduction_pct": PAPER_REDUCTION[c]} if c in PAPER_REDUCTION else {}
@@ -123,10 +125,10 @@ def _table(metrics: dict[str, pd.DataFrame], paper: bool) -> pd.DataFrame:
             cols[f"{LABELS[c]} paper"] = [
                 quoted[key][k] if key in quoted else np.nan
                 for k in range(len(JOINTS))
-                for key, _ in ROWS
+                for key in ROWS
             ]
     index = pd.MultiIndex.from_tuples(
-        [(j, key) for j in JOINTS for key, _ in ROWS], names=["joint", "metric"]
+        [(j, key) for j in JOINTS for key in ROWS], names=["joint", "metric"]
     )
     return pd.DataFrame(cols, index)
 
@@ -177,7 +179,7 @@ def compare_runs(run: Runner, trajectory: str, mode: str, out_dir: Path) -> Comp
     ]
     heads = ["joint", "metric", *table.columns]
     rows = [
-        [report.JOINT_TITLES[j], dict(ROWS)[key], *(_cell(v, key, c) for c, v in row.items())]
+        [report.JOINT_TITLES[j], ROWS[key], *(_cell(v, key, c) for c, v in row.items())]
         for (j, key), row in table.iterrows()
     ]
     lines += [
@@ -193,9 +195,10 @@ def compare_runs(run: Runner, trajectory: str, mode: str, out_dir: Path) -> Comp
         )
         for j in JOINTS:
             same = "same order" if ours[j] == theirs[j] else "a different order"
+            ours_j, theirs_j = (" < ".join(LABELS[c] for c in x[j]) for x in (ours, theirs))
             lines.append(
-                f"- {report.JOINT_TITLES[j]}, by max error: ours {' < '.join(LABELS[c] for c in ours[j])}; "
-                f"paper {' < '.join(LABELS[c] for c in theirs[j])} ({same})"
+                f"- {report.JOINT_TITLES[j]}, by max error: ours {ours_j}; "
+                f"paper {theirs_j} ({same})"
             )
         lines += [
             "",
@@ -206,7 +209,7 @@ def compare_runs(run: Runner, trajectory: str, mode: str, out_dir: Path) -> Comp
         lines += ["", "## Step responses", ""]
         for c, s in steps.items():
             lines += [f"### {LABELS[c]}", "", report.steps_table(s), ""]
-        lines.append("Rise time 10-90 % of the step; settled within max(2 % of the step, 0.2 deg).")
+        lines.append(report.STEPS_NOTE)
     lines += ["", "## Figures", ""]
     for name, p in drawn.items():
         lines += [f"![{name}]({p.name})", "", report.CAPTIONS[name], ""]

@@ -21,7 +21,6 @@ the field offsets of ``messages.dtype``, into the frame's one float64 block
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -32,12 +31,11 @@ import pandas as pd
 from lab.core import JOINTS, rig
 from lab.core import controllers as ctl
 from lab.core import messages as msgs
-from lab.core.kinematics import L1_M, L2_M, fk
+from lab.core.kinematics import fk
 from lab.core.loop import SimResult
+from lab.core.units import DEG_PER_RAD, RPM_PER_RAD_S
 from lab.recording import arrays as ma
 
-DEG = 180.0 / math.pi
-RPM = 60.0 / (2.0 * math.pi)
 CONTROLLERS = tuple(k.name.lower() for k in ctl.Kind)  # category i is Kind(i)
 
 _STATE, _TRUTH, _REF = msgs.RigState.SUFFIX, msgs.RigTruth.SUFFIX, msgs.Reference.SUFFIX
@@ -47,18 +45,18 @@ FRAME_TOPICS = (_STATE, _REF, _TRUTH, _CMD, _TEL)
 
 # (topic suffix, field, column ({j} joint, {i} 1-based index), scale, values per joint)
 _COLUMNS: tuple[tuple[str, str, str, float, int], ...] = (
-    (_STATE, "angle", "{j}_deg", DEG, 1),
+    (_STATE, "angle", "{j}_deg", DEG_PER_RAD, 1),
     (_STATE, "counts", "{j}_counts", 1.0, 1),
-    (_REF, "angle", "{j}_ref_deg", DEG, 1),
-    (_REF, "rate", "{j}_ref_rate_deg_s", DEG, 1),
+    (_REF, "angle", "{j}_ref_deg", DEG_PER_RAD, 1),
+    (_REF, "rate", "{j}_ref_rate_deg_s", DEG_PER_RAD, 1),
     (_REF, "x", "ref_x_m", 1.0, 0),
     (_REF, "y", "ref_y_m", 1.0, 0),
-    (_TRUTH, "angle", "{j}_true_deg", DEG, 1),
-    (_TRUTH, "rate", "{j}_rate_deg_s", DEG, 1),
+    (_TRUTH, "angle", "{j}_true_deg", DEG_PER_RAD, 1),
+    (_TRUTH, "rate", "{j}_rate_deg_s", DEG_PER_RAD, 1),
     (_TRUTH, "stroke", "{j}_stroke_mm", 1e3, 1),
     (_TRUTH, "pressure_a", "{j}_pressure_a_mpa", 1e-6, 1),
     (_TRUTH, "pressure_b", "{j}_pressure_b_mpa", 1e-6, 1),
-    (_TRUTH, "motor_speed", "{j}_motor_rpm", RPM, 1),
+    (_TRUTH, "motor_speed", "{j}_motor_rpm", RPM_PER_RAD_S, 1),
     (_TRUTH, "current", "{j}_current_a", 1.0, 1),
     (_TRUTH, "voltage", "{j}_voltage_v", 1.0, 1),
     (_CMD, "duty", "{j}_duty", 1.0, 1),
@@ -69,7 +67,12 @@ _COLUMNS: tuple[tuple[str, str, str, float, int], ...] = (
     (_TEL, "weights", "{j}_w{i}", 1.0, 3),
     (_TEL, "voltage", "{j}_u_v", 1.0, 1),
 )
-_DERIVED = ("boom_err_deg", "arm_err_deg", "x_m", "y_m")
+# (column, the topics it is computed from): {j}_err_deg = ref - encoder; x_m, y_m: FK of the encoder
+_DERIVED: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("{j}_err_deg", (_STATE, _REF)),
+    ("x_m", (_STATE,)),
+    ("y_m", (_STATE,)),
+)
 
 
 def _join(samples: Mapping[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
@@ -110,7 +113,9 @@ def _plan(suffixes: Iterable[str]) -> _Plan:
                 j, i = divmod(k, per) if per else (0, 0)
                 leaves[suffix].append((offset, code, scale, len(names)))
                 names.append(name.format(j=JOINTS[j], i=i + 1))
-    names += [c for c in _DERIVED if _STATE in leaves and (_REF in leaves or c[0] in "xy")]
+    for name, needs in _DERIVED:
+        if all(s in leaves for s in needs):
+            names += [name.format(j=j) for j in JOINTS] if "{j}" in name else [name]
     source = next((s for s in (_CMD, _TEL) if s in leaves), None)
     if source is not None:  # (controller is a uint8)
         leaves[source].append((*ma.leaves(msgs.REGISTRY[source], "controller")[0], 1.0, len(names)))
@@ -244,13 +249,13 @@ def sim_tables(result: SimResult) -> dict[str, np.ndarray]:
     return tables
 
 
-def frame_from_sim(result: SimResult, l1_m: float = L1_M, l2_m: float = L2_M) -> pd.DataFrame:
+def frame_from_sim(result: SimResult, links: tuple[float, float]) -> pd.DataFrame:
     """The frame of an in-process run, as ``lab.analysis.load`` gives it for the run's recording.
 
-    ``l1_m``, ``l2_m``: link lengths (m) for the FK of the encoder angles (x_m, y_m).
+    ``links``: (l1, l2), the run's link lengths (m), for the FK of the encoder angles (x_m, y_m).
     """
     tables = {s: ma.Payloads.of(t) for s, t in sim_tables(result).items()}
-    return frame(tables, result.dt, (l1_m, l2_m))
+    return frame(tables, result.dt, links)
 
 
 _UNITS = {"rad": "rad", "rad/s": "rad_s", "m": "m", "s": "s", "Pa": "pa", "A": "a", "V": "v"}
@@ -277,18 +282,22 @@ def topic_frame(data: ma.TopicArrays) -> pd.DataFrame:
 
 
 def _flatten(cls: type[msgs.Message], values: np.ndarray) -> dict[str, np.ndarray]:
+    """A column per scalar: ``stamp_ns``, then each leaf of ``messages.leaf_names`` with the
+    unit of its field as a tail (``angle_boom`` in rad: ``angle_boom_rad``)."""
+    names = iter(msgs.leaf_names(cls))
     out: dict[str, np.ndarray] = {}
     for f in dataclasses.fields(cls):
-        unit = _UNITS.get(f.metadata["unit"].split(",")[0].strip())
-        tail = f"_{unit}" if unit else ""
         col = values[f.name]
         if f.name == "stamp":
             out["stamp_ns"] = col["sec"].astype(np.int64) * msgs.NS_PER_S + col["nanosec"]
-        elif col.ndim == 1:
-            out[f.name + tail] = col.astype(np.int64 if col.dtype.kind in "iu" else np.float64)
+            for _ in col.dtype.names:  # stamp_sec, stamp_nanosec
+                next(names)
+            continue
+        unit = _UNITS.get(f.metadata["unit"].split(",")[0].strip())
+        tail = f"_{unit}" if unit else ""
+        if col.ndim == 1:
+            out[next(names) + tail] = col.astype(np.int64 if col.dtype.kind in "iu" else np.float64)
         else:
-            per = col.shape[1] // len(JOINTS)
             for k in range(col.shape[1]):
-                tag = JOINTS[k // per] + (f"_{k % per + 1}" if per > 1 else "")
-                out[f"{f.name}_{tag}{tail}"] = np.ascontiguousarray(col[:, k])
+                out[next(names) + tail] = np.ascontiguousarray(col[:, k])
     return out

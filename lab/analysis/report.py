@@ -20,16 +20,34 @@ from matplotlib.figure import Figure
 
 from lab import analysis as la
 from lab.core import JOINTS
+from lab.core.metrics import LABELS
+from lab.core.trajectory import JOINT_NAMES
 
-JOINT_TITLES = {"boom": "joint 1 (boom)", "arm": "joint 2 (arm)"}
+JOINT_TITLES = dict(zip(JOINTS, JOINT_NAMES))  # boom: "joint 1 (boom)", ...
 MAX_POINTS = 4000  # per line: longer series are drawn as their min/max envelope
 REFERENCE = {"color": "black", "linestyle": "--", "linewidth": 1.0, "label": "reference"}
-METRIC_HEADS = {
-    "max_abs_error_deg": "max |e| (deg)",
-    "rms_error_deg": "RMS e (deg)",
-    "iae_deg_s": "IAE (deg s)",
-    "p2p_error_deg": "peak-to-peak e (deg)",
-}
+STEP_HEADS = dict(
+    zip(
+        la.STEP_COLUMNS,
+        (
+            "start (s)",
+            "from (deg)",
+            "to (deg)",
+            "rise 10-90 % (s)",
+            "overshoot (deg)",
+            "overshoot (%)",
+            "settling (s)",
+            "final error (deg)",
+        ),
+        strict=True,
+    )
+)
+"""How the tables head each column of :func:`lab.analysis.step_metrics`."""
+_BAND_PCT, _BAND_DEG = 100 * la.SETTLING_BAND[0], la.SETTLING_BAND[1]
+STEPS_NOTE = (
+    "Rise time 10-90 % of the step; "
+    f"settled within max({_BAND_PCT:g} % of the step, {_BAND_DEG:g} deg)."
+)
 
 Frames = Mapping[str, pd.DataFrame]
 
@@ -187,25 +205,16 @@ def markdown_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
 def metrics_table(metrics: pd.DataFrame) -> str:
     """The per-joint metrics of :func:`lab.analysis.metrics` as markdown."""
     return markdown_table(
-        ["joint", *(METRIC_HEADS[c] for c in metrics.columns)],
+        ["joint", *(LABELS[c] for c in metrics.columns)],
         [[JOINT_TITLES[j], *map(float, row)] for j, row in metrics.iterrows()],
     )
 
 
 def steps_table(steps: pd.DataFrame) -> str:
     """The per-step table of :func:`lab.analysis.step_metrics` as markdown."""
-    heads = [
-        "start (s)",
-        "from (deg)",
-        "to (deg)",
-        "rise 10-90 % (s)",
-        "overshoot (deg)",
-        "overshoot (%)",
-        "settling (s)",
-        "final error (deg)",
-    ]
     return markdown_table(
-        ["joint", "step", *heads], [[j, k, *map(float, row)] for (j, k), row in steps.iterrows()]
+        ["joint", "step", *(STEP_HEADS[c] for c in steps.columns)],
+        [[j, k, *map(float, row)] for (j, k), row in steps.iterrows()],
     )
 
 
@@ -260,7 +269,7 @@ def write_report(
             "",
             steps_table(steps),
             "",
-            "Rise time 10-90 % of the step; settled within max(2 % of the step, 0.2 deg).",
+            STEPS_NOTE,
             "",
         ]
     lines += ["## Figures", ""]

@@ -3,7 +3,8 @@
 Joint angles: q1 is the boom angle from the horizontal x axis, q2 the arm angle relative to
 the boom; (x, y) is the arm tip in the boom-pivot frame (x forward, y up). Every function
 takes floats or numpy arrays (broadcast together) and returns floats for floats, arrays
-for arrays.
+for arrays. The link lengths l1 (boom) and l2 (arm), m, are arguments: their values are the
+configuration's (``[rig.links]``).
 
 Inverse kinematics is written with atan2 (MODEL.md section 5), equivalent to the paper's
 eqs 6-12 but exact near the workspace edge, where the printed asin/atan forms lose accuracy
@@ -24,11 +25,6 @@ import numpy as np
 import numpy.typing as npt
 
 from lab.errors import LabError
-
-L1_M = 0.61
-"""Boom length l1 in m (paper, section 5)."""
-L2_M = 0.295
-"""Arm length l2 in m (paper, section 5)."""
 
 _EDGE_TOL = 1e-12
 """|cos q2| may exceed 1 by this much: rounding of points on the annulus edge."""
@@ -72,12 +68,12 @@ def _cos_q2(x: Any, y: Any, l1: float, l2: float) -> Any:
     return (np.square(x) + np.square(y) - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
 
 
-def reachable(x: Any, y: Any, l1: float = L1_M, l2: float = L2_M) -> npt.NDArray[np.bool_]:
+def reachable(x: Any, y: Any, l1: float, l2: float) -> npt.NDArray[np.bool_]:
     """Boolean mask of the points (m) inside the reachable annulus, edge included."""
     return np.asarray(np.abs(_cos_q2(x, y, l1, l2)) <= 1.0 + _EDGE_TOL)
 
 
-def first_unreachable(x: Any, y: Any, l1: float = L1_M, l2: float = L2_M) -> tuple[int, ...] | None:
+def first_unreachable(x: Any, y: Any, l1: float, l2: float) -> tuple[int, ...] | None:
     """Index (a tuple, C order; empty for scalars) of the first point outside the annulus."""
     return _first(~reachable(x, y, l1, l2))
 
@@ -99,24 +95,24 @@ def _where(name: str, index: tuple[int, ...]) -> str:
 
 
 @overload
-def fk(q1: float, q2: float, l1: float = ..., l2: float = ...) -> tuple[float, float]: ...
+def fk(q1: float, q2: float, l1: float, l2: float) -> tuple[float, float]: ...
 @overload
-def fk(q1: Array, q2: Array | float, l1: float = ..., l2: float = ...) -> tuple[Array, Array]: ...
+def fk(q1: Array, q2: Array | float, l1: float, l2: float) -> tuple[Array, Array]: ...
 @overload
-def fk(q1: float, q2: Array, l1: float = ..., l2: float = ...) -> tuple[Array, Array]: ...
-def fk(q1: Any, q2: Any, l1: float = L1_M, l2: float = L2_M) -> tuple[Any, Any]:
+def fk(q1: float, q2: Array, l1: float, l2: float) -> tuple[Array, Array]: ...
+def fk(q1: Any, q2: Any, l1: float, l2: float) -> tuple[Any, Any]:
     """Arm-tip position (x, y) in m of the joint angles q1, q2 in rad (paper eq. 5)."""
     q12 = np.add(q1, q2)
     return l1 * np.cos(q1) + l2 * np.cos(q12), l1 * np.sin(q1) + l2 * np.sin(q12)
 
 
 @overload
-def ik(x: float, y: float, l1: float = ..., l2: float = ...) -> tuple[float, float]: ...
+def ik(x: float, y: float, l1: float, l2: float) -> tuple[float, float]: ...
 @overload
-def ik(x: Array, y: Array | float, l1: float = ..., l2: float = ...) -> tuple[Array, Array]: ...
+def ik(x: Array, y: Array | float, l1: float, l2: float) -> tuple[Array, Array]: ...
 @overload
-def ik(x: float, y: Array, l1: float = ..., l2: float = ...) -> tuple[Array, Array]: ...
-def ik(x: Any, y: Any, l1: float = L1_M, l2: float = L2_M) -> tuple[Any, Any]:
+def ik(x: float, y: Array, l1: float, l2: float) -> tuple[Array, Array]: ...
+def ik(x: Any, y: Any, l1: float, l2: float) -> tuple[Any, Any]:
     """Joint angles (q1, q2) in rad, elbow branch q2 in [0, pi], of the arm tip (x, y) in m.
 
     Raises Unreachable naming the first point outside the annulus (and its index for arrays).
@@ -131,7 +127,7 @@ def ik(x: Any, y: Any, l1: float = L1_M, l2: float = L2_M) -> tuple[Any, Any]:
     return q1, np.arctan2(s2, c2)
 
 
-def jacobian(q1: Any, q2: Any, l1: float = L1_M, l2: float = L2_M) -> Array:
+def jacobian(q1: Any, q2: Any, l1: float, l2: float) -> Array:
     """d(x, y)/d(q1, q2) in m/rad, of shape broadcast(q1, q2).shape + (2, 2)."""
     q12 = np.add(q1, q2)
     s1, c1, s12, c12 = np.broadcast_arrays(np.sin(q1), np.cos(q1), np.sin(q12), np.cos(q12))
@@ -140,9 +136,7 @@ def jacobian(q1: Any, q2: Any, l1: float = L1_M, l2: float = L2_M) -> Array:
     return np.stack([row_x, row_y], axis=-2)
 
 
-def joint_rates(
-    q1: Any, q2: Any, xd: Any, yd: Any, l1: float = L1_M, l2: float = L2_M
-) -> tuple[Any, Any]:
+def joint_rates(q1: Any, q2: Any, xd: Any, yd: Any, l1: float, l2: float) -> tuple[Any, Any]:
     """Joint rates (rad/s), q_dot = J(q)^-1 (xd, yd), of the tip velocity (xd, yd) in m/s.
 
     Closed-form inverse with det J = l1 l2 sin q2; raises Singular naming the first sample

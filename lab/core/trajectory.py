@@ -26,6 +26,7 @@ the joint angles against the joint limits before a run.
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,8 +36,6 @@ import numpy as np
 import numpy.typing as npt
 
 from lab.core.kinematics import (
-    L1_M,
-    L2_M,
     Singular,
     Unreachable,
     first_singular,
@@ -77,7 +76,7 @@ class StepsConfig:
         starts = [row[0] for row in self.rows]
         if starts[0] != 0.0:
             raise ValueError(f"rows must start at t = 0 s, got {starts[0]}")
-        for before, after in zip(starts, starts[1:]):
+        for before, after in itertools.pairwise(starts):
             if not after > before:
                 raise ValueError(f"row start times must increase, got {after} after {before}")
         if not self.duration_s > starts[-1]:
@@ -159,8 +158,9 @@ def build(
     cfg: TrajectoryConfig,
     dt: float,
     duration: float | None = None,
-    l1: float = L1_M,
-    l2: float = L2_M,
+    *,
+    l1: float,
+    l2: float,
 ) -> Reference:
     """The reference of ``spec`` on the grid of step dt (s).
 

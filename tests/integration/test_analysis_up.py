@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 import lab
-from lab.analysis import frame_from_sim
+from lab.analysis import default_links, frame_from_sim
 from lab.core.loop import simulate
 from lab.runplan import plan
 
@@ -64,7 +64,7 @@ def test_load_gives_what_was_published(recording: Path) -> None:
     df = lab.load(recording)
     p = plan("fn", "circle", None, 0.5)
     expected = frame_from_sim(
-        simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
+        simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt), default_links()
     )
     assert len(df) == 501
     for column in (

@@ -186,13 +186,13 @@ def test_load_gives_the_published_values_in_named_units(
 
 
 def test_load_and_frame_from_sim_agree(result: SimResult, recording: Path) -> None:
-    pd.testing.assert_frame_equal(la.load(recording), la.frame_from_sim(result))
+    pd.testing.assert_frame_equal(la.load(recording), la.frame_from_sim(result, la.default_links()))
 
 
 def test_the_scan_of_any_file_gives_the_same_frame(recording: Path) -> None:
     scan = la.scan_file(recording)  # the path of truncated and unindexed files
     tables = {d.cls.SUFFIX: d.rows for d in scan.topics.values() if d.cls.SUFFIX in la.FRAME_TOPICS}
-    pd.testing.assert_frame_equal(la.frame(tables, 1e-3, (la.L1_M, la.L2_M)), la.load(recording))
+    pd.testing.assert_frame_equal(la.frame(tables, 1e-3, la.default_links()), la.load(recording))
 
 
 def test_load_topics_keeps_times_and_fields_apart(result: SimResult, recording: Path) -> None:
@@ -397,7 +397,8 @@ def test_a_moving_reference_has_no_steps(recording: Path) -> None:
 def test_step_metrics_of_a_simulated_step_run() -> None:
     p = runplan.plan("pid", "steps", model="reduced", duration_s=20.0)
     df = la.frame_from_sim(
-        loop.simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
+        loop.simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt),
+        la.default_links(),
     )
     out = la.step_metrics(df)
     assert list(out.index) == [("boom", 1), ("arm", 1)]  # Table 3's first step, at 15 s

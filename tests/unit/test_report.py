@@ -1,4 +1,5 @@
-"""lab.analysis.report and lab.analysis.compare write valid, non-blank PNG figures and a markdown page."""
+"""lab.analysis.report and lab.analysis.compare write valid, non-blank PNG figures and a
+markdown page."""
 
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def sim(controller: str, trajectory: str, duration: float, model: str = "full") -> pd.DataFrame:
     p = runplan.plan(controller, trajectory, model, duration)
     return la.frame_from_sim(
-        loop.simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
+        loop.simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt),
+        la.default_links(),
     )
 
 

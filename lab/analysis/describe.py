@@ -1,0 +1,137 @@
+"""What ``lab info`` prints about a recording (:func:`info`), JSON-ready."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from lab.analysis.reading import frame_of, run_config, run_metadata, scan_recording
+from lab.analysis.steps import step_metrics
+from lab.analysis.tracking import AnalysisError, metrics, sample_time
+from lab.recording import Summary
+from lab.recording.arrays import Scan, TopicArrays
+
+__all__ = ["info", "load_with_info"]
+
+
+def info(path: str | Path) -> dict[str, Any]:
+    """What ``lab info`` prints, JSON-ready: file, duration, topics with counts, rates and
+    sample-index gaps, events, the run and recorder metadata, and the tracking metrics.
+
+    Durations and rates: ``duration_s`` is sim time, first to last sample, ``wall_duration_s``
+    and ``rate_hz`` come from the receive (log) times. Metrics and steps need rig/state and
+    trajectory/reference, else they are None.
+    """
+    return load_with_info(path)[1]
+
+
+def load_with_info(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """:func:`lab.analysis.load` and :func:`info` of one recording, from one pass over the file."""
+    scan, rig_name = scan_recording(path)
+    df = frame_of(scan, rig_name)
+    return df, _describe(scan, rig_name, df)
+
+
+def _topic_info(data: TopicArrays, heads: np.ndarray, dt: float) -> dict[str, Any]:
+    n = len(heads)
+    span_s = float(heads[:, 1].max() - heads[:, 1].min()) / 1e9 if n else 0.0
+    out: dict[str, Any] = {
+        "type": data.cls.NAME,
+        "count": n,
+        "rate_hz": (n - 1) / span_s if n > 1 and span_s > 0 else None,
+    }
+    if data.cls.ENCODING == "cdr" and n:
+        s = heads[:, 3]
+        d = np.diff(s)
+        out |= {
+            "first_sample": int(s[0]),
+            "last_sample": int(s[-1]),
+            "sim_rate_hz": (n - 1) / ((s[-1] - s[0]) * dt) if s[-1] > s[0] else None,
+            "gaps": int(np.count_nonzero(d > 1)),
+            "missing": int(np.sum(d[d > 1] - 1)),
+            "backwards": int(np.count_nonzero(d <= 0)),
+        }
+    return out
+
+
+def _describe(scan: Scan, rig_name: str | None, df: pd.DataFrame) -> dict[str, Any]:
+    run = run_metadata(scan.metadata)
+    dt = sample_time(df)
+    heads = {t: d.heads() for t, d in scan.topics.items()}
+    topics: dict[str, Any] = {t: _topic_info(d, heads[t], dt) for t, d in scan.topics.items()}
+    topics |= {t: {"type": None, "count": c} for t, c in scan.foreign.items()}
+    logs = [h[:, 1] for h in heads.values() if len(h)]
+    wall = (max(x.max() for x in logs) - min(x.min() for x in logs)) / 1e9 if logs else 0.0
+    events = [
+        {"t_s": m.sample * dt, "daemon": m.daemon, "kind": m.kind, "detail": m.detail}
+        for d in scan.topics.values()
+        for m in d.messages
+    ]
+    summary = scan.metadata.get("summary")
+    try:
+        recorder = Summary.from_metadata(summary) if summary else None
+    except (ValueError, TypeError):
+        recorder = None
+    result: dict[str, Any] = {
+        "path": str(scan.path),
+        "size_bytes": scan.size,
+        "complete": scan.complete,
+        "problems": scan.problems,
+        "rig": rig_name,
+        "samples": len(df),
+        "sample_time_s": dt,
+        "duration_s": len(df) and float(df.index[-1] - df.index[0]),
+        "wall_duration_s": float(wall),
+        "topics": topics,
+        "events": events,
+        "run": {
+            k: _json_or_text(v) for k, v in run.items() if k not in ("config_json", "config_toml")
+        },
+        "config": run_config(run),
+        "attachments": scan.attachments,
+        "recorder": None
+        if recorder is None
+        else {
+            "rejected": recorder.rejected,
+            "malformed": {t: s.malformed for t, s in recorder.topics.items() if s.malformed},
+        },
+        "metrics": None,
+        "steps": None,
+    }
+    try:
+        result["metrics"] = metrics(df).to_dict("index")
+    except AnalysisError:
+        return _clean(result)
+    steps = step_metrics(df)
+    if len(steps):
+        result["steps"] = [{"joint": j, "step": k, **row} for (j, k), row in steps.iterrows()]
+    return _clean(result)
+
+
+def _json_or_text(text: str) -> Any:
+    """A metadata value: decoded if it holds a JSON object or array (``versions``), else as is."""
+    if text[:1] in "{[":
+        try:
+            return json.loads(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _number(v: Any) -> Any:
+    """JSON-ready: numpy scalars as Python numbers, NaN and infinities as None."""
+    v = v.item() if isinstance(v, np.generic) else v
+    return None if isinstance(v, float) and not math.isfinite(v) else v
+
+
+def _clean(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _clean(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_clean(x) for x in v]
+    return _number(v)
