@@ -1,9 +1,9 @@
 """TOML configuration, validated once into the frozen dataclasses that lab.core defines.
 
 The values live in one place, ``lab/configs/default.toml``; a user file given with
-``--config`` is merged over it (tables recursively, other values replaced), so it only
-needs the keys it changes. Every problem is reported as one ConfigError naming the
-file and the dotted key.
+``--config`` (the checkout's ``configs/`` holds examples) is merged over it (tables
+recursively, other values replaced), so it only needs the keys it changes. Every problem
+is reported as one ConfigError naming the file and the dotted key.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 
-from lab.bus import BusConfig
+from lab.bus.config import BusConfig
 from lab.core.controllers import ControllersConfig
 from lab.core.rig import RigParams
 from lab.core.trajectory import TrajectoryConfig

@@ -5,16 +5,21 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 from lab import config
-from lab.bus import BusConfig
-from lab.bus import override as bus_override
+from lab.bus.config import BusConfig
+from lab.bus.config import override as bus_override
 from lab.core import rig, trajectory
 from lab.core.controllers import Kind
 from lab.core.metrics import JointMetrics
 from lab.core.trajectory import Reference
 from lab.errors import ConfigError
+
+Mode = Literal["lockstep", "realtime"]
+"""How the daemons of `lab up` keep time: lockstep (each sample waits for its command:
+deterministic) or realtime (the device's wall clock at 1/T)."""
+MODES: tuple[Mode, ...] = get_args(Mode)
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,7 +95,7 @@ class RunOptions:
 
     controller: str
     trajectory: str
-    mode: str  # "lockstep" | "realtime"
+    mode: Mode
     model: str | None
     duration_s: float | None
     config_path: Path | None

@@ -66,7 +66,7 @@ def resolve_key(text: str, rig: str) -> tuple[str, tuple[type[msgs.Message], ...
     A key not starting with ``lab/`` is a suffix under ``lab/<rig>/`` (``rig/state``,
     ``controller/*``, ``**``). ViewerError unless it is valid and matches some topic.
     """
-    full = text if text.startswith(msgs.NAMESPACE + "/") else bus.key(rig, text)
+    full = text if text.startswith(msgs.NAMESPACE + "/") else msgs.rig_key(rig, text)
     try:
         expr = bus.key_expr(full)
     except BusError as exc:

@@ -21,17 +21,16 @@ from lab.bus import (
     Latest,
     Presence,
     Publisher,
-    Schema,
     alive,
     declare_alive,
     fetch_schemas,
     joiner,
-    key,
     open_session,
     override,
     serve_schemas,
 )
 from lab.config import build
+from lab.core.messages import Schema, rig_key
 from lab.errors import BusError, ConfigError
 
 if TYPE_CHECKING:  # fixtures' types; tests/ is not a package
@@ -44,10 +43,11 @@ WAIT = 10.0  # s: generous upper bound for anything that should take millisecond
 
 CHILD_PUBLISHER = """
 import sys
-from lab.bus import BusConfig, Flow, Publisher, joiner, key, open_session
+from lab.bus import BusConfig, Flow, Publisher, joiner, open_session
+from lab.core.messages import rig_key
 rig, hub, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
 cfg = joiner(BusConfig(rig=rig, listen=(hub,), connect=(), trusted_interfaces=("lo",)))
-state = key(rig, "rig/state")
+state = rig_key(rig, "rig/state")
 with open_session(cfg) as session, Publisher(session, state, Flow.LOOP, "application/cdr") as pub:
     if not pub.wait_matched(10.0):
         sys.exit("no subscriber matched")
@@ -76,8 +76,8 @@ def test_fifo_receives_a_burst_without_loss_in_order(hub: BusConfig, sessions: O
     a, b = sessions(hub), sessions(joiner(hub))
     n = 5000
     with (
-        Fifo(b, key(hub.rig, "**")) as fifo,
-        Publisher(a, key(hub.rig, "rig/state"), Flow.LOOP, CDR) as pub,
+        Fifo(b, rig_key(hub.rig, "**")) as fifo,
+        Publisher(a, rig_key(hub.rig, "rig/state"), Flow.LOOP, CDR) as pub,
     ):
         assert pub.wait_matched(WAIT)
         for i in range(n):
@@ -87,7 +87,7 @@ def test_fifo_receives_a_burst_without_loss_in_order(hub: BusConfig, sessions: O
     assert all(r is not None for r in got)
     assert [r.seq for r in got if r] == list(range(n))
     assert all(
-        r.payload == payload(r.seq) and r.key == key(hub.rig, "rig/state")
+        r.payload == payload(r.seq) and r.key == rig_key(hub.rig, "rig/state")
         for r in got
         if r and r.seq is not None
     )
@@ -98,7 +98,7 @@ def test_fifo_receives_a_burst_without_loss_in_order(hub: BusConfig, sessions: O
 
 def test_latest_in_lockstep_round_trips_loses_nothing(hub: BusConfig, sessions: OpenBus) -> None:
     device, controller = sessions(hub), sessions(joiner(hub))
-    state_key, command_key = key(hub.rig, "rig/state"), key(hub.rig, "controller/command")
+    state_key, command_key = rig_key(hub.rig, "rig/state"), rig_key(hub.rig, "controller/command")
     with (
         Latest(controller, state_key) as states,
         Latest(device, command_key) as commands,
@@ -119,10 +119,10 @@ def test_latest_in_lockstep_round_trips_loses_nothing(hub: BusConfig, sessions: 
 def test_latest_keeps_only_the_newest(hub: BusConfig, sessions: OpenBus) -> None:
     a, b = sessions(hub), sessions(joiner(hub))
     with (
-        Latest(b, key(hub.rig, "rig/state")) as latest,
-        Fifo(b, key(hub.rig, "fence")) as fence,
-        Publisher(a, key(hub.rig, "rig/state"), Flow.LOOP, CDR) as pub,
-        Publisher(a, key(hub.rig, "fence"), Flow.LOOP, CDR) as fence_pub,
+        Latest(b, rig_key(hub.rig, "rig/state")) as latest,
+        Fifo(b, rig_key(hub.rig, "fence")) as fence,
+        Publisher(a, rig_key(hub.rig, "rig/state"), Flow.LOOP, CDR) as pub,
+        Publisher(a, rig_key(hub.rig, "fence"), Flow.LOOP, CDR) as fence_pub,
     ):
         assert pub.wait_matched(WAIT) and fence_pub.wait_matched(WAIT)
         for i in range(100):
@@ -142,9 +142,9 @@ def test_latest_get_times_out_and_stale_wakes_do_not_end_later_gets(
 ) -> None:
     a, b = sessions(hub), sessions(joiner(hub))
     with (
-        Latest(b, key(hub.rig, "controller/command")) as latest,
-        Fifo(b, key(hub.rig, "**")) as everything,  # must not see the wake samples
-        Publisher(a, key(hub.rig, "controller/command"), Flow.LOOP, CDR) as pub,
+        Latest(b, rig_key(hub.rig, "controller/command")) as latest,
+        Fifo(b, rig_key(hub.rig, "**")) as everything,  # must not see the wake samples
+        Publisher(a, rig_key(hub.rig, "controller/command"), Flow.LOOP, CDR) as pub,
     ):
         for _ in range(20):
             started = time.monotonic()
@@ -166,7 +166,7 @@ def test_latest_get_times_out_and_stale_wakes_do_not_end_later_gets(
         assert seqs == [10_000, *range(200)]
         assert everything.get(0) is None
     with pytest.raises(ValueError, match="one key"):
-        Latest(b, key(hub.rig, "rig/*"))
+        Latest(b, rig_key(hub.rig, "rig/*"))
 
 
 def test_liveliness_appears_and_vanishes(hub: BusConfig, sessions: OpenBus) -> None:
@@ -188,11 +188,11 @@ def test_liveliness_appears_and_vanishes(hub: BusConfig, sessions: OpenBus) -> N
 
 def test_schemas_round_trip_from_several_servers(hub: BusConfig, sessions: OpenBus) -> None:
     client, device, controller = sessions(hub), sessions(joiner(hub)), sessions(joiner(hub))
-    state = Schema("lab_msgs/msg/RigState", "ros2msg", "builtin_interfaces/Time stamp\nuint64 k\n")
-    truth = ("lab_msgs/msg/RigTruth", "ros2msg", "float64[2] q\n")
-    command = Schema("lab_msgs/msg/Command", "ros2msg", "float64[2] duty\n")
+    state = Schema("lab_msgs/msg/RigState", "ros2msg", b"builtin_interfaces/Time stamp\n", "cdr")
+    event = Schema("lab_msgs/msg/Event", "jsonschema", b'{"type": "object"}', "json")
+    command = Schema("lab_msgs/msg/Command", "ros2msg", b"float64[2] duty\n", "cdr")
     with (
-        serve_schemas(device, hub.rig, {"rig/state": state, "rig/truth": truth}),
+        serve_schemas(device, hub.rig, {"rig/state": state, "events": event}),
         serve_schemas(controller, hub.rig, {"controller/command": command}),
         declare_alive(device, hub.rig, "device"),  # after the queryable: alive means it is known
         declare_alive(controller, hub.rig, "controller"),
@@ -201,7 +201,7 @@ def test_schemas_round_trip_from_several_servers(hub: BusConfig, sessions: OpenB
         assert presence.wait_alive({"device", "controller"}, WAIT) == frozenset()
         assert fetch_schemas(client, hub.rig, WAIT) == {
             "rig/state": state,
-            "rig/truth": Schema(*truth),
+            "events": event,
             "controller/command": command,
         }
     assert fetch_schemas(client, hub.rig, 0.5) == {}
@@ -279,12 +279,12 @@ def test_peer_on_untrusted_interface_reads_but_cannot_write(
     # trusted_interfaces=() trusts no interface, so even a loopback peer is a remote viewer.
     server = sessions(dataclasses.replace(hub, trusted_interfaces=()))
     viewer = sessions(joiner(hub))  # an ordinary session: the server alone must stop it
-    schema = Schema("lab_msgs/msg/RigState", "ros2msg", "uint64 k\n")
+    schema = Schema("lab_msgs/msg/RigState", "ros2msg", b"uint64 k\n", "cdr")
     with (
-        Fifo(server, key(hub.rig, "controller/**")) as server_inbox,
-        Fifo(viewer, key(hub.rig, "rig/**")) as viewer_inbox,
-        Publisher(server, key(hub.rig, "rig/state"), Flow.LOOP, CDR) as state_pub,
-        Publisher(viewer, key(hub.rig, "controller/command"), Flow.LOOP, CDR) as command_pub,
+        Fifo(server, rig_key(hub.rig, "controller/**")) as server_inbox,
+        Fifo(viewer, rig_key(hub.rig, "rig/**")) as viewer_inbox,
+        Publisher(server, rig_key(hub.rig, "rig/state"), Flow.LOOP, CDR) as state_pub,
+        Publisher(viewer, rig_key(hub.rig, "controller/command"), Flow.LOOP, CDR) as command_pub,
         serve_schemas(server, hub.rig, {"rig/state": schema}),
     ):
         assert state_pub.wait_matched(WAIT) and command_pub.wait_matched(WAIT)
@@ -304,12 +304,12 @@ def test_read_only_session_cannot_write_even_from_loopback(
 ) -> None:
     server = sessions(hub)  # trusts lo
     viewer = sessions(joiner(hub), read_only=True)
-    schema = Schema("lab_msgs/msg/Command", "ros2msg", "float64[2] duty\n")
+    schema = Schema("lab_msgs/msg/Command", "ros2msg", b"float64[2] duty\n", "cdr")
     with (
-        Fifo(server, key(hub.rig, "controller/**")) as server_inbox,
-        Fifo(viewer, key(hub.rig, "rig/**")) as viewer_inbox,
-        Publisher(server, key(hub.rig, "rig/state"), Flow.LOOP, CDR) as state_pub,
-        Publisher(viewer, key(hub.rig, "controller/command"), Flow.LOOP, CDR) as command_pub,
+        Fifo(server, rig_key(hub.rig, "controller/**")) as server_inbox,
+        Fifo(viewer, rig_key(hub.rig, "rig/**")) as viewer_inbox,
+        Publisher(server, rig_key(hub.rig, "rig/state"), Flow.LOOP, CDR) as state_pub,
+        Publisher(viewer, rig_key(hub.rig, "controller/command"), Flow.LOOP, CDR) as command_pub,
         serve_schemas(server, hub.rig, {"controller/command": schema}),
         Presence(server, hub.rig) as presence,
     ):
@@ -329,7 +329,7 @@ def test_child_process_publishes_to_this_one(
 ) -> None:
     session = sessions(hub)
     n = 3000
-    with Fifo(session, key(hub.rig, "**")) as fifo:
+    with Fifo(session, rig_key(hub.rig, "**")) as fifo:
         child = children.python(CHILD_PUBLISHER, hub.rig, hub.listen[0], str(n))
         got = [fifo.get(WAIT) for _ in range(n)]
         child.expect("sent", WAIT)

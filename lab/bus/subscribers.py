@@ -1,0 +1,229 @@
+"""Putting samples on a key and taking them off: Flow, Publisher, Received, Fifo, Latest.
+
+Delivery (``Flow``): state, reference, command and events use ``BLOCK``: never dropped, a
+stalled subscriber stalls the publisher (zenoh closes the link after 5 s). Loop topics
+get ``Priority.REAL_TIME``. Telemetry and simulator truth use ``DROP`` at ``Priority.DATA``:
+under congestion they lose samples (the recorder counts gaps) but never delay the loop.
+The sample index travels as an 8-byte little-endian attachment (the recorder needs no
+decoding for ``sequence``); every put carries zenoh's HLC timestamp.
+
+Subscribers: ``Latest`` (the loop) blocks in zenoh's own channel with the GIL released,
+with timeouts added by a watchdog; ``Fifo`` (the recorder) is a direct callback on zenoh's
+network thread (``indirect=False``: no Python thread, so an unclosed one never keeps the
+interpreter alive) into an unbounded queue.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from enum import Enum
+from typing import NamedTuple
+
+import zenoh
+
+from lab.bus.session import Declared
+
+
+class Flow(Enum):
+    """Delivery class of a topic: (congestion control, priority)."""
+
+    LOOP = (zenoh.CongestionControl.BLOCK, zenoh.Priority.REAL_TIME)  # state, reference, command
+    EVENT = (zenoh.CongestionControl.BLOCK, zenoh.Priority.INTERACTIVE_HIGH)  # events, switches
+    TELEMETRY = (zenoh.CongestionControl.DROP, zenoh.Priority.DATA)  # truth, controller terms
+
+
+class Publisher(Declared):
+    """Puts bytes on one key; ``seq`` (the sample index) travels as the attachment."""
+
+    def __init__(self, session: zenoh.Session, key_expr: str, flow: Flow, encoding: str) -> None:
+        congestion, priority = flow.value
+        self.key = key_expr
+        self._pub = session.declare_publisher(
+            key_expr,
+            encoding=zenoh.Encoding(encoding),
+            congestion_control=congestion,
+            priority=priority,
+        )
+        super().__init__(self._pub)
+
+    def put(self, payload: bytes, seq: int | None = None) -> None:
+        """Publish ``payload``; ``seq`` must be in 0 .. 2**64 - 1."""
+        self._pub.put(payload, attachment=None if seq is None else seq.to_bytes(8, "little"))
+
+    def wait_matched(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s until a subscriber matches (puts before that are lost)."""
+        matched = threading.Event()
+
+        def on_status(status: zenoh.MatchingStatus) -> None:
+            if status.matching:
+                matched.set()
+
+        listener = self._pub.declare_matching_listener(
+            zenoh.handlers.Callback(on_status, indirect=False)
+        )
+        try:
+            return bool(self._pub.matching_status.matching) or matched.wait(timeout)
+        finally:
+            listener.undeclare()
+
+
+class Received(NamedTuple):
+    """One sample as a subscriber hands it over."""
+
+    key: str
+    payload: bytes
+    seq: int | None  # sample index from the attachment, if the publisher gave one
+    sent_ns: int | None  # zenoh HLC timestamp of the put, ns since the UNIX epoch
+    received_ns: int  # time.time_ns() on arrival (Fifo) or when taken (Latest)
+
+
+def _received(sample: zenoh.Sample) -> Received:
+    now = time.time_ns()
+    attachment = sample.attachment
+    stamp = sample.timestamp
+    return Received(
+        str(sample.key_expr),
+        sample.payload.to_bytes(),
+        None if attachment is None else int.from_bytes(attachment.to_bytes(), "little"),
+        None if stamp is None else stamp.get_time_as_ntp64().as_nanos(),
+        now,
+    )
+
+
+_WAKE = b"\x00wake"  # attachment of the session-local samples that end a Latest.get at its timeout
+
+
+def _wake_ticket(sample: zenoh.Sample) -> int | None:
+    attachment = sample.attachment
+    if attachment is None or len(attachment) != len(_WAKE) + 8:
+        return None
+    raw = attachment.to_bytes()
+    return int.from_bytes(raw[len(_WAKE) :], "little") if raw.startswith(_WAKE) else None
+
+
+class Fifo(Declared):
+    """Every sample of a key expression in arrival order, never dropped (the recorder's tap).
+
+    The queue is unbounded: zenoh's receive path never blocks on it; ``backlog`` shows how
+    far the consumer is behind.
+    """
+
+    def __init__(self, session: zenoh.Session, key_expr: str) -> None:
+        self.key = key_expr
+        self._queue: queue.SimpleQueue[Received] = queue.SimpleQueue()
+        super().__init__(
+            session.declare_subscriber(
+                key_expr, zenoh.handlers.Callback(self._on_sample, indirect=False)
+            )
+        )
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        if _wake_ticket(sample) is None:  # a Latest of this session may wake itself on a key we see
+            self._queue.put(_received(sample))
+
+    def get(self, timeout: float | None) -> Received | None:
+        """The next sample, waiting up to ``timeout`` s (None: forever); None on timeout."""
+        try:
+            return self._queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    @property
+    def backlog(self) -> int:
+        """Samples received and not yet taken."""
+        return self._queue.qsize()
+
+
+class Latest(Declared):
+    """The newest sample of one key (no wildcards), for one consumer thread: the loop's inbox.
+
+    ``get`` blocks inside zenoh's channel with the GIL released (Ctrl-C still works). The
+    channel has no timeout, so a watchdog thread ends a ``get`` at its deadline with a
+    session-local wake sample; it sleeps until the pending deadline, so at 1 kHz it runs
+    about once per timeout. Samples a newer one replaced are not counted: gaps show in
+    ``Received.seq``. Call ``get``, ``poll`` and ``close`` from one thread.
+    """
+
+    def __init__(self, session: zenoh.Session, key_expr: str) -> None:
+        if "*" in key_expr:
+            raise ValueError(f"Latest needs one key, not the pattern {key_expr!r}")
+        self.key = key_expr
+        self._session = session
+        ring = zenoh.handlers.RingChannel(2)  # room for a wake beside a sample: it never evicts one
+        self._sub = session.declare_subscriber(key_expr, ring)
+        self._cv = threading.Condition()
+        self._deadline: float | None = None  # time.monotonic() at which the pending get times out
+        self._ticket = 0  # numbers the gets, so that a late wake cannot end a later get
+        self._sleep_until: float | None = None  # the watchdog's alarm; None: waits for a deadline
+        self._closed = False
+        self._watchdog = threading.Thread(
+            target=self._watch, name=f"timeouts of {key_expr}", daemon=True
+        )
+        self._watchdog.start()
+        super().__init__(self._sub)
+
+    def poll(self) -> Received | None:
+        """The newest sample not taken yet, without waiting; None if there is none."""
+        return self.get(0)
+
+    def get(self, timeout: float | None) -> Received | None:
+        """The newest sample not taken yet, waiting up to ``timeout`` s (None: forever)."""
+        sample = self._drain()
+        if sample is None and timeout != 0:
+            sample = self._wait(timeout)
+            if sample is not None:
+                sample = self._drain() or sample
+        return None if sample is None else _received(sample)
+
+    def _drain(self) -> zenoh.Sample | None:
+        newest = None
+        while (sample := self._sub.try_recv()) is not None:
+            if _wake_ticket(sample) is None:
+                newest = sample
+        return newest
+
+    def _wait(self, timeout: float | None) -> zenoh.Sample | None:
+        with self._cv:
+            self._ticket += 1
+            ticket = self._ticket
+            if timeout is not None:
+                self._deadline = time.monotonic() + timeout
+                if self._sleep_until is None or self._deadline < self._sleep_until:
+                    self._cv.notify()  # rarely: the same timeout each time only moves it later
+        try:
+            while True:
+                sample = self._sub.recv()
+                wake = _wake_ticket(sample)
+                if wake is None:
+                    return sample
+                if wake == ticket:
+                    return None
+        finally:
+            self._deadline = None
+
+    def _watch(self) -> None:
+        with self._cv:
+            while not self._closed:
+                deadline, now = self._deadline, time.monotonic()
+                self._sleep_until = deadline if deadline is None or now < deadline else now
+                if deadline is None:
+                    self._cv.wait()
+                elif now < deadline:
+                    self._cv.wait(deadline - now)
+                else:
+                    self._deadline = None
+                    attachment = _WAKE + self._ticket.to_bytes(8, "little")
+                    self._session.put(
+                        self.key,
+                        b"",
+                        attachment=attachment,
+                        allowed_destination=zenoh.Locality.SESSION_LOCAL,
+                    )
+
+    def close(self) -> None:
+        with self._cv:
+            self._closed = True
+            self._cv.notify()
+        super().close()
