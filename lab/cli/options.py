@@ -1,0 +1,91 @@
+"""Option types the commands share; every choice is derived from where lab defines it."""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Annotated, get_args, get_type_hints
+
+import typer
+
+from lab.core.controllers import Kind
+from lab.core.messages import DAEMONS
+from lab.core.rig import RigParams
+from lab.runplan import MODES, RunOptions
+
+
+def _choices(name: str, values: Iterable[str]) -> type[enum.StrEnum]:
+    """A StrEnum whose members are ``values`` (a member's name is its value)."""
+    return enum.StrEnum(name, [(v, v) for v in values])
+
+
+ControllerName = _choices("ControllerName", (k.name.lower() for k in Kind))
+ModelName = _choices("ModelName", get_args(get_type_hints(RigParams)["model"]))
+ModeName = _choices("ModeName", MODES)
+DaemonName = _choices("DaemonName", DAEMONS)
+CompareMode = _choices("CompareMode", ("sim", ModeName.lockstep.value))  # sim: in process
+
+ControllerOpt = Annotated[
+    ControllerName, typer.Option("--controller", "-c", help="Joint controller.")
+]
+TrajectoryOpt = Annotated[
+    str, typer.Option("--trajectory", "-t", help="steps (Table 3), circle (Case 2) or a CSV file.")
+]
+ModelOpt = Annotated[
+    ModelName | None,
+    typer.Option("--model", help="Rig model (default from the config).", show_default=False),
+]
+DurationOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--duration", help="Run length, s (default: the trajectory's).", show_default=False
+    ),
+]
+ConfigOpt = Annotated[
+    Path | None,
+    typer.Option("--config", help="TOML file merged over the defaults.", show_default=False),
+]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
+ModeOpt = Annotated[
+    ModeName, typer.Option("--mode", help="realtime: 1 kHz wall clock; lockstep: deterministic.")
+]
+RigOpt = Annotated[
+    str | None, typer.Option("--rig", help="Rig name: keys are lab/<rig>/...", show_default=False)
+]
+ListenOpt = Annotated[
+    list[str] | None,
+    typer.Option("--listen", help="Zenoh endpoint to listen on (repeatable).", show_default=False),
+]
+ConnectOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--connect", help="Zenoh endpoint to connect to (repeatable).", show_default=False
+    ),
+]
+RecordingArg = Annotated[Path, typer.Argument(help="An MCAP recording of lab up.")]
+
+
+def run_options(
+    controller: enum.StrEnum,
+    trajectory: str,
+    mode: enum.StrEnum,
+    model: enum.StrEnum | None,
+    duration: float | None,
+    config: Path | None,
+    rig: str | None = None,
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+) -> RunOptions:
+    """The options of a `lab up` run, from the command line's."""
+    return RunOptions(
+        controller.value,
+        trajectory,
+        mode.value,  # type: ignore[arg-type]  # a ModeName, so one of MODES
+        model.value if model else None,
+        duration,
+        config,
+        rig,
+        tuple(listen or ()),
+        tuple(connect or ()),
+    )

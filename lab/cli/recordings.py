@@ -1,0 +1,156 @@
+"""Reading recordings: `lab info`, `lab report`, `lab compare`, `lab recover`."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from lab.cli.options import (
+    CompareMode,
+    ConfigOpt,
+    ControllerName,
+    DurationOpt,
+    JsonOpt,
+    ModelName,
+    ModelOpt,
+    ModeName,
+    RecordingArg,
+    TrajectoryOpt,
+    run_options,
+)
+
+
+def info(path: RecordingArg, json_out: JsonOpt = False) -> None:
+    """Topics, counts, rates and gaps, the run metadata and the metrics of a recording."""
+    from lab.analysis import info as describe
+
+    out = describe(path)
+    if json_out:
+        sys.stdout.write(json.dumps(out) + "\n")
+        return
+    _print_info(out)
+
+
+def _print_info(out: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from lab.cli.tables import metrics_table
+
+    console = Console()
+    run = out.get("run", {})
+    state = "complete" if out["complete"] else "damaged: " + "; ".join(out["problems"])
+    console.print(
+        f"{out['path']}: {out['samples']} samples, {out['duration_s']:.3f} s sim, "
+        f"{out['wall_duration_s']:.1f} s wall, {out['size_bytes'] / 1e6:.1f} MB, {state}",
+        highlight=False,
+        soft_wrap=True,
+    )
+    for key in ("controller", "trajectory", "model", "mode", "rig", "command_line", "versions"):
+        if key in run:
+            console.print(f"  {key}: {run[key]}", highlight=False, soft_wrap=True)
+    topics = Table("topic", "type", "messages", "rate Hz", "gaps", "missing")
+    for name, t in out["topics"].items():
+        topics.add_row(
+            name,
+            t["type"],
+            str(t["count"]),
+            f"{t['rate_hz']:.1f}",
+            str(t.get("gaps", "")),
+            str(t.get("missing", "")),
+        )
+    console.print(topics)
+    if out.get("metrics"):
+        console.print(metrics_table(out["metrics"]))
+
+
+def report(
+    path: RecordingArg,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Folder (default FILE_report beside it).")
+    ] = None,
+) -> None:
+    """PNG figures (joints, errors, x-y path, duty, pressures) and report.md of a recording."""
+    from lab.analysis.report import report_file
+
+    for written in report_file(path, out):
+        typer.echo(str(written))
+
+
+def compare(
+    trajectory: TrajectoryOpt = "circle",
+    mode: Annotated[
+        CompareMode,
+        typer.Option("--mode", help="sim: in process; lockstep: lab up per controller."),
+    ] = CompareMode.sim,
+    model: ModelOpt = None,
+    duration: DurationOpt = None,
+    config: ConfigOpt = None,
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder for compare.md and the figures.")
+    ] = Path("compare"),
+) -> None:
+    """PID vs FPID vs FN on one trajectory and rig, beside the paper's figures (compare.md)."""
+    from lab.analysis.compare import compare as run_compare
+
+    runner = None
+    if mode is CompareMode.lockstep:
+        runner = _lockstep_runner(trajectory, model, duration, config, out)
+    result = run_compare(
+        trajectory, mode.value, out, config, model.value if model else None, duration, runner
+    )
+    for written in result.files:
+        typer.echo(str(written))
+
+
+def _lockstep_runner(
+    trajectory: str,
+    model: ModelName | None,
+    duration: float | None,
+    config: Path | None,
+    out: Path,
+) -> Any:
+    """Runs `lab up --mode lockstep` for a controller and loads its recording."""
+    from lab import analysis
+    from lab.runtime.up import RunFailed
+    from lab.runtime.up import up as run_up
+
+    def run(controller: str) -> Any:
+        opts = run_options(
+            ControllerName(controller), trajectory, ModeName.lockstep, model, duration, config
+        )
+        record = out / f"{controller}-{Path(trajectory).stem}.mcap"
+        summary, code = run_up(opts, record, None, progress=False)
+        if code != 0:
+            raise RunFailed(
+                f"lab up --controller {controller} failed: {'; '.join(summary.get('faults', []))}"
+            )
+        return analysis.load(record)
+
+    return run
+
+
+def recover(
+    path: Annotated[Path, typer.Argument(help="A truncated MCAP recording.")],
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", help="Where to write (default FILE.recovered.mcap).", show_default=False
+        ),
+    ] = None,
+) -> None:
+    """Rebuild an indexed, readable MCAP file from a truncated one (a killed recorder's)."""
+    from lab.recording import recover as rebuild
+
+    report = rebuild(path, out or path.with_suffix(".recovered.mcap"))
+    state = "complete" if report.complete else "truncated"
+    typer.echo(
+        f"{report.destination}: {report.messages} messages on {report.channels} channels, "
+        f"{report.metadata} metadata, {report.attachments} attachments (source {state})"
+    )
+    for problem in report.problems:
+        typer.echo(f"  {problem}")

@@ -1,0 +1,152 @@
+"""Running the loop: `lab sim` (one process), `lab up` (the daemons), `lab daemon` (one of them)."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from lab.cli.options import (
+    ConfigOpt,
+    ConnectOpt,
+    ControllerName,
+    ControllerOpt,
+    DaemonName,
+    DurationOpt,
+    JsonOpt,
+    ListenOpt,
+    ModelOpt,
+    ModeName,
+    ModeOpt,
+    RigOpt,
+    TrajectoryOpt,
+    run_options,
+)
+from lab.core.messages import DAEMONS
+
+
+def sim(
+    controller: ControllerOpt = ControllerName.fpid,
+    trajectory: TrajectoryOpt = "circle",
+    model: ModelOpt = None,
+    duration: DurationOpt = None,
+    config: ConfigOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Run the closed loop at T = 1 ms in one process (no zenoh) and print the metrics."""
+    from lab.core.loop import simulate, warm_up
+    from lab.core.metrics import tracking
+    from lab.runplan import plan, summary
+
+    p = plan(controller.value, trajectory, model.value if model else None, duration, config)
+    warm_up(p.config.rig, p.config.controllers)
+    t0 = time.perf_counter()
+    result = simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
+    wall = time.perf_counter() - t0
+    out = summary(p, "sim", tracking(result.error_deg, p.dt), wall)
+    if json_out:
+        sys.stdout.write(json.dumps(out) + "\n")
+    else:
+        from lab.cli.tables import print_run
+
+        print_run(out)
+
+
+def up(
+    controller: ControllerOpt = ControllerName.fpid,
+    trajectory: TrajectoryOpt = "circle",
+    mode: ModeOpt = ModeName.realtime,
+    model: ModelOpt = None,
+    duration: DurationOpt = None,
+    record: Annotated[
+        Path | None,
+        typer.Option(
+            "--record", help="MCAP file (default recordings/<time>-<controller>-<trajectory>.mcap)."
+        ),
+    ] = None,
+    no_record: Annotated[bool, typer.Option("--no-record", help="Run without a recorder.")] = False,
+    rig: RigOpt = None,
+    config: ConfigOpt = None,
+    listen: ListenOpt = None,
+    connect: ConnectOpt = None,
+    only: Annotated[
+        str | None,
+        typer.Option(
+            "--only",
+            help="Start only these daemons here (comma-separated); the rest join from elsewhere.",
+        ),
+    ] = None,
+    json_out: JsonOpt = False,
+) -> int:
+    """Start the rig, controller, trajectory and recorder as zenoh processes; run the trajectory."""
+    from lab.runtime.up import default_record_path
+    from lab.runtime.up import up as run_up
+
+    opts = run_options(controller, trajectory, mode, model, duration, config, rig, listen, connect)
+    if record is not None and no_record:
+        raise typer.BadParameter("--record and --no-record exclude each other")
+    path = None if no_record else record or default_record_path(opts.plan())
+    names = None if only is None else tuple(n.strip() for n in only.split(",") if n.strip())
+    out, code = run_up(opts, path, names, progress=not json_out and sys.stderr.isatty())
+    if json_out:
+        sys.stdout.write(json.dumps(out) + "\n")
+        return code
+    from lab.cli.tables import print_run
+
+    print_run(out)
+    loop = out["loop"]
+    typer.echo(
+        f"loop: {loop['samples']} samples, {loop['late_commands']} late and "
+        f"{loop['missing_commands']} missing commands, state->command latency "
+        f"p50 {_us(loop['latency_p50_us'])} p99 {_us(loop['latency_p99_us'])}"
+    )
+    if out["record"]:
+        drops = sum(out["drops"].values())
+        typer.echo(f"recorded {out['record']} ({drops} samples missing across topics)")
+    for fault in out.get("faults", []):
+        typer.echo(f"lab: {fault}", err=True)
+    return code
+
+
+def _us(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.0f} us"
+
+
+def daemon(
+    name: Annotated[DaemonName, typer.Argument(help="Which daemon to run.")],
+    controller: ControllerOpt = ControllerName.fpid,
+    trajectory: TrajectoryOpt = "circle",
+    mode: ModeOpt = ModeName.realtime,
+    model: ModelOpt = None,
+    duration: DurationOpt = None,
+    record: Annotated[
+        Path | None, typer.Option("--record", help="recorder: the MCAP file to write.")
+    ] = None,
+    rig: RigOpt = None,
+    config: ConfigOpt = None,
+    listen: ListenOpt = None,
+    connect: ConnectOpt = None,
+    expect: Annotated[
+        str, typer.Option("--expect", help="The daemons of the run, comma-separated.")
+    ] = ",".join(DAEMONS),
+) -> int:
+    """Run one daemon alone (lab up starts these); it joins the configured hub or --connect."""
+    from lab.bus.config import joiner
+    from lab.runtime.daemon import Run, serve
+
+    opts = run_options(controller, trajectory, mode, model, duration, config, rig, listen, connect)
+    plan = opts.plan()
+    joined = joiner(opts.bus(plan.config))
+    run = Run(plan, joined, mode.value, tuple(n.strip() for n in expect.split(",") if n.strip()))
+    if name is DaemonName.recorder:
+        from lab import recorder
+
+        path = record or Path("recordings") / "recording.mcap"
+        return serve(name.value, run, lambda d: recorder.run(d, path))
+    module = importlib.import_module(f"lab.{name.value}_daemon")
+    return serve(name.value, run, module.run)

@@ -1,0 +1,69 @@
+"""Viewing a running rig from anywhere: `lab echo`, `lab status`, `lab switch`."""
+
+from __future__ import annotations
+
+import json
+import sys
+from typing import Annotated
+
+import typer
+
+from lab.cli.options import ConnectOpt, ControllerName, JsonOpt, RigOpt
+
+
+def echo(
+    key: Annotated[
+        str,
+        typer.Argument(
+            help="Key expression: lab/<rig>/..., or a topic under lab/<rig>/ "
+            "(rig/state, controller/*, '**')."
+        ),
+    ],
+    connect: ConnectOpt = None,
+    rig: RigOpt = None,
+    csv_out: Annotated[
+        bool, typer.Option("--csv", help="CSV rows under a header (one topic only).")
+    ] = False,
+    count: Annotated[
+        int | None,
+        typer.Option("--count", "-n", min=1, help="Exit after N samples.", show_default=False),
+    ] = None,
+) -> None:
+    """Print decoded samples of KEY as they arrive (read-only viewer; Ctrl-C ends it)."""
+    from lab.runtime import viewer
+
+    viewer.echo(viewer.joining_bus(rig, connect or ()), key, as_csv=csv_out, count=count)
+
+
+def status(rig: RigOpt = None, connect: ConnectOpt = None, json_out: JsonOpt = False) -> None:
+    """Which daemons of the rig are alive, and the rate of each topic over about a second."""
+    from lab.runtime import viewer
+
+    report = viewer.status(viewer.joining_bus(rig, connect or ()))
+    if json_out:
+        sys.stdout.write(json.dumps(report) + "\n")
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    alive = ", ".join(report["alive"]) or "none"
+    console = Console()
+    console.print(f"rig {report['rig']}: daemons alive: {alive}", highlight=False, soft_wrap=True)
+    table = Table(title=f"topics over {report['window_s']:g} s")
+    table.add_column("key")
+    for col in ("rate Hz", "samples", "gaps"):
+        table.add_column(col, justify="right")
+    for key, topic in report["topics"].items():
+        table.add_row(key, f"{topic['rate_hz']:.1f}", str(topic["samples"]), str(topic["gaps"]))
+    console.print(table if report["topics"] else "no samples on any topic", highlight=False)
+
+
+def switch(
+    controller: Annotated[ControllerName, typer.Argument(help="The controller to switch to.")],
+    rig: RigOpt = None,
+    connect: ConnectOpt = None,
+) -> None:
+    """Switch the running controller (bumpless) and wait for its confirmation (exit 1 if none)."""
+    from lab.runtime import viewer
+
+    typer.echo(viewer.switch(viewer.joining_bus(rig, connect or ()), controller.value))
