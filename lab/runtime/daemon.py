@@ -30,9 +30,7 @@ from lab.runplan import RunPlan
 DAEMONS = ("device", "controller", "trajectory", "recorder")
 COMMAND_LINE_ENV = "LAB_COMMAND_LINE"  # the command that started the run, for the recording
 READY_TIMEOUT_S = 120.0  # a cold numba cache takes tens of seconds to compile on 2 cores
-SCHEMAS = {
-    c.SUFFIX: (s.name, s.encoding, s.data.decode()) for c in msgs.TYPES for s in [msgs.schema(c)]
-}
+SCHEMAS = {c.SUFFIX: msgs.schema(c) for c in msgs.TYPES}
 """What every daemon answers on ``lab/<rig>/schema/**``, so a viewer can decode without lab."""
 
 

@@ -18,9 +18,10 @@ import pytest
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from lab.bus import BusConfig, Fifo, Flow, Presence, Publisher, joiner, key
+from lab.bus import BusConfig, Fifo, Flow, Presence, Publisher, joiner
 from lab.cli import app
 from lab.core import messages as msgs
+from lab.core.messages import rig_key
 from lab.runtime.daemon import DAEMONS
 
 if TYPE_CHECKING:  # fixtures' types; tests/ is not a package
@@ -96,7 +97,7 @@ def test_echo_notes_undecodable_samples_and_ends_on_ctrl_c(
     session = sessions(hub)  # this test is the hub, and puts what no daemon would
     echo = lab(children, hub, "echo", "**")
     for suffix, payload in (("rig/state", b"\x00\x01\x00\x00short"), ("no/such", b"{}")):
-        with Publisher(session, key(hub.rig, suffix), Flow.EVENT, "application/cdr") as pub:
+        with Publisher(session, rig_key(hub.rig, suffix), Flow.EVENT, "application/cdr") as pub:
             assert pub.wait_matched(STARTUP_S)
             pub.put(payload)
     state = echo.expect(f"lab/{hub.rig}/rig/state ", EXIT_S)
@@ -209,10 +210,5 @@ def test_a_running_lab_answers_schema_queries(
     found = fetch_schemas(viewer, hub.rig, 5.0)
     assert set(found) == {c.SUFFIX for c in msgs.TYPES}
     for cls in msgs.TYPES:
-        expected = msgs.schema(cls)
-        assert (found[cls.SUFFIX].name, found[cls.SUFFIX].encoding) == (
-            expected.name,
-            expected.encoding,
-        )
-        assert found[cls.SUFFIX].text == expected.data.decode()
+        assert found[cls.SUFFIX] == msgs.schema(cls)  # name, encoding and text
     assert run.proc.wait(timeout=EXIT_S) == 0

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lab.config import DEFAULT_PATH, load_section
 from lab.config import build as build_config
+from lab.config import load_section
 from lab.core.kinematics import Singular, Unreachable, fk, ik, jacobian
 from lab.core.rig import RigParams
 from lab.core.trajectory import (
@@ -243,7 +243,7 @@ def test_unreachable_file_rows_and_segments_are_named(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("name", ["square_xy.csv", "joint_ramps.csv"])
 def test_example_files_build_and_pass_the_limits(name: str) -> None:
-    ref = build(DEFAULT_PATH.parent / name, CFG, DT, l1=L1, l2=L2)
+    ref = build(Path(__file__).resolve().parents[2] / "configs" / name, CFG, DT, l1=L1, l2=L2)
     check(ref, LIMITS, math.radians(CFG.limit_margin_deg))
 
 
