@@ -142,7 +142,8 @@ def main() -> None:
         rows = len(ours)
         messages = analysis.scan_file(path).message_count
         print(
-            f"{rows} samples, {messages} messages; medians of {args.repeats} and {args.baseline_repeats} runs"
+            f"{rows} samples, {messages} messages; "
+            f"medians of {args.repeats} and {args.baseline_repeats} runs"
         )
         for name, s, cpu in (
             ("lab.analysis.load", ours_s, ours_cpu),

@@ -61,7 +61,8 @@ def main() -> None:
         ]
     print(
         f"lab up --controller {args.controller} on the circle, {base['samples']} samples; "
-        f"lockstep took {base['wall_s']:.1f} s, realtime {statistics.median(r['wall_s'] for r in runs):.1f} s"
+        f"lockstep took {base['wall_s']:.1f} s, "
+        f"realtime {statistics.median(r['wall_s'] for r in runs):.1f} s"
     )
     print(f"{'joint':6} {'metric':18} {'lockstep':>9} {'realtime':>9} {'ratio':>6}")
     worst = 0.0
@@ -73,12 +74,12 @@ def main() -> None:
             print(f"{joint:6} {name:18} {value:9.3f} {rt:9.3f} {ratio:6.3f}")
     loop = runs[len(runs) // 2]["loop"]
     print(
-        f"realtime loop: {loop['late_commands']} late, {loop['missing_commands']} missing of {loop['samples']}; "
+        f"realtime loop: {loop['late_commands']} late, "
+        f"{loop['missing_commands']} missing of {loop['samples']}; "
         f"latency p50 {loop['latency_p50_us']:.0f} us, p99 {loop['latency_p99_us']:.0f} us"
     )
-    print(
-        f"largest deviation from lockstep: {100 * worst:.1f} % (target <= 10 %): {'met' if worst <= 0.1 else 'MISSED'}"
-    )
+    verdict = "met" if worst <= 0.1 else "MISSED"
+    print(f"largest deviation from lockstep: {100 * worst:.1f} % (target <= 10 %): {verdict}")
 
 
 if __name__ == "__main__":

@@ -45,7 +45,8 @@ def main() -> None:
     plain_env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     print(f"lab sim --controller fn --trajectory steps (120 s), median of {args.repeats} runs")
     print(
-        f"{'model':8} {'real-time factor':>17} {'target':>7} {'interpreted':>12} {'jit / interpreted':>18}"
+        f"{'model':8} {'real-time factor':>17} {'target':>7} {'interpreted':>12} "
+        f"{'jit / interpreted':>18}"
     )
     for model, target in TARGETS.items():
         rtf = statistics.median(realtime_factor(model, None, jit_env) for _ in range(args.repeats))

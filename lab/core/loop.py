@@ -102,7 +102,7 @@ def simulate(
 
 
 def warm_up(rig_params: rig.RigParams, controllers: ctl.ControllersConfig) -> None:
-    """Compile (or load from numba's cache) the loop on zero samples, so timing a run excludes it."""
+    """Compile (or load from numba's cache) the loop on zero samples, so a timed run excludes it."""
     controller = ctl.make(ctl.Kind.PID, controllers)
     _run(
         rig.initial_state(rig_params, (0.0, 0.0)),

@@ -115,7 +115,8 @@ class MmpParams:
             raise ValueError(f"rod_m ({self.rod_m}) must be smaller than bore_m ({self.bore_m})")
         if not self.seal_static_n >= self.seal_coulomb_n:
             raise ValueError(
-                f"seal_static_n ({self.seal_static_n}) must be >= seal_coulomb_n ({self.seal_coulomb_n})"
+                f"seal_static_n ({self.seal_static_n}) must be >= "
+                f"seal_coulomb_n ({self.seal_coulomb_n})"
             )
 
     @property
@@ -171,7 +172,7 @@ def pack_mmp(p: MmpParams) -> np.ndarray:
 def motor(
     p: np.ndarray, base: int, v: float, i: float, w: float, dpress: float
 ) -> tuple[float, float]:
-    """di/dt (A/s) and dw/dt (rad/s^2) at supply voltage v (V) and pump pressure rise dpress (Pa)."""
+    """di/dt (A/s) and dw/dt (rad/s^2) at voltage v (V) and pump pressure rise dpress (Pa)."""
     emf = p[base + M_KE] * w
     vt = min(max(v, emf - p[base + M_RIMAX]), emf + p[base + M_RIMAX])
     di = (vt - p[base + M_R] * i - emf) / p[base + M_L]
@@ -212,7 +213,7 @@ def chambers(
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
 def piston_force(p: np.ndarray, base: int, pa: float, pb: float, x: float, xdot: float) -> float:
-    """Pressure force plus end-stop force on the piston (N, positive extends), without seal friction."""
+    """Pressure plus end-stop force on the piston (N, positive extends), without seal friction."""
     f = pa * p[base + M_AA] - pb * p[base + M_AB]
     if x < 0.0:
         f += max(0.0, -p[base + M_KSTOP] * x - p[base + M_CSTOP] * xdot)

@@ -25,7 +25,7 @@ def params(model: str) -> rig.RigParams:
 
 @numba.njit
 def _run(x: np.ndarray, duties: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
-    """One 1 ms step per row of duties, truth after each into out (the kernels called from jitted code)."""
+    """One 1 ms step per row of duties, truth after each into out (kernels called jitted)."""
     for k in range(duties.shape[0]):
         rig.step(x, duties[k], 1e-3, p)
         rig.truth(x, p, out[k])
