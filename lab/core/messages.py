@@ -17,16 +17,18 @@ with a one-line message naming the type, and nothing else.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import json
 import struct
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any, ClassVar, NamedTuple, TypeVar
+from typing import Any, ClassVar, NamedTuple, Self, TypeVar
 
 import numpy as np
 
 from lab.core import JOINTS
+from lab.core import controllers as ctl
 from lab.errors import MessageError
 
 NAMESPACE = "lab"
@@ -101,6 +103,11 @@ class RigTruth(Message):
     current: Pair = wire("float64[2]", "A")
     voltage: Pair = wire("float64[2]", "V")
 
+    @classmethod
+    def from_truth(cls, stamp: Time, sample: int, truth: np.ndarray) -> Self:
+        """The message of the simulator's truth vector (``rig.truth``: float64[NTRUTH])."""
+        return cls(stamp, sample, **_pick(TRUTH_VALUES, np.asarray(truth)))
+
 
 @dataclass(frozen=True, slots=True)
 class Reference(Message):
@@ -142,18 +149,55 @@ class Telemetry(Message):
     weights: tuple[float, ...] = wire("float64[6]", "NN weights w1..w3 boom, then arm")
     voltage: Pair = wire("float64[2]", "V, command before PWM")
 
+    @classmethod
+    def from_terms(cls, stamp: Time, sample: int, kind: int, terms: np.ndarray) -> Self:
+        """The message of a controller's terms (``Controller.terms``: shape (2, NTERMS))."""
+        return cls(stamp, sample, int(kind), **_pick(TELEMETRY_TERMS, np.asarray(terms)))
+
+
+class EventKind(enum.StrEnum):
+    """What an :class:`Event` reports; on the wire, its string value."""
+
+    READY = "ready"  # a daemon sees its peers and waits for the start
+    START = "start"  # the run begins (from lab up)
+    STOP = "stop"  # the run is to end now (Ctrl-C, anyone)
+    FINISHED = "finished"  # the device ran its last sample; detail: loop statistics
+    RECORDED = "recorded"  # the recorder closed its file; detail: path, drops, counts
+    RECOVERED = "recovered"  # the recorder repaired an unfinished recording; detail: path
+    FAULT = "fault"  # a daemon failed; detail: error
+    STOPPED = "stopped"  # a daemon ended on a stop
+    EXITED = "exited"  # a daemon ended after its work
+    WATCHDOG = "watchdog"  # the device zeroed the PWM after silence; detail: silent_ms
+    WATCHDOG_CLEARED = "watchdog_cleared"  # commands came back
+    SWITCH = "switch"  # a request to change the controller; detail: controller
+    SWITCHED = "switched"  # the controller changed; detail: controller
+    SWITCH_REFUSED = "switch_refused"  # a switch request named no controller; detail: error
+
 
 @dataclass(frozen=True, slots=True)
 class Event(Message):
-    """Something happened in a daemon: started, stopped, switched, watchdog, limit, fault..."""
+    """Something happened in a daemon: ready, finished, switched, watchdog, fault..."""
 
     SUFFIX: ClassVar[str] = "events"
     NAME: ClassVar[str] = "Event"
     ENCODING: ClassVar[str] = "json"
 
     daemon: str = wire("string")
-    kind: str = wire("string", "started, stopped, switched, watchdog, limit, fault, ...")
+    kind: str = wire("string", ", ".join(EventKind))
     detail: dict[str, Any] = wire("object")
+
+    @classmethod
+    def of(cls, daemon: str, kind: EventKind, sample: int, time_ns: int, **detail: Any) -> Self:
+        """The event ``kind`` of ``daemon`` about ``sample``, stamped ``time_ns`` (ns, epoch)."""
+        return cls(stamp_from_ns(time_ns), sample, daemon, str(kind), detail)
+
+
+class Notice(NamedTuple):
+    """An event as pure code reports it; the daemon that emits it adds its name and the time."""
+
+    kind: EventKind
+    sample: int = 0
+    detail: Mapping[str, Any] = MappingProxyType({})
 
 
 DAEMONS = ("device", "controller", "trajectory", "recorder")
@@ -161,6 +205,31 @@ DAEMONS = ("device", "controller", "trajectory", "recorder")
 
 TYPES: tuple[type[Message], ...] = (RigState, RigTruth, Reference, Command, Telemetry, Event)
 REGISTRY: Mapping[str, type[Message]] = MappingProxyType({c.SUFFIX: c for c in TYPES})
+
+TRUTH_VALUES: Mapping[str, slice] = MappingProxyType(
+    {f.name: slice(2 * i, 2 * i + 2) for i, f in enumerate(dataclasses.fields(RigTruth)[2:])}
+)
+"""Each field of :class:`RigTruth` and its [boom, arm] in the simulator's truth vector: the
+fields' order is the vector's."""
+
+TELEMETRY_TERMS: Mapping[str, int | slice] = MappingProxyType(
+    {
+        "error": ctl.T_ERR,
+        "p": ctl.T_P,
+        "i": ctl.T_I,
+        "d": ctl.T_D,
+        "fuzzy": ctl.T_FUZZY,
+        "weights": slice(ctl.T_W, ctl.T_W + 3),
+        "voltage": ctl.T_VOLT,
+    }
+)
+"""Each array field of :class:`Telemetry` and its index in the last axis of the controller
+terms (per joint); the weights take three, boom's then arm's on the wire."""
+
+
+def _pick(where: Mapping[str, int | slice], values: np.ndarray) -> dict[str, tuple[Any, ...]]:
+    """Field values taken from the last axis of ``values`` at ``where``, flattened."""
+    return {name: tuple(values[..., at].ravel().tolist()) for name, at in where.items()}
 
 
 @dataclass(frozen=True, slots=True)

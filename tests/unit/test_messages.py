@@ -250,9 +250,9 @@ def test_bad_event_payloads(payload: bytes) -> None:
 
 
 def test_encode_refuses_bad_values() -> None:
-    with pytest.raises(MessageError, match="^Command: cannot encode"):
+    with pytest.raises(MessageError, match=r"^Command: cannot encode"):
         m.encode(m.Command(m.Time(0, 0), -1, (0.0, 0.0), 0))
-    with pytest.raises(MessageError, match="^Event: cannot encode"):
+    with pytest.raises(MessageError, match=r"^Event: cannot encode"):
         m.encode(m.Event(m.Time(0, 0), 0, "d", "k", {"x": float("nan")}))
 
 
@@ -293,7 +293,7 @@ def test_keys(cls: type[m.Message]) -> None:
     ],
 )
 def test_bad_keys(key: str) -> None:
-    with pytest.raises(MessageError, match="^key "):
+    with pytest.raises(MessageError, match=r"^key "):
         m.parse_key(key)
 
 
@@ -305,3 +305,52 @@ def test_bad_rig_names(rig: str) -> None:
 
 def test_wildcard() -> None:
     assert m.wildcard("excavator") == "lab/excavator/**"
+
+
+def test_event_of_stamps_and_encodes_the_kind_as_its_string() -> None:
+    ns = 1_700_000_000_123_456_789
+    event = m.Event.of("device", m.EventKind.WATCHDOG, 7, ns, silent_ms=3.5)
+    assert event == m.Event(m.stamp_from_ns(ns), 7, "device", "watchdog", {"silent_ms": 3.5})
+    payload = m.encode(event)
+    assert json.loads(payload)["kind"] == "watchdog"
+    assert m.decode(m.Event, payload) == event
+    assert m.decode(m.Event, payload).kind == m.EventKind.WATCHDOG
+
+
+def test_event_kinds_are_distinct_strings_named_in_the_schema() -> None:
+    values = [str(k) for k in m.EventKind]
+    assert len(set(values)) == len(values) and all(v == v.lower() for v in values)
+    described = json.loads(m.schema(m.Event).data)["properties"]["kind"]["description"]
+    assert described.split(", ") == values
+
+
+def test_rig_truth_takes_the_truth_vector_in_field_order() -> None:
+    from lab import config
+    from lab.core import rig
+
+    plant = rig.Rig(config.load_section("rig", rig.RigParams), (0.3, 0.6))
+    plant.step((0.5, -0.5), 1e-3)
+    truth = plant.truth()
+    assert rig.NTRUTH == 2 * len(m.TRUTH_VALUES) == len(truth)
+    msg = m.RigTruth.from_truth(m.Time(1, 2), 3, truth)
+    assert (msg.stamp, msg.sample) == (m.Time(1, 2), 3)
+    values = [v for f in dataclasses.fields(m.RigTruth)[2:] for v in getattr(msg, f.name)]
+    assert values == truth.tolist()
+    assert msg.angle == tuple(plant.x[rig.X_Q : rig.X_Q + 2])
+    assert m.decode(m.RigTruth, m.encode(msg)) == msg
+
+
+def test_telemetry_takes_the_controller_terms() -> None:
+    from lab import config
+    from lab.core import controllers as ctl
+
+    controller = ctl.make(ctl.Kind.FN, config.load_section("controllers", ctl.ControllersConfig))
+    for _ in range(3):
+        controller.step(np.zeros(2), np.array([0.02, -0.01]), 1e-3)
+    terms = controller.terms
+    msg = m.Telemetry.from_terms(m.Time(1, 2), 3, ctl.Kind.FN, terms)
+    assert (msg.sample, msg.controller) == (3, 2)
+    assert msg.error == pytest.approx((0.02, -0.01), rel=1e-12)  # reference - encoder, rad
+    assert msg.voltage == tuple(terms[:, ctl.T_VOLT])
+    assert msg.weights == (*terms[0, ctl.T_W : ctl.T_W + 3], *terms[1, ctl.T_W : ctl.T_W + 3])
+    assert m.decode(m.Telemetry, m.encode(msg)) == msg
