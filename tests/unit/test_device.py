@@ -1,0 +1,183 @@
+"""The device's loop logic on synthetic clocks: deadlines, late commands, watchdog, statistics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lab.core.device import DeviceLoop, LockstepTimeout
+from lab.core.messages import EventKind, Notice
+
+MS = 1_000_000  # ns
+T = 1 * MS  # sample period
+T0 = 5_000 * MS  # steady clock at the start
+W0 = 1_700_000_000_000 * MS  # wall clock at the start
+
+
+def realtime(samples: int = 100, watchdog_ms: float = 50.0) -> DeviceLoop:
+    loop = DeviceLoop(
+        samples,
+        T,
+        realtime=True,
+        command_deadline=0.8,
+        watchdog_ms=watchdog_ms,
+        lockstep_timeout_s=2.0,
+    )
+    loop.start(T0, W0)
+    return loop
+
+
+def lockstep(samples: int = 100) -> DeviceLoop:
+    loop = DeviceLoop(
+        samples, T, realtime=False, command_deadline=0.8, watchdog_ms=50.0, lockstep_timeout_s=2.0
+    )
+    loop.start(T0, W0)
+    return loop
+
+
+def sample(
+    loop: DeviceLoop, k: int, command: tuple[float, float] | None, latency_ns: int = 300_000
+) -> Notice | None:
+    """Sample k on time: state out at its tick, command k (if any) ``latency_ns`` later."""
+    sent = W0 + k * T
+    loop.sent(k, T0 + k * T, sent)
+    if command is not None:
+        assert loop.command(k, command, sent + latency_ns)
+    return loop.close(sent + int(0.8 * T))
+
+
+def test_realtime_command_is_due_at_its_tick_plus_the_deadline() -> None:
+    loop = realtime()
+    assert loop.sent(0, T0 + 123, W0) == T0 + int(0.8 * T)
+    assert loop.sent(7, T0 + 7 * T + 456, W0 + 7 * T) == T0 + 7 * T + int(0.8 * T)
+    assert loop.tick_ns(8) == T0 + 8 * T
+
+
+def test_lockstep_command_is_due_the_timeout_after_the_state() -> None:
+    loop = lockstep()
+    assert loop.sent(3, T0 + 42 * T, W0) == T0 + 42 * T + 2_000 * MS
+
+
+def test_a_command_on_time_is_held() -> None:
+    loop = realtime()
+    assert sample(loop, 0, (0.25, -0.5)) is None
+    np.testing.assert_array_equal(loop.duty, [0.25, -0.5])
+    assert loop.late == 0
+
+
+def test_a_command_of_another_sample_is_not_taken() -> None:
+    loop = realtime()
+    sample(loop, 0, (0.1, 0.1))
+    loop.sent(1, T0 + T, W0 + T)
+    assert not loop.command(0, (0.9, 0.9), W0 + T + 10)  # a stale one
+    assert not loop.command(2, (0.8, 0.8), W0 + T + 20)  # one from ahead
+    assert loop.command(1, (0.2, 0.3), W0 + T + 30)
+    loop.close(W0 + T + 40)
+    np.testing.assert_array_equal(loop.duty, [0.2, 0.3])
+
+
+def test_a_late_command_is_counted_and_the_previous_duty_held() -> None:
+    loop = realtime()
+    sample(loop, 0, (0.25, -0.5))
+    assert sample(loop, 1, None) is None  # 1 ms of silence: far from the watchdog
+    np.testing.assert_array_equal(loop.duty, [0.25, -0.5])
+    sample(loop, 2, (0.3, 0.3))
+    sample(loop, 3, None)
+    assert loop.late == 2
+    np.testing.assert_array_equal(loop.duty, [0.3, 0.3])
+
+
+def test_the_watchdog_trips_after_silence_and_clears_on_a_command() -> None:
+    loop = realtime(watchdog_ms=10.0)
+    sample(loop, 0, (0.5, 0.5))  # the last command: 0.3 ms after W0
+    notices = {k: sample(loop, k, None) for k in range(1, 20)}
+    # sample k closes at W0 + (k + 0.8) ms: silence 10.5 ms first exceeds 10 ms at k = 10
+    tripped = {k: n for k, n in notices.items() if n is not None}
+    assert list(tripped) == [10]
+    assert tripped[10].kind == EventKind.WATCHDOG and tripped[10].sample == 10
+    assert tripped[10].detail["silent_ms"] == pytest.approx(10.5)
+    np.testing.assert_array_equal(loop.duty, [0.0, 0.0])
+    assert loop.tripped and loop.late == 19
+    cleared = sample(loop, 20, (-0.2, 0.1))
+    assert cleared == Notice(EventKind.WATCHDOG_CLEARED, 20)
+    np.testing.assert_array_equal(loop.duty, [-0.2, 0.1])
+    assert not loop.tripped and sample(loop, 21, (0.0, 0.1)) is None
+
+
+def test_the_watchdog_counts_silence_from_the_start() -> None:
+    loop = realtime(watchdog_ms=5.0)
+    notices = [sample(loop, k, None) for k in range(10)]
+    assert [k for k, n in enumerate(notices) if n is not None] == [5]  # 5.8 ms > 5 ms
+    assert notices[5] is not None and notices[5].detail["silent_ms"] == pytest.approx(5.8)
+
+
+def test_the_watchdog_holds_zero_until_a_command_comes() -> None:
+    loop = realtime(watchdog_ms=2.0)
+    sample(loop, 0, (0.7, 0.7))
+    for k in range(1, 8):
+        sample(loop, k, None)
+    np.testing.assert_array_equal(loop.duty, [0.0, 0.0])
+
+
+def test_lockstep_without_a_command_is_a_timeout() -> None:
+    loop = lockstep()
+    sample(loop, 0, (0.1, 0.2))
+    loop.sent(1, T0 + T, W0 + T)
+    with pytest.raises(LockstepTimeout, match=r"^no command for sample 1 within 2 s$"):
+        loop.close(W0 + 3 * T)
+
+
+def test_lockstep_takes_a_command_however_late() -> None:
+    loop = lockstep()
+    assert sample(loop, 0, (0.1, 0.2), latency_ns=1_900 * MS) is None
+    assert loop.late == 0 and loop.finished().detail["latency_p50_us"] == 1_900_000.0
+
+
+def test_finished_reports_the_samples_counts_and_latency_percentiles() -> None:
+    loop = realtime(samples=10, watchdog_ms=1_000.0)
+    for k in range(10):
+        sample(loop, k, None if k in (3, 4) else (0.0, 0.0), latency_ns=(k + 1) * 10_000)
+    notice = loop.finished()
+    measured = [(k + 1) * 10.0 for k in range(10) if k not in (3, 4)]  # us
+    assert notice.kind == EventKind.FINISHED and notice.sample == 9
+    assert notice.detail == {
+        "samples": 10,
+        "late_commands": 2,
+        "missing_commands": 2,
+        "latency_p50_us": float(np.percentile(measured, 50)),
+        "latency_p99_us": float(np.percentile(measured, 99)),
+    }
+
+
+def test_latency_is_taken_from_the_first_command_of_a_sample_seen() -> None:
+    loop = realtime(samples=10, watchdog_ms=1_000.0)
+    loop.sent(0, T0, W0)
+    loop.close(W0 + 800_000)  # command 0 missed its deadline...
+    loop.sent(1, T0 + T, W0 + T)
+    assert not loop.command(0, (0.0, 0.0), W0 + 900_000)  # ...and came late: still measured
+    assert not loop.command(0, (0.0, 0.0), W0 + 950_000)  # a repeat is not
+    assert loop.command(1, (0.0, 0.0), W0 + T + 100_000)
+    loop.close(W0 + T + 200_000)
+    detail = loop.finished().detail
+    assert (detail["late_commands"], detail["missing_commands"]) == (1, 0)
+    assert (detail["latency_p50_us"], detail["latency_p99_us"]) == (
+        float(np.percentile([900.0, 100.0], 50)),
+        float(np.percentile([900.0, 100.0], 99)),
+    )
+
+
+def test_finished_after_a_stop_covers_the_samples_run() -> None:
+    loop = realtime(samples=100)
+    for k in range(3):
+        sample(loop, k, (0.0, 0.0))
+    detail = loop.finished().detail
+    assert (loop.finished().sample, detail["samples"], detail["missing_commands"]) == (2, 3, 0)
+
+
+def test_finished_without_any_command_has_no_latency() -> None:
+    loop = realtime(samples=4, watchdog_ms=1_000.0)
+    for k in range(4):
+        sample(loop, k, None)
+    detail = loop.finished().detail
+    assert detail["latency_p50_us"] is None and detail["latency_p99_us"] is None
+    assert detail["missing_commands"] == 4
