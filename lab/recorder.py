@@ -7,6 +7,7 @@ After the device's
 ``finished`` event it records until the loop topics reach the last sample (the lossy ones
 get ``DRAIN_S`` more), then closes the file and emits ``recorded`` with the gaps per topic.
 Unfinished recordings it finds beside its output (a killed recorder's) are recovered first.
+When to close is :class:`lab.core.drain.Drain`'s; this module is its bus, clock and file.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from pathlib import Path
 
 from lab import bus
 from lab.core import messages as msgs
+from lab.core.drain import Drain
 from lab.recording import (
     Recording,
     RecordingError,
@@ -82,49 +84,37 @@ def run_metadata(d: Daemon) -> dict[str, str]:
 def run(d: Daemon, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     for fixed in recover_unfinished(path.parent):
-        d.emit("recovered", path=str(fixed))
+        d.emit(msgs.EventKind.RECOVERED, path=str(fixed))
     tap = bus.Fifo(d.session, msgs.wildcard(d.rig))
     writer = RecordingWriter(path)
     events_key = msgs.key(msgs.Event, d.rig)
-    loop_keys = [msgs.key(c, d.rig) for c in LOSSLESS]
-    final: int | None = None
-    drain_until = float("inf")
+    drain = Drain(DRAIN_S, [msgs.key(c, d.rig) for c in LOSSLESS])
 
     def on_finished(event: msgs.Event) -> None:
-        nonlocal final
         if event.daemon == "device":
-            final = event.sample
+            drain.finished(event.sample)
 
-    d.handlers["finished"] = on_finished
+    def lasts() -> dict[str, int | None]:
+        return {k: t.last for k, t in writer.stats.topics.items()}
+
+    d.handlers[msgs.EventKind.FINISHED] = on_finished
     try:
         writer.start(run_metadata(d), d.run.plan.config_path, time_ns=time.time_ns())
         d.ready()
         while True:
-            received = tap.get(0.1)
-            now = time.time_ns()
-            if received is not None:
-                writer.write(
-                    received.key,
-                    received.payload,
-                    received.received_ns,
-                    received.sent_ns,
-                    received.seq,
-                )
-            writer.maybe_flush(now)
+            if (r := tap.get(0.1)) is not None:
+                writer.write(r.key, r.payload, r.received_ns, r.sent_ns, r.seq)
+            writer.maybe_flush(time.time_ns())
             d.poll_events()
-            if final is not None and drain_until == float("inf"):
-                topics = writer.stats.topics
-                if all(k in topics and (topics[k].last or 0) >= final for k in loop_keys):
-                    drain_until = time.monotonic() + DRAIN_S
-            if d.stop.is_set() and drain_until == float("inf"):
-                drain_until = time.monotonic() + DRAIN_S  # record what is still in flight
-            if time.monotonic() > drain_until and tap.backlog == 0:
+            now = time.monotonic_ns()
+            drain.update(now, d.stop.is_set(), lasts)
+            if drain.over(now, tap.backlog):
                 break
     finally:
         tap.close()
         summary = writer.close()
         d.emit(
-            "recorded",
+            msgs.EventKind.RECORDED,
             path=str(path),
             drops={k: t.missing for k, t in summary.topics.items() if k != events_key},
             counts={k: t.count for k, t in summary.topics.items()},

@@ -4,9 +4,8 @@ It publishes the reference of each sample ahead of the rig: a window of ``WINDOW
 at the start, then every ``POLL_S`` it looks at the newest state k and publishes every
 reference up to k + WINDOW. The controller joins state and reference by sample index, so the
 trajectory adds no hop to the loop's critical path (device -> controller -> device), and by
-polling rather than waking on each state it leaves the loop's CPU to the loop (following
-every state cost a fifth of a core at 1 kHz). WINDOW / POLL_S bounds the loop rate it keeps
-ahead of: 50 kHz, well above what a lockstep run over zenoh reaches.
+polling rather than waking on each state it leaves the loop's CPU to the loop. WINDOW /
+POLL_S bounds the loop rate it keeps ahead of: 50 kHz.
 """
 
 from __future__ import annotations

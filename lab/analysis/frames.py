@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lab.core import JOINTS, rig
+from lab.core import JOINTS
 from lab.core import controllers as ctl
 from lab.core import messages as msgs
 from lab.core.kinematics import L1_M, L2_M, fk
@@ -224,23 +224,15 @@ def sim_tables(result: SimResult) -> dict[str, np.ndarray]:
         )
         t["sample"] = np.arange(n)
     ref = result.reference
-    state, truth, r = tables[_STATE], tables[_TRUTH], tables[_REF]
+    state, truth, r, tel = tables[_STATE], tables[_TRUTH], tables[_REF], tables[_TEL]
     state["sim_time"], state["angle"], state["counts"] = ref.t, result.measured, result.counts
-    for f, name in enumerate(rig.TRUTH_FIELDS):
-        truth[name] = result.truth[:, 2 * f : 2 * f + 2]
+    for name, at in msgs.TRUTH_VALUES.items():
+        truth[name] = result.truth[:, at]
     r["angle"], r["rate"], r["x"], r["y"] = ref.angle, ref.rate, ref.x, ref.y
     tables[_CMD]["duty"], tables[_CMD]["controller"] = result.duty, int(result.kind)
-    tel, terms = tables[_TEL], result.terms
-    tel["controller"], tel["error"] = int(result.kind), terms[:, :, ctl.T_ERR]
-    for name, k in (
-        ("p", ctl.T_P),
-        ("i", ctl.T_I),
-        ("d", ctl.T_D),
-        ("fuzzy", ctl.T_FUZZY),
-        ("voltage", ctl.T_VOLT),
-    ):
-        tel[name] = terms[:, :, k]
-    tel["weights"] = terms[:, :, ctl.T_W : ctl.T_W + 3].reshape(n, 6)
+    tel["controller"] = int(result.kind)
+    for name, at in msgs.TELEMETRY_TERMS.items():
+        tel[name] = result.terms[:, :, at].reshape(n, -1)
     return tables
 
 

@@ -27,7 +27,6 @@ from lab.core import messages as msgs
 from lab.errors import BusError, LabError
 from lab.runplan import RunPlan
 
-DAEMONS = ("device", "controller", "trajectory", "recorder")
 COMMAND_LINE_ENV = "LAB_COMMAND_LINE"  # the command that started the run, for the recording
 READY_TIMEOUT_S = 120.0  # a cold numba cache takes tens of seconds to compile on 2 cores
 SCHEMAS = {
@@ -93,10 +92,16 @@ class Daemon:
         encoding = "application/json" if cls.ENCODING == "json" else "application/cdr"
         return bus.Publisher(self.session, msgs.key(cls, self.rig), flow, encoding)
 
-    def emit(self, kind: str, sample: int = 0, **detail: Any) -> None:
-        """Publish an event of this daemon."""
-        event = msgs.Event(msgs.stamp_from_ns(time.time_ns()), sample, self.name, kind, detail)
+    def emit(self, kind: msgs.EventKind, sample: int = 0, **detail: Any) -> None:
+        """Publish an event of this daemon, stamped now."""
+        event = msgs.Event.of(self.name, kind, sample, time.time_ns(), **detail)
         self._event_pub.put(msgs.encode(event))
+
+    def report(self, *notices: msgs.Notice | None) -> None:
+        """Emit the events pure code reported (None: nothing to report)."""
+        for notice in notices:
+            if notice is not None:
+                self.emit(notice.kind, notice.sample, **notice.detail)
 
     def poll_events(self, timeout: float | None = 0) -> None:
         """Handle the events that arrived (waiting up to ``timeout`` s for the first one)."""
@@ -106,9 +111,9 @@ class Daemon:
                 event = msgs.decode(msgs.Event, received.payload)
             except msgs.MessageError:
                 continue  # malformed input on the bus is not ours to act on
-            if event.kind == "stop":
+            if event.kind == msgs.EventKind.STOP:
                 self.stop.set()
-            elif event.kind == "start":
+            elif event.kind == msgs.EventKind.START:
                 self._started.set()
             handler = self.handlers.get(event.kind)
             if handler is not None:
@@ -123,7 +128,7 @@ class Daemon:
             if time.monotonic() > deadline:
                 missing = ", ".join(sorted(self._presence.wait_alive(self.run.expect, 0)))
                 raise BusError(f"{self.name}: no sign of {missing} after {READY_TIMEOUT_S:.0f} s")
-        self.emit("ready")
+        self.emit(msgs.EventKind.READY)
 
     def wait_start(self) -> None:
         """Block until the run's ``start`` event (or raise Stopped)."""
@@ -145,12 +150,12 @@ def serve(name: str, run: Run, body: Callable[[Daemon], None]) -> int:
             try:
                 body(daemon)
             except Stopped:
-                daemon.emit("stopped")
+                daemon.emit(msgs.EventKind.STOPPED)
                 return 0
             except LabError as exc:
-                daemon.emit("fault", error=str(exc))
+                daemon.emit(msgs.EventKind.FAULT, error=str(exc))
                 raise
-            daemon.emit("exited")
+            daemon.emit(msgs.EventKind.EXITED)
             return 0
     except LabError as exc:
         print(f"lab {name}: {exc}", file=sys.stderr, flush=True)

@@ -26,7 +26,7 @@ from lab.core import messages as msgs
 from lab.core.metrics import tracking
 from lab.errors import ConfigError, LabError
 from lab.runplan import RunOptions, RunPlan, summary
-from lab.runtime.daemon import COMMAND_LINE_ENV, DAEMONS, READY_TIMEOUT_S
+from lab.runtime.daemon import COMMAND_LINE_ENV, READY_TIMEOUT_S
 
 EXIT_WAIT_S = 10.0  # how long children get to exit after the run, before SIGTERM
 
@@ -61,7 +61,7 @@ def up(
     """Run one trajectory on the distributed lab; return (summary, exit code)."""
     plan = opts.plan()
     hub = opts.bus(plan.config)
-    expect = tuple(d for d in DAEMONS if d != "recorder" or record is not None)
+    expect = tuple(d for d in msgs.DAEMONS if d != "recorder" or record is not None)
     local = expect if only is None else only
     unknown = sorted(set(local) - set(expect))
     if unknown:
@@ -88,7 +88,7 @@ def up(
                 children[name] = _spawn(name, opts, expect, record)
             _wait_ready(events, outcome, expect, children)
             t0 = time.perf_counter()
-            start_pub.put(msgs.encode(_event("start", 0)))
+            start_pub.put(msgs.encode(_event(msgs.EventKind.START)))
             with _Progress(n, progress) as bar:
                 while not _done(outcome, record, children):
                     _take_states(states, angles, bar)
@@ -97,7 +97,7 @@ def up(
             wall = time.perf_counter() - t0
             _take_states(states, angles, None)
         finally:  # the end, Ctrl-C or a failure: stop the run, then reap the children
-            start_pub.put(msgs.encode(_event("stop", 0)))
+            start_pub.put(msgs.encode(_event(msgs.EventKind.STOP)))
             codes = _reap(children, EXIT_WAIT_S)
             events.close()
             states.close()
@@ -124,8 +124,8 @@ def up(
     return out, 1 if failed else 0
 
 
-def _event(kind: str, sample: int, **detail: Any) -> msgs.Event:
-    return msgs.Event(msgs.stamp_from_ns(time.time_ns()), sample, "up", kind, detail)
+def _event(kind: msgs.EventKind) -> msgs.Event:
+    return msgs.Event.of("up", kind, 0, time.time_ns())
 
 
 def _spawn(
@@ -159,13 +159,13 @@ def _take_events(events: bus.Fifo, outcome: _Outcome, timeout: float = 0) -> Non
             event = msgs.decode(msgs.Event, received.payload)
         except msgs.MessageError:
             continue
-        if event.kind == "ready":
+        if event.kind == msgs.EventKind.READY:
             outcome.ready.add(event.daemon)
-        elif event.kind == "finished" and event.daemon == "device":
+        elif event.kind == msgs.EventKind.FINISHED and event.daemon == "device":
             outcome.finished = event.detail
-        elif event.kind == "recorded":
+        elif event.kind == msgs.EventKind.RECORDED:
             outcome.recorded = event.detail
-        elif event.kind == "fault":
+        elif event.kind == msgs.EventKind.FAULT:
             outcome.faults.append(f"{event.daemon}: {event.detail.get('error', 'fault')}")
 
 

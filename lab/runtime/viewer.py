@@ -23,11 +23,9 @@ from typing import Any, TextIO
 
 from lab import bus
 from lab.config import load_section
-from lab.core import JOINTS
 from lab.core import messages as msgs
 from lab.core.controllers import Kind
 from lab.errors import BusError, ConfigError, LabError, MessageError
-from lab.runtime.daemon import DAEMONS
 
 POLL_S = 0.2  # how often echo wakes while no sample arrives (Ctrl-C is handled either way)
 SETTLE_S = 0.5  # status: at most this long for the daemons' links before the rate window
@@ -36,7 +34,6 @@ ALIVE_TIMEOUT_S = 0.5  # status: the liveliness query's timeout
 FIND_S = 3.0  # switch: how long to look for the rig's controller (its links form in ms)
 CONFIRM_S = 5.0  # switch: how long the controller has to confirm
 ACTIVE_WAIT_S = 0.2  # switch: how long to wait for a command showing the active controller
-_TIME = "builtin_interfaces/Time"
 
 
 class ViewerError(LabError, ValueError):
@@ -99,18 +96,8 @@ def line(key: str, msg: msgs.Message) -> str:
 
 
 def columns(cls: type[msgs.Message]) -> list[str]:
-    """CSV header of ``cls``: ``key``, then each field flattened (``angle_boom``, ``stamp_sec``)."""
-    names = ["key"]
-    for f in dataclasses.fields(cls):
-        ros = f.metadata["ros"]
-        if ros == _TIME:
-            names += [f"{f.name}_sec", f"{f.name}_nanosec"]
-        elif ros.endswith("]"):
-            n = int(ros[ros.index("[") + 1 : -1])
-            names += [f"{f.name}_{j}" for j in (JOINTS if n == len(JOINTS) else range(n))]
-        else:
-            names.append(f.name)
-    return names
+    """CSV header of ``cls``: ``key``, then each field flattened (``messages.leaf_names``)."""
+    return ["key", *msgs.leaf_names(cls)]
 
 
 def row(key: str, msg: msgs.Message) -> list[Any]:
@@ -199,7 +186,7 @@ def status(cfg: bus.BusConfig, window_s: float = WINDOW_S) -> dict[str, Any]:
         bus.Presence(session, cfg.rig) as presence,
         bus.Fifo(session, msgs.wildcard(cfg.rig)) as fifo,
     ):
-        presence.wait_alive(DAEMONS, SETTLE_S)  # the links to each daemon form in this time
+        presence.wait_alive(msgs.DAEMONS, SETTLE_S)  # the links to each daemon form in this time
         start = time.time_ns()
         end = start + int(window_s * 1e9)
         samples: dict[str, int] = {}
@@ -262,9 +249,7 @@ def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = CONFIRM_S) ->
             command = None  # not ours to judge: the controller still gets the switch
         if command is not None and command.controller == kind:
             return f"controller already {name} (sample {command.sample})"
-        event = msgs.Event(
-            msgs.stamp_from_ns(time.time_ns()), 0, "switch", "switch", {"controller": name}
-        )
+        event = msgs.Event.of("switch", msgs.EventKind.SWITCH, 0, time.time_ns(), controller=name)
         publisher.put(msgs.encode(event))
         deadline = time.monotonic() + timeout_s
         while (left := deadline - time.monotonic()) > 0:
@@ -275,9 +260,9 @@ def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = CONFIRM_S) ->
                 reply = msgs.decode(msgs.Event, received.payload)
             except MessageError:
                 continue
-            if reply.kind == "switched" and reply.detail.get("controller") == name:
+            if reply.kind == msgs.EventKind.SWITCHED and reply.detail.get("controller") == name:
                 return f"switched to {name} at sample {reply.sample}"
-            if reply.kind == "switch_refused" and reply.daemon == "controller":
+            if reply.kind == msgs.EventKind.SWITCH_REFUSED and reply.daemon == "controller":
                 raise NotConfirmed(f"switch refused: {reply.detail.get('error', '')}")
     raise NotConfirmed(
         f"no controller confirmed the switch to {name} within {timeout_s:g} s "

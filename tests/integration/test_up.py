@@ -121,7 +121,7 @@ def running(proc: Proc) -> bool:
 def wait_state(
     session: Any, rig: str, child: Child, at_least: int, timeout: float
 ) -> msgs.RigState:
-    """Wait for a ``rig/state`` of ``rig`` with sample >= ``at_least``; fail if ``child`` exits first."""
+    """Wait for a ``rig/state`` of ``rig`` with sample >= ``at_least``; fail if ``child`` exits."""
     states = Fifo(session, msgs.key(msgs.RigState, rig))
     try:
         deadline = time.monotonic() + timeout
@@ -154,7 +154,7 @@ class LiveRun:
         deadline = time.monotonic() + timeout
         while (received := self.events.get(max(deadline - time.monotonic(), 0.0))) is not None:
             event = msgs.decode(msgs.Event, received.payload)
-            if (event.daemon, event.kind) == ("device", "finished"):
+            if (event.daemon, event.kind) == ("device", msgs.EventKind.FINISHED):
                 return event.detail
         pytest.fail(f"no finished event from the device within {timeout:.0f} s")
 
@@ -459,7 +459,7 @@ def test_an_unwritable_record_path_is_one_line_and_exit_2(
 def test_a_daemon_that_dies_before_the_start_fails_the_run(
     children: Children, sessions: OpenBus, hub: BusConfig, tmp_path: Path
 ) -> None:
-    """The recorder is expected from elsewhere, so the run waits; the controller is killed meanwhile."""
+    """The recorder is expected elsewhere, so the run waits; the controller is killed meanwhile."""
     here = ("device", "controller", "trajectory")
     child = children.run(
         up_argv(

@@ -21,7 +21,6 @@ from typer.testing import CliRunner
 from lab.bus import BusConfig, Fifo, Flow, Presence, Publisher, joiner, key
 from lab.cli import app
 from lab.core import messages as msgs
-from lab.runtime.daemon import DAEMONS
 
 if TYPE_CHECKING:  # fixtures' types; tests/ is not a package
     from conftest import Child, Children, OpenBus
@@ -150,11 +149,11 @@ def test_status_lists_the_live_daemons_and_the_state_rate(
     lab_up(
         children, hub, "--duration", "60", "--record", str(tmp_path / "run.mcap")
     )  # killed at teardown
-    wait_running(sessions, hub, DAEMONS)
+    wait_running(sessions, hub, msgs.DAEMONS)
     as_json, as_table = lab(children, hub, "status", "--json"), lab(children, hub, "status")
     report = json.loads(as_json.expect('"alive"', EXIT_S))
     assert as_json.proc.wait(timeout=EXIT_S) == 0
-    assert set(DAEMONS) <= set(report["alive"])
+    assert set(msgs.DAEMONS) <= set(report["alive"])
     state = report["topics"][msgs.key(msgs.RigState, hub.rig)]
     assert state["samples"] > 0 and state["rate_hz"] > 0
     assert "device" in as_table.expect("daemons alive", EXIT_S)
@@ -167,7 +166,7 @@ def test_switch_during_a_run_is_bumpless_and_the_run_completes(
 ) -> None:
     record = tmp_path / "run.mcap"
     up = lab_up(children, hub, "--controller", "fpid", "--duration", "5", "--record", str(record))
-    wait_running(sessions, hub, DAEMONS, sample=300)
+    wait_running(sessions, hub, msgs.DAEMONS, sample=300)
     # In process: a fresh `lab` process can take seconds to start on a loaded 2-core box.
     argv = ["switch", "fn", "--rig", hub.rig, "--connect", hub.listen[0]]
     switch = CliRunner().invoke(app, argv)
