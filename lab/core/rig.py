@@ -16,18 +16,12 @@ first evaluates the rates without seal friction, predicts the piston speeds yf =
 solves A (y - yf) + Ff(y) = 0 (A: the mass matrix in piston coordinates over h; the tanh and
 viscous terms implicit, the smooth Stribeck level taken at the substep's start speed so the
 problem stays strictly convex), then runs RK4 with that friction force held. For a linear
-friction law and constant other forces this gives implicit Euler's velocity exactly, so sticking is exact (no
-chatter, no spurious creep) and the rest keeps RK4's accuracy. Measured against explicit
-RK4 of the same equations at 0.25 us substeps (itself converged to 1e-9 deg), the default
-50 us substep errs in joint angle by < 1e-6 deg holding still for 3 s (explicit RK4 at 20 us:
-0.017 deg, from chatter), 4e-4 deg over 1.5 s of full duty, 0.006 deg over 4 s of PID
-tracking on the encoder, and 0.01 deg in 3 s of open-loop stick-slip at 1 V (slips near the
-breakaway threshold move by a few ms; the rates then differ by a few deg/s for a few ms).
-10, 25 and 100 us substeps agree with it to 0.01 deg; RigParams refuses a substep beyond
-the stability of the stiffest remaining mode (a dead-volume chamber behind open check and
-shuttle valves: 100 us chatters at the stops with 1.2 GPa oil, 50 us does not). Cost here (2-core Rocket Lake,
-numba 0.68): 11-15 us per 1 ms step (20 substeps; dearest when holding still, as sticking
-seals need Newton iterations), i.e. 65-90x real time; the reduced model takes 0.1 us.
+friction law and constant other forces this gives implicit Euler's velocity exactly, so
+sticking is exact (no chatter, no spurious creep) and the rest keeps RK4's accuracy (its
+accuracy against explicit RK4 of the same equations, and its cost: BENCHMARKS.md).
+RigParams refuses a substep beyond the stability of the stiffest remaining mode (a
+dead-volume chamber behind open check and shuttle valves: 100 us chatters at the stops with
+1.2 GPa oil, 50 us does not).
 
 ``reduced``: per joint tau vdot + v = K(u') u' on the piston speed v (m/s), solved exactly
 over the held sample, with u' the shifted deadzone of the PWM voltage and K = K+ or K-;
@@ -37,7 +31,7 @@ at the stroke ends. State x: q[2], qd[2], V[2], stroke[2] m, piston speed[2] m/s
 Both: the PWM stage (clip, duty resolution, supply, cut-off deadband) runs once per ``step``
 and its voltage is held over the whole dt (zero-order hold) and stored in x.
 Everything is deterministic: no fastmath, fixed iteration order, no randomness. Kernels use
-error_model="numpy" (no zero-division checks: it halves the cost) and the small helpers of
+error_model="numpy" (no zero-division checks, for speed) and the small helpers of
 the other modules are inlined.
 """
 
@@ -94,17 +88,8 @@ X_STROKE, X_SPEED = 6, 8  # reduced model
 NX = 14
 
 NTRUTH = 16
-TRUTH_FIELDS = (
-    "angle",
-    "rate",
-    "stroke",
-    "pressure_a",
-    "pressure_b",
-    "motor_speed",
-    "current",
-    "voltage",
-)
-"""Names of the NTRUTH truth values, two each (boom, arm), in order; SI units."""
+"""Length of the truth vector: [boom, arm] of each field of ``messages.RigTruth`` after the
+sample, in that order; SI units."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -358,7 +343,7 @@ def counts_to_angle(c: int, p: np.ndarray) -> float:
 
 @numba.njit(cache=True, error_model="numpy")
 def truth(x: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
-    """Ground truth into out[NTRUTH], in TRUTH_FIELDS order (reduced: pressures, speed, current 0)."""
+    """Ground truth into out[NTRUTH], in RigTruth's order (reduced: pressures, speed, current 0)."""
     full = p[P_MODEL] == MODEL_FULL
     for j in range(2):
         q = x[X_Q + j]
@@ -405,7 +390,7 @@ class Rig:
         return self.encoder()[1]
 
     def truth(self) -> np.ndarray:
-        """Ground truth, float64[NTRUTH] in TRUTH_FIELDS order."""
+        """Ground truth, float64[NTRUTH] in the field order of ``messages.RigTruth``."""
         out = np.zeros(NTRUTH)
         truth(self.x, self.p, out)
         return out
