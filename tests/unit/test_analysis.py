@@ -14,7 +14,7 @@ from mcap.writer import Writer
 from lab import analysis as la
 from lab import runplan
 from lab.core import controllers as ctl
-from lab.core import loop, rig
+from lab.core import loop
 from lab.core import messages as m
 from lab.core.loop import SimResult
 from lab.recording import RecordingError, RecordingWriter, TruncatedRecordingWarning
@@ -35,7 +35,7 @@ def messages_of(r: SimResult, k: int) -> list[m.Message]:
     """Sample k of a run as the daemons publish it, field by field."""
     stamp, terms, truth = m.stamp_from_ns(T0 + k * DT_NS), r.terms[k], r.truth[k]
     pair = lambda a: (float(a[0]), float(a[1]))  # noqa: E731
-    fields = {name: pair(truth[2 * f : 2 * f + 2]) for f, name in enumerate(rig.TRUTH_FIELDS)}
+    fields = {name: pair(truth[at]) for name, at in m.TRUTH_VALUES.items()}
     ref = r.reference
     return [
         m.RigState(

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from lab import config
-from lab.core import rig
+from lab.core import messages, rig
 from lab.errors import ConfigError
 
 BASE = config.load_section("rig", rig.RigParams)
@@ -136,7 +136,7 @@ def test_truth_of_the_reduced_model_has_no_hydraulics() -> None:
     for _ in range(200):
         r.step((0.8, -0.8), 1e-3)
     t = r.truth()
-    assert len(t) == rig.NTRUTH == 2 * len(rig.TRUTH_FIELDS)
+    assert len(t) == rig.NTRUTH == 2 * len(messages.TRUTH_VALUES)
     assert np.all(t[6:14] == 0.0)
     assert t[2] > 0 > t[3] and t[4] > 0 and t[5] > 0
     np.testing.assert_array_equal(t[0:2], r.x[rig.X_Q : rig.X_Q + 2])
