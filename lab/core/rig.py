@@ -133,8 +133,9 @@ class RigParams:
         valve_rate = m.bulk_modulus_pa / m.dead_volume_m3 * (m.check_m3_s_pa + m.shuttle_m3_s_pa)
         if not self.substep_s * valve_rate <= 2.0:  # RK4 is stable to 2.78 on the real axis
             raise ValueError(
-                f"substep_s ({self.substep_s} s) must be <= {2.0 / valve_rate:.3g} s: the pressure of a"
-                f" dead-volume chamber behind open check and shuttle valves relaxes at {valve_rate:.3g} /s"
+                f"substep_s ({self.substep_s} s) must be <= {2.0 / valve_rate:.3g} s: the pressure"
+                " of a dead-volume chamber behind open check and shuttle valves relaxes at"
+                f" {valve_rate:.3g} /s"
             )
         for name, mount in (("boom", self.boom), ("arm", self.arm)):
             longest = mount.retracted_length_m + self.mmp.stroke_m
@@ -281,7 +282,7 @@ def _substep(x: np.ndarray, h: float, p: np.ndarray, k: np.ndarray) -> None:
 
 @numba.njit(cache=True, error_model="numpy")
 def _full_step(x: np.ndarray, dt: float, p: np.ndarray) -> None:
-    n = max(1, int(math.ceil(dt / p[P_SUBSTEP] - 1e-9)))
+    n = max(1, math.ceil(dt / p[P_SUBSTEP] - 1e-9))
     h = dt / n
     k = np.empty((5, NX))
     for _ in range(n):
