@@ -1,4 +1,4 @@
-"""Pure maths and loop logic of the lab: numpy and numba only, no clock, no I/O, no transport.
+"""Pure maths and loop logic of the lab: numpy and numba, no clock (times are arguments), no bus.
 
 Numba kernels here are cached on disk (``cache=True``). Numba invalidates a cached function
 only when its own file changes, yet kernels inline kernels of other modules (the loop inlines
