@@ -17,48 +17,16 @@ import os
 import shlex
 import sys
 import time
-import warnings
 from importlib import metadata
 from pathlib import Path
 
 from lab import bus
 from lab.core import messages as msgs
-from lab.recording import (
-    Recording,
-    RecordingError,
-    RecordingWriter,
-    TruncatedRecordingWarning,
-    is_unfinished,
-    recover,
-)
+from lab.recording import RecordingWriter, recover_unfinished
 from lab.runtime.daemon import COMMAND_LINE_ENV, Daemon
 
 DRAIN_S = 1.0  # after the last loop sample or a stop, how long samples may still trickle in
 LOSSLESS = (msgs.RigState, msgs.Command, msgs.Reference)
-
-
-def _ours(path: Path) -> bool:
-    """Whether ``path`` was written by a lab recorder (MCAP profile "lab")."""
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", TruncatedRecordingWarning)
-            return Recording(path).profile == "lab"
-    except RecordingError:
-        return False
-
-
-def recover_unfinished(folder: Path) -> list[Path]:
-    """Recover every unfinished lab recording in ``folder`` in place, keeping the original
-    beside it as ``.mcap.truncated``; other MCAP files are left alone."""
-    recovered = []
-    for path in sorted(folder.glob("*.mcap")):
-        if is_unfinished(path) and _ours(path):
-            fixed = path.with_suffix(".recovering")
-            recover(path, fixed)
-            path.rename(path.with_suffix(".mcap.truncated"))
-            fixed.rename(path)
-            recovered.append(path)
-    return recovered
 
 
 def run_metadata(d: Daemon) -> dict[str, str]:

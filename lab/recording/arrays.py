@@ -8,46 +8,53 @@ and each topic's fixed-size payloads stay packed as rows of bytes (:class:`Paylo
 its MessageIndex records give every topic's rows in each chunk, so :meth:`Indexed.read`
 hands each chunk's payloads to the caller while the chunk is hot. :func:`read_columns`
 reads payloads into float64 columns, field by field. (Pulling each column out of a
-``decode_many`` view instead moves ~10x the memory: its fields are unaligned and 150
-bytes apart.) Chunk CRCs are not checked, as by default in mcap's reader; record lengths are.
+``decode_many`` view instead moves far more memory: its fields are unaligned and 150
+bytes apart.) Both walk the file with :class:`lab.recording.scan.Framing`; chunk CRCs are
+not checked, as by default in mcap's reader; record lengths are.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import io
 import math
 import mmap
 import os
-import struct
-import threading
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import lz4.frame
 import mcap.records as rec
-import numba
 import numpy as np
-import zstandard
-from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
-from mcap.opcode import Opcode
 
 from lab.core import messages as msgs
-from lab.recording import MAGIC, RecordingError
+from lab.recording import kernels, scan
+from lab.recording.kernels import leaves, read_columns
+from lab.recording.scan import AT_DATA, CORRUPT, RECORDS, Chunk, Framing
 
-_CODES = {"<f8": 0, "<i4": 1, "|u1": 2, "<u8": 3, "<u4": 4}  # how _columns reads a leaf
-_TILE = 256  # payloads per cache block in _columns
+__all__ = [
+    "Indexed",
+    "Payloads",
+    "Scan",
+    "TopicArrays",
+    "fresh",
+    "leaves",
+    "open_indexed",
+    "parse_topic",
+    "read_columns",
+    "scan_file",
+    "workers",
+]
+
+_Kept = tuple[int, int, bytes, bool]  # a record to read: opcode, offset, body, inside a chunk
 
 
 def fresh(shape: tuple[int, ...], dtype: Any) -> np.ndarray:
     """An array on its own anonymous mapping, zero-filled by the OS.
 
     numpy asks for transparent huge pages above 4 MB; where the kernel compacts memory to
-    serve them (THP defrag "madvise", a common default) that makes first touch ~3x slower.
+    serve them (THP defrag "madvise", a common default) that makes first touch slower.
     """
     dtype = np.dtype(dtype)
     nbytes = math.prod(shape) * dtype.itemsize
@@ -62,13 +69,6 @@ def workers() -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1))
 
 
-def leaves(cls: type[msgs.Message], field: str) -> list[tuple[int, int]]:
-    """(byte offset, read code) of each scalar of ``field`` in a payload of ``cls``."""
-    sub, offset = msgs.dtype(cls).fields[field][:2]
-    base = sub.base
-    return [(offset + k * base.itemsize, _CODES[base.str]) for k in range(math.prod(sub.shape))]
-
-
 def parse_topic(topic: str) -> tuple[str | None, type[msgs.Message] | None]:
     """(rig, message class) of one of our topics, (None, None) for any other."""
     try:
@@ -77,245 +77,7 @@ def parse_topic(topic: str) -> tuple[str | None, type[msgs.Message] | None]:
         return None, None
 
 
-# ---- kernels ----------------------------------------------------------------------------
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _u64(b: np.ndarray, p: int) -> np.uint64:
-    return (
-        np.uint64(b[p])
-        | (np.uint64(b[p + 1]) << np.uint64(8))
-        | (np.uint64(b[p + 2]) << np.uint64(16))
-        | (np.uint64(b[p + 3]) << np.uint64(24))
-        | (np.uint64(b[p + 4]) << np.uint64(32))
-        | (np.uint64(b[p + 5]) << np.uint64(40))
-        | (np.uint64(b[p + 6]) << np.uint64(48))
-        | (np.uint64(b[p + 7]) << np.uint64(56))
-    )
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _u32(b: np.ndarray, p: int) -> np.uint64:
-    return (
-        np.uint64(b[p])
-        | (np.uint64(b[p + 1]) << np.uint64(8))
-        | (np.uint64(b[p + 2]) << np.uint64(16))
-        | (np.uint64(b[p + 3]) << np.uint64(24))
-    )
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _channel(b: np.ndarray, p: int) -> np.int64:
-    return np.int64(b[p + 9]) | (np.int64(b[p + 10]) << 8)
-
-
-@numba.njit(cache=True, nogil=True)
-def _check(buf: np.ndarray) -> tuple[bool, int, int]:
-    """Walk the records of a chunk's data: (ok, highest channel id + 1, other records).
-
-    ok is False if a record overruns ``buf`` or a message record is too short. (A pass of
-    its own, so the next passes size their arrays once: arrays regrown in a loop are
-    reference-counted at every step, 5x slower.)
-    """
-    n, p, top, nother = buf.size, 0, 0, 0
-    while p < n:
-        length = np.int64(_u64(buf, p + 1)) if p + 9 <= n else np.int64(-1)
-        if length < 0 or length > n - p - 9 or (buf[p] == 5 and length < 22):
-            return False, 0, 0
-        if buf[p] == 5:
-            top = max(top, _channel(buf, p) + 1)
-        else:
-            nother += 1
-        p += 9 + length
-    return True, top, nother
-
-
-@numba.njit(cache=True, nogil=True)
-def _split(buf: np.ndarray) -> tuple:
-    """Split the records of one chunk's data; message bodies are packed by channel.
-
-    Returns (ok, ids, counts, widths, bases, packed, lengths, others): per channel present
-    (ascending id) its message count, body width (-1 if they differ) and first byte in
-    ``packed``, which holds the message bodies (channel u16, sequence u32, log time u64,
-    publish time u64, payload) channel after channel, each in record order; ``lengths``
-    the body lengths, in that order, set for the channels of differing widths only;
-    others (m, 3): opcode, body start, body length in buf of every other record.
-    ok is False, arrays empty, if a record overruns ``buf``.
-    """
-    ok, top, nother = _check(buf)
-    e = np.zeros(0, np.int64)
-    if not ok:
-        return False, e, e, e, e, np.zeros(0, np.uint8), e, np.zeros((0, 3), np.int64)
-    n, p = buf.size, 0
-    counts, widths, sums = (
-        np.zeros(top, np.int64),
-        np.full(top, -2, np.int64),
-        np.zeros(top, np.int64),
-    )
-    while p < n:
-        length = np.int64(_u64(buf, p + 1))
-        if buf[p] == 5:
-            c = _channel(buf, p)
-            counts[c] += 1
-            sums[c] += length
-            widths[c] = length if widths[c] == -2 or widths[c] == length else -1
-        p += 9 + length
-    row, start = np.zeros(counts.size, np.int64), np.zeros(counts.size, np.int64)
-    for c in range(1, counts.size):
-        row[c], start[c] = row[c - 1] + counts[c - 1], start[c - 1] + sums[c - 1]
-    bases = start.copy()
-    packed, lengths = (
-        np.empty(start[-1] + sums[-1], np.uint8),
-        np.empty(row[-1] + counts[-1], np.int64),
-    )
-    others = np.empty((nother, 3), np.int64)
-    p, m = 0, 0
-    while p < n:
-        length = np.int64(_u64(buf, p + 1))
-        if buf[p] == 5:
-            c = _channel(buf, p)
-            k, b = row[c], start[c]
-            row[c], start[c] = k + 1, b + length
-            if widths[c] < 0:
-                lengths[k] = length
-            dst, src = packed[b : b + length], buf[p + 9 : p + 9 + length]
-            for q in range(length):  # (an element loop over views: numba vectorises it)
-                dst[q] = src[q]
-        else:
-            others[m, 0], others[m, 1], others[m, 2] = buf[p], p + 9, length
-            m += 1
-        p += 9 + length
-    ids = np.flatnonzero(counts)
-    return True, ids, counts[ids], widths[ids], bases[ids], packed, lengths, others
-
-
-@numba.njit(cache=True, nogil=True)
-def _index(buf: np.ndarray) -> tuple:
-    """The messages of one chunk's data by channel, without copying them.
-
-    Returns (ok, ids, counts, starts, sizes, uniform): per channel present (ascending id)
-    its message count; the payload starts (offsets in buf), channel after channel, each in
-    record order; per channel its first payload's size, and whether every payload has that
-    size and opens with the CDR little-endian header. ok False if a record overruns buf.
-    """
-    ok, top, _ = _check(buf)
-    if not ok:
-        e = np.zeros(0, np.int64)
-        return False, e, e, e, e, np.zeros(0, np.bool_)
-    n, p = buf.size, 0
-    counts, first, bad = (
-        np.zeros(top, np.int64),
-        np.full(top, -1, np.int64),
-        np.zeros(top, np.int64),
-    )
-    while p < n:
-        length = np.int64(_u64(buf, p + 1))
-        if buf[p] == 5:
-            c = _channel(buf, p)
-            counts[c] += 1
-            if first[c] < 0:
-                first[c] = length
-            if length != first[c] or length < 24 or buf[p + 31] != 0 or buf[p + 32] != 1:
-                bad[c] += 1
-        p += 9 + length
-    row = np.zeros(counts.size, np.int64)
-    for c in range(1, counts.size):
-        row[c] = row[c - 1] + counts[c - 1]
-    starts = np.empty(row[-1] + counts[-1], np.int64)
-    p = 0
-    while p < n:
-        length = np.int64(_u64(buf, p + 1))
-        if buf[p] == 5:
-            c = _channel(buf, p)
-            starts[row[c]] = p + 31
-            row[c] += 1
-        p += 9 + length
-    ids = np.flatnonzero(counts)
-    return True, ids, counts[ids], starts, first[ids] - 22, bad[ids] == 0
-
-
-@numba.njit(cache=True, nogil=True)
-def _columns(
-    buf: np.ndarray,
-    starts: np.ndarray,
-    offsets: np.ndarray,
-    codes: np.ndarray,
-    dest: np.ndarray,
-    sample_offset: int,
-    out: np.ndarray,
-    bits: np.ndarray,
-    samples: np.ndarray,
-) -> None:
-    """``out[dest[f], i]`` = leaf f of the payload at ``buf[starts[i]:]``, and ``samples[i]``
-    its uint64 sample index at payload byte ``sample_offset``.
-
-    Leaf f is read little-endian at payload byte ``offsets[f]`` as ``codes[f]``: 0 float64
-    (copied as its bits into ``bits``, a uint64 view of ``out``), 1 int32, 2 uint8,
-    3 uint64, 4 uint32. Payloads go in blocks of _TILE, field by field.
-    """
-    for t0 in range(0, starts.size, _TILE):
-        t1 = min(starts.size, t0 + _TILE)
-        for i in range(t0, t1):
-            samples[i] = _u64(buf, starts[i] + sample_offset)
-        for f in range(offsets.size):
-            o, code, d = offsets[f], codes[f], dest[f]
-            if code == 0:
-                for i in range(t0, t1):
-                    bits[d, i] = _u64(buf, starts[i] + o)
-                continue
-            for i in range(t0, t1):
-                p = starts[i] + o
-                if code == 1:
-                    out[d, i] = float(np.int32(np.uint32(_u32(buf, p))))
-                elif code == 2:
-                    out[d, i] = float(buf[p])
-                elif code == 3:
-                    out[d, i] = float(_u64(buf, p))
-                else:
-                    out[d, i] = float(_u32(buf, p))
-
-
-def read_columns(
-    buf: np.ndarray,
-    starts: np.ndarray,
-    offsets: np.ndarray,
-    codes: np.ndarray,
-    dest: np.ndarray,
-    sample_offset: int,
-    out: np.ndarray,
-    samples: np.ndarray,
-) -> None:
-    """``out[dest[f], i]`` = leaf f (at ``offsets[f]``, read as ``codes[f]``: see :func:`leaves`)
-    of the payload at ``buf[starts[i]:]``, and ``samples[i]`` its sample index, the uint64 at
-    payload byte ``sample_offset``. ``out``: float64 rows; ``buf``: uint8.
-    """
-    _columns(buf, starts, offsets, codes, dest, sample_offset, out, out.view(np.uint64), samples)
-
-
-@numba.njit(cache=True, nogil=True)
-def _heads(rows: np.ndarray, sample_at: int) -> np.ndarray:
-    """(n, 4) int64 sequence, log time, publish time, sample of packed message bodies."""
-    out = np.empty((rows.shape[0], 4), np.int64)
-    for i in range(rows.shape[0]):
-        r = rows[i]
-        out[i, 0], out[i, 1], out[i, 2] = _u32(r, 2), _u64(r, 6), _u64(r, 14)
-        out[i, 3] = _u64(r, sample_at)
-    return out
-
-
 # ---- scanning a file: every intact message, packed by topic ------------------------------
-
-_RECORDS = {
-    Opcode.CHANNEL: rec.Channel,
-    Opcode.METADATA: rec.Metadata,
-    Opcode.ATTACHMENT: rec.Attachment,
-}
-_RECORD = struct.Struct("<BQ")  # opcode, length
-_CHUNK = struct.Struct("<QQQII")  # start, end, uncompressed size, CRC, compression name length
-_BODY = 22  # message record body before the payload: channel, sequence, log and publish time
-_MAX_CHUNK = 1 << 30  # an uncompressed size above this marks a corrupt chunk header
-_CORRUPT = (McapError, struct.error, ValueError, RuntimeError, zstandard.ZstdError)
-_SCRATCH = threading.local()  # per worker thread: the buffer chunks decompress into
 
 
 @dataclass(frozen=True, slots=True)
@@ -350,46 +112,15 @@ class _Block:
     bodies: np.ndarray | list[bytes]  # (n, width) uint8 if every width agrees
 
 
-@dataclass(frozen=True, slots=True)
-class _Segment:
-    """One piece of the data section: a chunk, or a run of top-level message records."""
-
-    at: int  # file offset of its first record
-    size: int  # uncompressed size
-    compression: str  # "zstd", "lz4", "" (also for top-level records)
-    data: memoryview
-    indexed: dict[int, int] = dataclasses.field(default_factory=dict)  # channel: messages,
-    # from the MessageIndex records after a chunk (empty: none)
-
-
-def _data(seg: _Segment) -> np.ndarray:
-    """The uncompressed records of a segment (zstd: in this thread's reused buffer)."""
-    if seg.compression == "zstd":
-        scratch = getattr(_SCRATCH, "buf", None)
-        if scratch is None or scratch.size < seg.size:
-            scratch = _SCRATCH.buf = np.empty(max(seg.size, 1 << 20), np.uint8)
-        buf = scratch[: seg.size]
-        reader, view, got = zstandard.ZstdDecompressor().stream_reader(seg.data), memoryview(buf), 0
-        while got < seg.size and (step := reader.readinto(view[got:])):
-            got += step
-        if got != seg.size or reader.read(1):
-            raise ValueError(f"zstd data is not {seg.size} bytes")
-    elif seg.compression == "lz4":
-        buf = np.frombuffer(lz4.frame.decompress(seg.data), np.uint8)
-        if buf.size != seg.size:
-            raise ValueError(f"lz4 data is {buf.size} bytes, not {seg.size}")
-    else:
-        buf = np.frombuffer(seg.data, np.uint8)
-    return buf
-
-
-def _unpack(seg: _Segment) -> tuple[list[_Block], list[tuple[int, bytes]]]:
+def _unpack(seg: Chunk) -> tuple[list[_Block], list[_Kept]]:
     """Decompress one segment and split it by channel (runs in a worker thread)."""
-    buf = _data(seg)
-    ok, ids, counts, widths, bases, packed, lengths, others = _split(buf)
+    buf = scan.decompress(seg, crc=False)
+    ok, ids, counts, widths, bases, packed, lengths, others = kernels.split(buf)
     if not ok:
-        raise ValueError("a record overruns its chunk")
-    records = [(int(o), buf[a : a + n].tobytes()) for o, a, n in others if o in _RECORDS]
+        raise ValueError(scan.OVERRUN)
+    records = [
+        (int(o), seg.at, buf[a : a + n].tobytes(), True) for o, a, n in others if o in RECORDS
+    ]
     blocks, r = [], 0
     for cid, count, width, base in zip(
         ids.tolist(), counts.tolist(), widths.tolist(), bases.tolist()
@@ -414,7 +145,7 @@ class TopicArrays:
 
     topic: str
     cls: type[msgs.Message]
-    rows: Payloads  # CDR types: record bodies, payload at column 22 (JSON: no blocks)
+    rows: Payloads  # CDR types: record bodies, payload at column AT_DATA (JSON: no blocks)
     messages: tuple[msgs.Message, ...]  # JSON types: the decoded messages
     json_heads: np.ndarray  # JSON types: (n, 4) int64 as heads()
 
@@ -425,9 +156,9 @@ class TopicArrays:
         """(n, 4) int64: MCAP sequence, log time and publish time (ns), sample index."""
         if self.cls.ENCODING == "json":
             return self.json_heads
-        at = _BODY + leaves(self.cls, "sample")[0][0]
+        at = AT_DATA + leaves(self.cls, "sample")[0][0]
         return np.concatenate(
-            [_heads(b, at) for b in self.rows.blocks] or [np.zeros((0, 4), np.int64)]
+            [kernels.heads(b, at) for b in self.rows.blocks] or [np.zeros((0, 4), np.int64)]
         )
 
     def values(self) -> np.ndarray:
@@ -460,121 +191,38 @@ def scan_file(path: str | Path) -> Scan:
     release the GIL). Damage is listed in ``problems``, never raised; RecordingError if the
     file cannot be read or is not MCAP.
     """
-    out, view = _open(path)
-    if out.size < len(MAGIC):
-        out.problems.append(f"ends at byte {out.size}, inside the leading magic")
-        return out
-    segments, records = _walk(view, out)
+    framing = Framing(path)
+    segments, top = framing.segments()
+    records: list[_Kept] = [(o, at, body, False) for o, at, body in top]
     blocks: list[_Block] = []
     with workers() as pool:
         for seg, job in [(s, pool.submit(_unpack, s)) for s in segments]:
             try:
                 got, inner = job.result()
-            except _CORRUPT as exc:
-                out.problems.append(f"skipped a corrupt chunk at byte {seg.at}: {exc}")
+            except CORRUPT as exc:
+                framing.problems.append(scan.corrupt(seg.opcode, seg.at, exc))
                 continue
             blocks += got
             records += inner
+    out = Scan(framing.path, framing.size, framing.complete, framing.problems)
     _assemble(out, records, blocks)
     return out
 
 
-def _open(path: str | Path) -> tuple[Scan, memoryview]:
-    """An empty Scan of the file and the file mapped; RecordingError unless it may be MCAP."""
-    out = Scan(Path(path))
-    try:
-        with open(out.path, "rb") as f:
-            out.size = os.fstat(f.fileno()).st_size
-            view = memoryview(
-                mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) if out.size else b""
-            )
-    except OSError as exc:
-        raise RecordingError(f"cannot read {out.path}: {exc.strerror}") from None
-    if not MAGIC.startswith(view[: len(MAGIC)].tobytes()):
-        raise RecordingError(f"{out.path} is not an MCAP file")
-    return out, view
-
-
-def _walk(view: memoryview, out: Scan) -> tuple[list[_Segment], list[tuple[int, bytes]]]:
-    """The data section's chunks (and runs of top-level messages) and its kept records;
-    then the Channel records of the summary section, if the file has one."""
-    segments: list[_Segment] = []
-    records: list[tuple[int, bytes]] = []
-    pos, loose, ended = len(MAGIC), -1, False  # loose: start of a run of top-level messages
-    while True:
-        if pos + _RECORD.size > out.size:
-            if not ended:
-                out.problems.append(f"ends at byte {pos} without a data-end record")
-            break
-        opcode, length = _RECORD.unpack_from(view, pos)
-        body, end = pos + _RECORD.size, pos + _RECORD.size + length
-        if end > out.size:
-            if not ended:
-                out.problems.append(f"truncated at byte {pos}, in a {_name(opcode)} record")
-            break
-        if opcode == Opcode.FOOTER:
-            out.complete = True
-            break
-        if ended:  # the summary section
-            if opcode == Opcode.CHANNEL:
-                records.append((opcode, view[body:end].tobytes()))
-        elif opcode == Opcode.MESSAGE:
-            loose = pos if loose < 0 else loose
-        else:
-            if loose >= 0:
-                segments.append(_Segment(loose, pos - loose, "", view[loose:pos]))
-                loose = -1
-            if opcode == Opcode.DATA_END:
-                out.complete = ended = True
-            elif opcode == Opcode.CHUNK:
-                try:
-                    segments.append(_chunk_segment(pos, view[body:end]))
-                except _CORRUPT as exc:
-                    out.problems.append(f"skipped a corrupt chunk at byte {pos}: {exc}")
-            elif opcode == Opcode.MESSAGE_INDEX and segments and length >= 6:
-                channel, size = struct.unpack_from("<HI", view, body)
-                segments[-1].indexed[channel] = size // 16
-            elif opcode in _RECORDS:
-                records.append((opcode, view[body:end].tobytes()))
-        pos = end
-    if loose >= 0:
-        segments.append(_Segment(loose, pos - loose, "", view[loose:pos]))
-    return segments, records
-
-
-def _chunk_segment(at: int, body: memoryview) -> _Segment:
-    _, _, size, _, name_len = _CHUNK.unpack_from(body)
-    compression = body[_CHUNK.size : _CHUNK.size + name_len].tobytes().decode()
-    (data_len,) = struct.unpack_from("<Q", body, _CHUNK.size + name_len)
-    data = body[_CHUNK.size + name_len + 8 :]
-    if data_len > len(data) or size > _MAX_CHUNK or (compression == "" and size != data_len):
-        raise ValueError(f"bad chunk header (size {size}, data {data_len} bytes)")
-    if compression not in ("zstd", "lz4", ""):
-        raise ValueError(f"unsupported compression {compression!r}")
-    return _Segment(at, size, compression, data[:data_len])
-
-
-def _name(opcode: int) -> str:
-    try:
-        return Opcode(opcode).name
-    except ValueError:
-        return f"opcode {opcode}"
-
-
-def _assemble(out: Scan, records: list[tuple[int, bytes]], blocks: list[_Block]) -> None:
+def _assemble(out: Scan, records: list[_Kept], blocks: list[_Block]) -> None:
     """Fill ``out`` from the kept records and the message blocks, both in file order."""
     channels: dict[int, rec.Channel] = {}
-    for opcode, body in records:
+    for opcode, at, body, chunked in records:
         try:
-            item = _RECORDS[opcode].read(ReadDataStream(io.BytesIO(body)))
-        except _CORRUPT as exc:
-            out.problems.append(f"skipped a corrupt {_name(opcode)} record: {exc}")
+            item = scan.read_record(opcode, body)
+        except CORRUPT as exc:
+            out.problems.append(scan.corrupt(opcode, at, exc, chunked=chunked))
             continue
         if isinstance(item, rec.Channel):
             channels.setdefault(item.id, item)
         elif isinstance(item, rec.Metadata):
             out.metadata[item.name] = item.metadata
-        else:
+        elif isinstance(item, rec.Attachment):
             out.attachments.append(item.name)
     by_topic: dict[str, list[_Block]] = {}
     orphans = malformed = 0
@@ -596,7 +244,7 @@ def _assemble(out: Scan, records: list[tuple[int, bytes]], blocks: list[_Block])
         malformed += total - len(data)
         out.topics[topic] = data
     if orphans:
-        out.problems.append(f"{orphans} messages on unknown channels")
+        out.problems.append(scan.orphaned(orphans))
     if malformed:
         out.problems.append(f"skipped {malformed} malformed payloads")
 
@@ -609,18 +257,18 @@ def _json(topic: str, cls: type[msgs.Message], group: list[_Block]) -> TopicArra
     decoded, heads = [], []
     for body in (x for b in group for x in _bodies(b)):
         try:
-            decoded.append(msgs.decode(cls, body[_BODY:]))
+            decoded.append(msgs.decode(cls, body[AT_DATA:]))
         except msgs.MessageError:
             continue
-        heads.append((*struct.unpack_from("<HIQQ", body)[1:], decoded[-1].sample))
+        heads.append((*scan.MESSAGE.unpack_from(body)[1:], decoded[-1].sample))
     return TopicArrays(
-        topic, cls, Payloads((), _BODY), tuple(decoded), np.array(heads, np.int64).reshape(-1, 4)
+        topic, cls, Payloads((), AT_DATA), tuple(decoded), np.array(heads, np.int64).reshape(-1, 4)
     )
 
 
 def _cdr(topic: str, cls: type[msgs.Message], group: list[_Block]) -> TopicArrays:
     """The blocks of well-formed payloads: of the type's size, with the CDR_LE header."""
-    width = _BODY + msgs.dtype(cls).itemsize
+    width = AT_DATA + msgs.dtype(cls).itemsize
     blocks = []
     for b in group:
         rows = b.bodies
@@ -629,9 +277,9 @@ def _cdr(topic: str, cls: type[msgs.Message], group: list[_Block]) -> TopicArray
             rows = np.frombuffer(b"".join(fit), np.uint8).reshape(len(fit), width)
         if rows.shape[1] != width:
             continue
-        good = (rows[:, _BODY] == msgs.CDR_LE[0]) & (rows[:, _BODY + 1] == msgs.CDR_LE[1])
+        good = (rows[:, AT_DATA] == msgs.CDR_LE[0]) & (rows[:, AT_DATA + 1] == msgs.CDR_LE[1])
         blocks.append(rows if good.all() else rows[good])
-    return TopicArrays(topic, cls, Payloads(tuple(blocks), _BODY), (), np.zeros((0, 4), np.int64))
+    return TopicArrays(topic, cls, Payloads(tuple(blocks), AT_DATA), (), np.zeros((0, 4), np.int64))
 
 
 # ---- a finished, indexed file: each chunk's payloads where they lie ---------------------
@@ -648,7 +296,7 @@ class Indexed:
     path: Path
     metadata: dict[str, dict[str, str]]
     channels: dict[int, str]  # channel id: topic
-    segments: list[_Segment]
+    segments: list[Chunk]
 
     def count(self, channel: int) -> int:
         """The messages on ``channel``, from the MessageIndex records."""
@@ -673,9 +321,9 @@ class Indexed:
             for c in chosen:
                 row[c] += seg.indexed.get(c, 0)
 
-        def fill(seg: _Segment, where: dict[int, tuple[int, int]]) -> None:
-            buf = _data(seg)
-            ok, ids, counts, starts, sizes, uniform = _index(buf)
+        def fill(seg: Chunk, where: dict[int, tuple[int, int]]) -> None:
+            buf = scan.decompress(seg, crc=False)
+            ok, ids, counts, starts, sizes, uniform = kernels.index(buf)
             if not ok:
                 raise _Unfit
             r, found = 0, dict.fromkeys(where, 0)
@@ -697,7 +345,7 @@ class Indexed:
             try:
                 for job in jobs:
                     job.result()
-            except (_Unfit, *_CORRUPT):
+            except (_Unfit, *CORRUPT):
                 for job in jobs:
                     job.cancel()
                 return False
@@ -709,20 +357,21 @@ def open_indexed(path: str | Path) -> Indexed | None:
     without MessageIndex records is checked by :meth:`Indexed.read`). RecordingError if the
     file cannot be read or is not MCAP.
     """
-    out, view = _open(path)
-    if out.size < 2 * len(MAGIC) or view[-len(MAGIC) :].tobytes() != MAGIC:
+    framing = Framing(path)
+    if scan.is_unfinished(framing.path):
         return None
-    segments, records = _walk(view, out)
-    if out.problems or not out.complete or not any(seg.indexed for seg in segments):
+    segments, records = framing.segments()
+    if framing.problems or not framing.complete or not any(seg.indexed for seg in segments):
         return None
     channels: dict[int, str] = {}
-    for opcode, body in records:
+    metadata: dict[str, dict[str, str]] = {}
+    for opcode, _, body in records:
         try:
-            item = _RECORDS[opcode].read(ReadDataStream(io.BytesIO(body)))
-        except _CORRUPT:
+            item = scan.read_record(opcode, body)
+        except CORRUPT:
             return None
         if isinstance(item, rec.Channel):
             channels.setdefault(item.id, item.topic)
         elif isinstance(item, rec.Metadata):
-            out.metadata[item.name] = item.metadata
-    return Indexed(out.path, out.metadata, channels, segments)
+            metadata[item.name] = item.metadata
+    return Indexed(framing.path, metadata, channels, segments)
