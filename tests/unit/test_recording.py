@@ -5,16 +5,20 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+import struct
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap.writer import Writer
 from mcap_ros2.decoder import DecoderFactory
 
 from lab import recording as r
 from lab.core import messages as m
+from lab.recording import arrays
 
 RIG = "excavator"
 T0 = 1_700_000_000_000_000_000  # ns, log time of sample 0
@@ -353,3 +357,160 @@ def test_writer_options_are_checked(tmp_path: Path) -> None:
         with pytest.raises(TypeError, match="str to str"):
             writer.start({"n": 1}, time_ns=0)  # type: ignore[dict-item]
     assert r.Recording(tmp_path / "b.mcap").channels == {}
+
+
+# ---- the one walk under both readers ------------------------------------------------------
+
+
+def _damage(path: Path) -> str | None:
+    """The record reader's TruncatedRecordingWarning text for ``path`` (None: no warning)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        list(r.Recording(path).messages())
+    texts = [str(w.message) for w in caught if issubclass(w.category, r.TruncatedRecordingWarning)]
+    assert len(texts) <= 1
+    return texts[0] if texts else None
+
+
+def _array_damage(path: Path) -> str | None:
+    """The same words from the array reader's scan of ``path``."""
+    scan = arrays.scan_file(path)
+    if not scan.problems:
+        return None
+    with pytest.warns(r.TruncatedRecordingWarning) as caught:
+        r.warn_damaged(scan.path, scan.problems, scan.message_count)
+    return str(caught[0].message)
+
+
+def _summary_start(data: bytes) -> int:
+    """The offset of a finished file's summary section, from its footer."""
+    return struct.unpack_from("<Q", data, len(data) - len(r.MAGIC) - 20)[0]
+
+
+def test_both_readers_report_the_same_damage(tmp_path: Path, config: Path) -> None:
+    path, cut = tmp_path / "run.mcap", tmp_path / "cut.mcap"
+    record(path, range(1000), config, flush_interval_ns=100 * DT)
+    data = path.read_bytes()
+    end = _summary_start(data)  # cuts past here are in the summary: only the reader notices
+    for size in [0, 5, 8, 12, 17, 100, *range(300, end, end // 20), end - 3]:
+        cut.write_bytes(data[:size])
+        words = _damage(cut)
+        assert words is not None and "intact messages" in words
+        assert _array_damage(cut) == words, size
+
+
+def test_a_corrupt_chunk_header_is_named_alike(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    sent = record(path, range(1000), flush_interval_ns=100 * DT)
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    chunk = summary.chunk_indexes[2]
+    data = bytearray(path.read_bytes())
+    name = chunk.chunk_start_offset + 9 + 32  # the compression name, after its length
+    assert data[name : name + 4] == b"zstd"
+    data[name : name + 4] = b"zzzz"
+    path.write_bytes(bytes(data))
+    words = _damage(path)
+    assert words is not None
+    assert f"skipped a corrupt CHUNK record at byte {chunk.chunk_start_offset}" in words
+    assert "unsupported compression 'zzzz'" in words
+    assert _array_damage(path) == words
+    assert 0 < len(sent.messages) - arrays.scan_file(path).message_count < len(sent.messages) // 3
+
+
+def test_a_chunk_crc_mismatch_is_caught_by_the_record_reader(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    sent = record(path, range(1000), flush_interval_ns=100 * DT)
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    chunk = summary.chunk_indexes[1]
+    data = bytearray(path.read_bytes())
+    crc = chunk.chunk_start_offset + 9 + 24  # the uncompressed CRC in the chunk header
+    assert any(data[crc : crc + 4])  # the writer records CRCs
+    data[crc] ^= 1
+    path.write_bytes(bytes(data))
+    with pytest.warns(r.TruncatedRecordingWarning, match="chunk CRC mismatch"):
+        got = list(r.Recording(path).messages())
+    assert 0 < len(sent.messages) - len(got) < len(sent.messages) // 3
+    scan = arrays.scan_file(path)  # the array reader checks lengths, not CRCs
+    assert scan.problems == [] and scan.message_count == len(sent.messages)
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", ""])
+def test_both_readers_decode_every_compression(tmp_path: Path, compression: str) -> None:
+    path = tmp_path / "run.mcap"
+    sent = Sent([])
+    with r.RecordingWriter(path, compression=compression, flush_interval_ns=50 * DT) as writer:
+        writer.start({}, time_ns=T0)
+        for k in range(200):
+            for msg in synthetic(k):
+                key, payload = m.key(type(msg), RIG), m.encode(msg)
+                writer.write(key, payload, T0 + k * DT)
+                sent.messages.append((key, T0 + k * DT, payload))
+    path.with_suffix(".copy").write_bytes(path.read_bytes()[:-1])  # unfinished: walked
+    with pytest.warns(r.TruncatedRecordingWarning, match="no summary and footer"):
+        rec = r.Recording(path.with_suffix(".copy"))
+    assert [(x.topic, x.log_time_ns, x.payload) for x in rec.messages()] == sent.messages
+    scan = arrays.scan_file(path)
+    assert scan.problems == [] and scan.message_count == len(sent.messages)
+
+
+def test_top_level_messages_are_read_alike(tmp_path: Path) -> None:
+    """An unchunked file: messages are records of the data section, not of chunks."""
+    path, cut = tmp_path / "flat.mcap", tmp_path / "cut.mcap"
+    state, payloads = m.key(m.RigState, RIG), [m.encode(synthetic(k)[0]) for k in range(300)]
+    with open(path, "wb") as f:
+        w = Writer(f, use_chunking=False)
+        w.start("lab", "test")
+        s = m.schema(m.RigState)
+        channel = w.register_channel(
+            state, s.message_encoding, w.register_schema(s.name, s.encoding, s.data)
+        )
+        for k, payload in enumerate(payloads):
+            w.add_message(channel, T0 + k * DT, payload, k * DT, k)
+        w.finish()
+    data = path.read_bytes()
+    assert [x.payload for x in r.Recording(path).messages()] == payloads
+    scan = arrays.scan_file(path)
+    assert scan.problems == [] and len(scan.topics[state]) == len(payloads)
+    cut.write_bytes(data[: len(data) // 2])
+    words = _damage(cut)
+    assert words is not None and "in a MESSAGE record" in words
+    assert _array_damage(cut) == words
+    n = len(arrays.scan_file(cut).topics[state])
+    assert 0 < n < len(payloads)
+    np.testing.assert_array_equal(
+        arrays.scan_file(cut).topics[state].values(), m.decode_many(m.RigState, payloads[:n])
+    )
+
+
+def test_a_chunk_without_messages_declares_its_channels(tmp_path: Path) -> None:
+    """Other writers chunk schemas and channels apart from the messages."""
+    flat, path = tmp_path / "flat.mcap", tmp_path / "chunked.mcap"
+    state, payloads = m.key(m.RigState, RIG), [m.encode(synthetic(k)[0]) for k in range(50)]
+    with open(flat, "wb") as f:
+        w = Writer(f, use_chunking=False)
+        w.start("lab", "test")
+        s = m.schema(m.RigState)
+        sid = w.register_schema(s.name, s.encoding, s.data)
+        channel = w.register_channel(state, s.message_encoding, sid)
+        for k, payload in enumerate(payloads):
+            w.add_message(channel, T0 + k * DT, payload, k * DT, k)
+        w.finish()
+    data = flat.read_bytes()
+    records, at = [], len(r.MAGIC)
+    while not records or records[-1][0] != 0x0F:  # to the data-end record: (opcode, bytes)
+        end = at + 9 + struct.unpack_from("<Q", data, at + 1)[0]
+        records.append((data[at], data[at:end]))
+        at = end
+    declared = b"".join(x for op, x in records if op in (0x03, 0x04))  # schema, channel
+    body = struct.pack("<QQQII", 0, 0, len(declared), 0, 0) + struct.pack("<Q", len(declared))
+    chunk = struct.pack("<BQ", 0x06, len(body) + len(declared)) + body + declared
+    header, *rest = (x for op, x in records if op not in (0x03, 0x04))
+    path.write_bytes(r.MAGIC + header + chunk + b"".join(rest))  # no summary, no footer
+    with pytest.warns(r.TruncatedRecordingWarning, match="no summary and footer"):
+        assert [x.payload for x in r.Recording(path).messages()] == payloads
+    scan = arrays.scan_file(path)
+    assert scan.problems == [] and len(scan.topics[state]) == len(payloads)
