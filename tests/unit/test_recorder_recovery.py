@@ -1,4 +1,4 @@
-"""On start the recorder recovers the unfinished lab recordings beside its output, and only those."""
+"""On start the recorder recovers the unfinished lab recordings beside its output, only those."""
 
 from __future__ import annotations
 
