@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import math
 import tomllib
-import warnings
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -24,7 +23,7 @@ import pandas as pd
 from lab.analysis.defaults import default_links, default_sample_time
 from lab.analysis.frames import FRAME_TOPICS, FrameBuilder, frame, topic_frame
 from lab.core import messages as msgs
-from lab.recording import RecordingError, TruncatedRecordingWarning
+from lab.recording import RecordingError, warn_damaged
 from lab.recording.arrays import Scan, TopicArrays, open_indexed, parse_topic, scan_file
 
 __all__ = ["load", "load_topics"]
@@ -68,12 +67,7 @@ def scan_recording(path: str | Path, rig_name: str | None = None) -> tuple[Scan,
     """Scan a recording, warning once about damage; and the rig whose topics to join."""
     scan = scan_file(path)
     if scan.problems:
-        warnings.warn(
-            f"{scan.path}: {'; '.join(scan.problems)}; read {scan.message_count} intact "
-            "messages (`lab recover` rebuilds an indexed file)",
-            TruncatedRecordingWarning,
-            stacklevel=3,
-        )
+        warn_damaged(scan.path, scan.problems, scan.message_count, stacklevel=3)
     return scan, _pick_rig(scan.path, scan.topics, run_metadata(scan.metadata), rig_name)
 
 
