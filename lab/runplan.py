@@ -13,7 +13,7 @@ from lab.bus.config import override as bus_override
 from lab.core import rig, trajectory
 from lab.core.controllers import Kind
 from lab.core.metrics import JointMetrics
-from lab.core.trajectory import Reference
+from lab.core.trajectory import Trajectory
 from lab.errors import ConfigError
 
 Mode = Literal["lockstep", "realtime"]
@@ -30,7 +30,7 @@ class RunPlan:
     config_path: Path | None
     kind: Kind
     trajectory: str
-    reference: Reference
+    reference: Trajectory
 
     @property
     def dt(self) -> float:

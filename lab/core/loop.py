@@ -19,7 +19,7 @@ import numpy as np
 
 from lab.core import controllers as ctl
 from lab.core import rig
-from lab.core.trajectory import Reference
+from lab.core.trajectory import Trajectory
 from lab.core.units import DEG_PER_RAD
 
 
@@ -29,7 +29,7 @@ class SimResult:
 
     dt: float
     kind: ctl.Kind
-    reference: Reference
+    reference: Trajectory
     counts: np.ndarray  # (n, 2) int64 encoder counts
     measured: np.ndarray  # (n, 2) rad, encoder angles
     duty: np.ndarray  # (n, 2) command, -1..1
@@ -70,7 +70,7 @@ def simulate(
     rig_params: rig.RigParams,
     controllers: ctl.ControllersConfig,
     kind: ctl.Kind,
-    reference: Reference,
+    reference: Trajectory,
     dt: float,
 ) -> SimResult:
     """Run the whole reference in one process; the rig starts at rest at its first sample."""

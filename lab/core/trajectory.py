@@ -124,8 +124,9 @@ class TrajectoryConfig:
 
 
 @dataclass(frozen=True, slots=True)
-class Reference:
-    """A reference table over samples k = 0..n-1 (arrays are made read-only).
+class Trajectory:
+    """The reference of every sample k = 0..n-1 of a run (arrays are made read-only); one
+    sample of it travels as ``messages.Reference``.
 
     t (n,) s; angle (n, 2) rad and rate (n, 2) rad/s, columns boom, arm; x, y (n,) m, the
     arm tip; source names the trajectory in messages ("steps", "circle" or the file path).
@@ -144,9 +145,9 @@ class Reference:
         for name, shape in shapes.items():
             value: Array = getattr(self, name)
             if n < 1 or value.shape != shape:
-                raise ValueError(f"Reference.{name} must have shape {shape} with n >= 1")
+                raise ValueError(f"Trajectory.{name} must have shape {shape} with n >= 1")
             if not np.all(np.isfinite(value)):
-                raise ValueError(f"Reference.{name} must be finite")
+                raise ValueError(f"Trajectory.{name} must be finite")
             value.flags.writeable = False
 
     def __len__(self) -> int:
@@ -161,7 +162,7 @@ def build(
     *,
     l1: float,
     l2: float,
-) -> Reference:
+) -> Trajectory:
     """The reference of ``spec`` on the grid of step dt (s).
 
     ``spec`` is "steps", "circle" or a CSV path (a Path is always a file); ``duration`` (s)
@@ -179,7 +180,7 @@ def build(
 
 
 def check(
-    ref: Reference,
+    ref: Trajectory,
     limits: tuple[tuple[float, float], tuple[float, float]],
     margin_rad: float = 0.0,
 ) -> None:
@@ -216,7 +217,7 @@ def _grid(dt: float, duration: float) -> Array:
     return np.arange(math.floor(duration / dt + 1e-9) + 1) * dt
 
 
-def _steps(cfg: StepsConfig, dt: float, duration: float | None, l1: float, l2: float) -> Reference:
+def _steps(cfg: StepsConfig, dt: float, duration: float | None, l1: float, l2: float) -> Trajectory:
     rows = np.array(cfg.rows)
     t = _grid(dt, cfg.duration_s if duration is None else duration)
     row = np.searchsorted(np.rint(rows[:, 0] / dt), np.arange(len(t)), side="right") - 1
@@ -226,7 +227,7 @@ def _steps(cfg: StepsConfig, dt: float, duration: float | None, l1: float, l2: f
 
 def _circle(
     cfg: CircleConfig, dt: float, duration: float | None, l1: float, l2: float
-) -> Reference:
+) -> Trajectory:
     t = _grid(dt, cfg.laps * cfg.period_s if duration is None else duration)
     xc, yc = fk(math.radians(cfg.centre_deg[0]), math.radians(cfg.centre_deg[1]), l1, l2)
     r = cfg.diameter_m / 2.0
@@ -240,14 +241,14 @@ def _circle(
 
 def _from_angles(
     source: str, t: Array, angle: Array, rate: Array, l1: float, l2: float
-) -> Reference:
+) -> Trajectory:
     x, y = fk(angle[:, 0], angle[:, 1], l1, l2)
-    return Reference(t, angle, rate, x, y, source)
+    return Trajectory(t, angle, rate, x, y, source)
 
 
 def _from_path(
     source: str, t: Array, x: Array, y: Array, xd: Array, yd: Array, l1: float, l2: float
-) -> Reference:
+) -> Trajectory:
     bad = first_unreachable(x, y, l1, l2)
     if bad is not None:
         k = bad[0]
@@ -257,10 +258,10 @@ def _from_path(
     if bad is not None:
         raise Singular(_at(source, t, bad[0]), float(q2[bad[0]]))
     q1d, q2d = joint_rates(q1, q2, xd, yd, l1, l2)
-    return Reference(t, np.stack([q1, q2], axis=1), np.stack([q1d, q2d], axis=1), x, y, source)
+    return Trajectory(t, np.stack([q1, q2], axis=1), np.stack([q1d, q2d], axis=1), x, y, source)
 
 
-def _from_file(path: Path, dt: float, duration: float | None, l1: float, l2: float) -> Reference:
+def _from_file(path: Path, dt: float, duration: float | None, l1: float, l2: float) -> Trajectory:
     kind, lines, table = _read_csv(path)
     tf = table[:, 0]
     if kind == "xy":

@@ -13,8 +13,8 @@ from lab.core.kinematics import Singular, Unreachable, fk, ik, jacobian
 from lab.core.rig import RigParams
 from lab.core.trajectory import (
     CircleConfig,
-    Reference,
     StepsConfig,
+    Trajectory,
     TrajectoryConfig,
     TrajectoryError,
     build,
@@ -275,7 +275,7 @@ def test_reference_is_read_only_and_checks_shapes() -> None:
     with pytest.raises(ValueError):
         ref.angle[0, 0] = 1.0
     with pytest.raises(ValueError, match="angle must have shape"):
-        Reference(np.zeros(3), np.zeros((3, 3)), np.zeros((3, 2)), np.zeros(3), np.zeros(3), "x")
+        Trajectory(np.zeros(3), np.zeros((3, 3)), np.zeros((3, 2)), np.zeros(3), np.zeros(3), "x")
 
 
 @pytest.mark.parametrize("dt, duration", [(0.0, None), (-1e-3, None), (DT, -1.0), (DT, math.inf)])
