@@ -15,6 +15,7 @@ import numpy as np
 
 from lab import bus
 from lab.core import messages as msgs
+from lab.core import warm
 from lab.core.join import ReferenceJoin
 from lab.core.switch import Switchable
 from lab.runtime.daemon import Daemon
@@ -38,6 +39,7 @@ def run(d: Daemon) -> None:
 
     d.handlers[msgs.EventKind.SWITCH] = on_switch
     try:
+        warm.controller(plan.config.controllers, plan.dt)
         d.ready()
         d.wait_start()
         while not d.stop.is_set():

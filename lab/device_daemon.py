@@ -13,7 +13,7 @@ import time
 
 from lab import bus
 from lab.core import messages as msgs
-from lab.core import rig
+from lab.core import rig, warm
 from lab.core.device import DeviceLoop
 from lab.runtime.daemon import Daemon
 
@@ -38,6 +38,7 @@ def run(d: Daemon) -> None:
     truth_pub = d.publisher(msgs.RigTruth, bus.Flow.TELEMETRY)
     commands = bus.Latest(d.session, msgs.key(msgs.Command, d.rig))
     try:
+        warm.device(plan.config.rig, dt)
         d.ready()
         d.wait_start()
         loop.start(time.monotonic_ns(), time.time_ns())

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from types import FrameType, TracebackType
 from typing import Any, Self
 
+import numba.core.event
+
 from lab import bus
 from lab.core import messages as msgs
 from lab.errors import BusError, LabError
@@ -47,8 +49,25 @@ class Run:
     expect: tuple[str, ...]  # the daemons of this run
 
 
+class _Compiles(numba.core.event.Listener):
+    """Counts the kernels numba compiles in this process (a first call without its cache)."""
+
+    def __init__(self) -> None:
+        self.count = 0
+
+    def on_start(self, event: numba.core.event.Event) -> None:
+        self.count += 1
+
+    def on_end(self, event: numba.core.event.Event) -> None:
+        pass
+
+
 class Daemon:
-    """A daemon's zenoh session with its event channel; use as a context manager."""
+    """A daemon's zenoh session with its event channel; use as a context manager.
+
+    Its ``exited`` (or ``stopped``) event says how many kernels compiled after ``ready``:
+    a daemon warms every kernel it calls before it is ready, so that is 0.
+    """
 
     def __init__(self, name: str, run: Run) -> None:
         self.name = name
@@ -66,8 +85,11 @@ class Daemon:
         self._started = threading.Event()
         self._token: Any = None
         self._previous: dict[int, Any] = {}
+        self._compiles = _Compiles()
+        self._compiled_at_ready: int | None = None
 
     def __enter__(self) -> Self:
+        numba.core.event.register("numba:compile", self._compiles)
         for sig in (signal.SIGTERM, signal.SIGINT):
             self._previous[sig] = signal.signal(sig, self._on_signal)
         return self
@@ -77,6 +99,7 @@ class Daemon:
     ) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
+        numba.core.event.unregister("numba:compile", self._compiles)
         self._presence.close()
         self._schemas.undeclare()
         self._events.close()
@@ -119,6 +142,7 @@ class Daemon:
 
     def ready(self) -> None:
         """Announce this daemon, wait for its peers, emit ``ready``; raise Stopped or BusError."""
+        self._compiled_at_ready = self._compiles.count
         self._token = bus.declare_alive(self.session, self.rig, self.name)
         deadline = time.monotonic() + READY_TIMEOUT_S
         while self._presence.wait_alive(self.run.expect, 0.1):
@@ -127,6 +151,12 @@ class Daemon:
                 missing = ", ".join(sorted(self._presence.wait_alive(self.run.expect, 0)))
                 raise BusError(f"{self.name}: no sign of {missing} after {READY_TIMEOUT_S:.0f} s")
         self.emit(msgs.EventKind.READY)
+
+    @property
+    def compiled_after_ready(self) -> int | None:
+        """Kernels compiled since ``ready`` (None before it)."""
+        at = self._compiled_at_ready
+        return None if at is None else self._compiles.count - at
 
     def wait_start(self) -> None:
         """Block until the run's ``start`` event (or raise Stopped)."""
@@ -148,12 +178,14 @@ def serve(name: str, run: Run, body: Callable[[Daemon], None]) -> int:
             try:
                 body(daemon)
             except Stopped:
-                daemon.emit(msgs.EventKind.STOPPED)
+                daemon.emit(
+                    msgs.EventKind.STOPPED, compiled_after_ready=daemon.compiled_after_ready
+                )
                 return 0
             except LabError as exc:
                 daemon.emit(msgs.EventKind.FAULT, error=str(exc))
                 raise
-            daemon.emit(msgs.EventKind.EXITED)
+            daemon.emit(msgs.EventKind.EXITED, compiled_after_ready=daemon.compiled_after_ready)
             return 0
     except LabError as exc:
         print(f"lab {name}: {exc}", file=sys.stderr, flush=True)

@@ -28,6 +28,7 @@ from lab.errors import ConfigError, LabError
 from lab.runplan import RunOptions, RunPlan, summary
 from lab.runtime.daemon import COMMAND_LINE_ENV, READY_TIMEOUT_S
 
+COMPILING_HINT_S = 3.0  # waiting this long for ready means kernels compile: say so
 EXIT_WAIT_S = 10.0  # how long children get to exit after the run, before SIGTERM
 
 
@@ -86,7 +87,7 @@ def up(
         try:
             for name in local:
                 children[name] = _spawn(name, opts, expect, record)
-            _wait_ready(events, outcome, expect, children)
+            _wait_ready(events, outcome, expect, children, progress)
             t0 = time.perf_counter()
             start_pub.put(msgs.encode(_event(msgs.EventKind.START)))
             with _Progress(n, progress) as bar:
@@ -139,10 +140,21 @@ def _spawn(
 
 
 def _wait_ready(
-    events: bus.Fifo, outcome: _Outcome, expect: tuple[str, ...], children: dict[str, Any]
+    events: bus.Fifo,
+    outcome: _Outcome,
+    expect: tuple[str, ...],
+    children: dict[str, Any],
+    progress: bool,
 ) -> None:
-    deadline = time.monotonic() + READY_TIMEOUT_S
+    begun = time.monotonic()
+    deadline, told = begun + READY_TIMEOUT_S, not progress
     while not set(expect) <= outcome.ready:
+        if not told and time.monotonic() - begun > COMPILING_HINT_S:
+            told = True
+            waiting = ", ".join(sorted(set(expect) - outcome.ready))
+            print(
+                f"lab: compiling kernels, first run only (waiting for {waiting})", file=sys.stderr
+            )
         _take_events(events, outcome, 0.1)
         _check_children(children, outcome)
         if outcome.faults:

@@ -393,6 +393,45 @@ def test_lockstep_up_equals_lab_sim_bit_for_bit(
     assert run.out["samples"] == sim_out["samples"]
 
 
+def compiled_after_ready(path: Path) -> dict[str, Any]:
+    """``compiled_after_ready`` of each daemon's ``exited`` event in the recording at ``path``."""
+    events = read_recording(path).payloads[msgs.key(msgs.Event, read_rig(path))]
+    exits = [msgs.decode(msgs.Event, p) for p in events]
+    return {
+        e.daemon: e.detail.get("compiled_after_ready")
+        for e in exits
+        if e.kind == msgs.EventKind.EXITED
+    }
+
+
+def read_rig(path: Path) -> str:
+    return read_recording(path).metadata["run"]["rig"]
+
+
+def test_warm_runs_compile_nothing_after_ready(lockstep: Callable[[str, str], UpRun]) -> None:
+    run = lockstep("fpid", "circle")
+    compiled = compiled_after_ready(run.path)
+    assert {"device", "controller", "trajectory"} <= compiled.keys()
+    assert all(n == 0 for n in compiled.values()), compiled
+
+
+def test_a_first_run_compiles_every_kernel_before_ready(
+    children: Children, hub: BusConfig, tmp_path: Path
+) -> None:
+    """On an empty kernel cache each daemon compiles before it is ready, never mid-run."""
+    record = tmp_path / "run.mcap"
+    cache = tmp_path / "numba-cache"
+    cache.mkdir()
+    argv = up_argv(hub.rig, hub.listen[0], "--mode", "lockstep", "--duration", "0.05")
+    child = children.run(["env", f"NUMBA_CACHE_DIR={cache}", *argv, "--record", str(record)])
+    code = child.proc.wait(timeout=RUN_TIMEOUT_S * 2)
+    assert code == 0, f"lab up exited with {code}: {child.stderr_tail()}"
+    assert any(cache.rglob("*.nbi")), "the run did not use the empty cache"
+    compiled = compiled_after_ready(record)
+    assert {"device", "controller", "trajectory"} <= compiled.keys()
+    assert all(n == 0 for n in compiled.values()), compiled
+
+
 # ---- 3. bad input -------------------------------------------------------------------------
 
 

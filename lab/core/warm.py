@@ -1,0 +1,45 @@
+"""Compile, or load from numba's cache, every kernel a daemon calls, on scratch state.
+
+A daemon calls these before it declares itself alive, so that its first sample runs code
+that is already there: on an empty kernel cache the kernels compile for tens of seconds,
+and even from the cache the first call of each loads it (milliseconds), either of which,
+after ``start``, would make the first commands late. The scratch objects are thrown away:
+nothing here touches the run's rig or controllers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lab.core import controllers as ctl
+from lab.core import messages as msgs
+from lab.core import rig
+
+
+def device(params: rig.RigParams, dt: float) -> None:
+    """The rig's step, encoder and truth, and the device's messages, at sample time ``dt`` (s)."""
+    (boom_lo, boom_hi), (arm_lo, arm_hi) = rig.joint_limits(params)
+    plant = rig.Rig(params, ((boom_lo + boom_hi) / 2, (arm_lo + arm_hi) / 2))
+    counts, angles = plant.encoder()
+    stamp = msgs.stamp_from_ns(0)
+    state = msgs.RigState(stamp, 0, 0.0, tuple(angles), tuple(counts))
+    msgs.decode(msgs.RigState, msgs.encode(state))
+    msgs.encode(msgs.RigTruth.from_truth(stamp, 0, plant.truth()))
+    msgs.decode(msgs.Command, msgs.encode(msgs.Command(stamp, 0, (0.0, 0.0), 0)))
+    plant.step(np.zeros(2), dt)
+
+
+def controller(cfg: ctl.ControllersConfig, dt: float) -> None:
+    """Every controller a run may switch to (step, reset, terms), and the controller's
+    messages, at sample time ``dt`` (s)."""
+    stamp = msgs.stamp_from_ns(0)
+    for kind in ctl.Kind:
+        c = ctl.make(kind, cfg)
+        c.reset(np.zeros(2))
+        duty = c.step(np.zeros(2), np.zeros(2), dt)
+        msgs.encode(msgs.Command(stamp, 0, (float(duty[0]), float(duty[1])), int(kind)))
+        msgs.encode(msgs.Telemetry.from_terms(stamp, 0, kind, c.terms))
+    state = msgs.RigState(stamp, 0, 0.0, (0.0, 0.0), (0, 0))
+    msgs.decode(msgs.RigState, msgs.encode(state))
+    reference = msgs.Reference(stamp, 0, (0.0, 0.0), (0.0, 0.0), 0.0, 0.0)
+    msgs.decode(msgs.Reference, msgs.encode(reference))
