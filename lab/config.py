@@ -154,6 +154,8 @@ class RunConfig:
     command_deadline: float  # realtime: fraction of T the device waits for command k
     watchdog_ms: float  # realtime: PWM to zero after this long without a command
     lockstep_timeout_s: float  # lockstep: a command this late is a fault
+    cpus: Literal["auto", "none"] | tuple[int, ...]  # the loop pair's CPUs (lab.runtime.placement)
+    realtime_priority: int  # SCHED_FIFO priority of the loop pair, 1..99; 0: the default policy
 
     def __post_init__(self) -> None:
         if not 0 < self.sample_time_s <= 0.1:
@@ -162,6 +164,10 @@ class RunConfig:
             raise ValueError(f"command_deadline must be in (0, 1), got {self.command_deadline}")
         if not self.watchdog_ms > 0 or not self.lockstep_timeout_s > 0:
             raise ValueError("watchdog_ms and lockstep_timeout_s must be > 0")
+        if not isinstance(self.cpus, str) and (not self.cpus or min(self.cpus) < 0):
+            raise ValueError(f"cpus must be 'auto', 'none' or CPU numbers >= 0, got {self.cpus}")
+        if not 0 <= self.realtime_priority <= 99:
+            raise ValueError(f"realtime_priority must be in 0..99, got {self.realtime_priority}")
 
 
 @dataclass_frozen

@@ -28,6 +28,7 @@ from lab import bus
 from lab.core import messages as msgs
 from lab.errors import BusError, LabError
 from lab.runplan import RunPlan
+from lab.runtime import placement
 
 COMMAND_LINE_ENV = "LAB_COMMAND_LINE"  # the command that started the run, for the recording
 READY_TIMEOUT_S = 120.0  # a cold numba cache takes tens of seconds to compile on 2 cores
@@ -69,8 +70,9 @@ class Daemon:
     a daemon warms every kernel it calls before it is ready, so that is 0.
     """
 
-    def __init__(self, name: str, run: Run) -> None:
+    def __init__(self, name: str, run: Run, placed: dict[str, Any] | None = None) -> None:
         self.name = name
+        self.placed = placed or {}  # where it runs (lab.runtime.placement), told in ``ready``
         self.run = run
         self.rig = run.bus.rig
         self.session = bus.open_session(run.bus)
@@ -150,7 +152,7 @@ class Daemon:
             if time.monotonic() > deadline:
                 missing = ", ".join(sorted(self._presence.wait_alive(self.run.expect, 0)))
                 raise BusError(f"{self.name}: no sign of {missing} after {READY_TIMEOUT_S:.0f} s")
-        self.emit(msgs.EventKind.READY)
+        self.emit(msgs.EventKind.READY, **self.placed)
 
     @property
     def compiled_after_ready(self) -> int | None:
@@ -173,8 +175,9 @@ class Daemon:
 
 def serve(name: str, run: Run, body: Callable[[Daemon], None]) -> int:
     """Run a daemon's body in its session; map the outcome to an exit code and an event."""
+    placed = placement.place(name, run.plan.config.run, placement.allowed())  # before zenoh
     try:
-        with Daemon(name, run) as daemon:
+        with Daemon(name, run, placed) as daemon:
             try:
                 body(daemon)
             except Stopped:

@@ -26,6 +26,7 @@ from lab.core import messages as msgs
 from lab.core.metrics import tracking
 from lab.errors import ConfigError, LabError
 from lab.runplan import RunOptions, RunPlan, summary
+from lab.runtime import placement
 from lab.runtime.daemon import COMMAND_LINE_ENV, READY_TIMEOUT_S
 
 COMPILING_HINT_S = 3.0  # waiting this long for ready means kernels compile: say so
@@ -41,6 +42,7 @@ class RunFailed(LabError):
 @dataclass
 class _Outcome:
     ready: set[str] = field(default_factory=set)
+    placement: dict[str, Any] = field(default_factory=dict)  # by process: what it applied
     finished: dict[str, Any] | None = None
     recorded: dict[str, Any] | None = None
     faults: list[str] = field(default_factory=list)
@@ -78,6 +80,8 @@ def up(
     angles = np.full((n, 2), np.nan)
     outcome = _Outcome()
     children: dict[str, subprocess.Popen[bytes]] = {}
+    cpus = placement.allowed()  # before lab up places itself: its children place within these
+    outcome.placement["up"] = placement.place("up", plan.config.run, cpus)
     with bus.open_session(hub, router=True) as session:
         events = bus.Fifo(session, msgs.key(msgs.Event, hub.rig))
         states = bus.Fifo(session, msgs.key(msgs.RigState, hub.rig))
@@ -86,7 +90,7 @@ def up(
         )
         try:
             for name in local:
-                children[name] = _spawn(name, opts, expect, record)
+                children[name] = _spawn(name, opts, expect, record, cpus)
             _wait_ready(events, outcome, expect, children, progress)
             t0 = time.perf_counter()
             start_pub.put(msgs.encode(_event(msgs.EventKind.START)))
@@ -117,6 +121,7 @@ def up(
         "latency_p99_us": finished.get("latency_p99_us"),
     }
     out["daemons"] = codes
+    out["placement"] = outcome.placement
     failed = outcome.faults or [
         f"{name} exited with {code}" for name, code in codes.items() if code != 0
     ]
@@ -130,12 +135,18 @@ def _event(kind: msgs.EventKind) -> msgs.Event:
 
 
 def _spawn(
-    name: str, opts: RunOptions, expect: tuple[str, ...], record: Path | None
+    name: str,
+    opts: RunOptions,
+    expect: tuple[str, ...],
+    record: Path | None,
+    cpus: set[int] | None,
 ) -> subprocess.Popen[bytes]:
     args = [sys.executable, "-m", "lab", "daemon", name, *opts.argv(), "--expect", ",".join(expect)]
     if name == "recorder" and record is not None:
         args += ["--record", str(record)]
     env = {**os.environ, COMMAND_LINE_ENV: os.environ.get(COMMAND_LINE_ENV, shlex.join(sys.argv))}
+    if cpus:
+        env[placement.CPUS_ENV] = ",".join(map(str, sorted(cpus)))
     return subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=sys.stderr, env=env)
 
 
@@ -173,6 +184,8 @@ def _take_events(events: bus.Fifo, outcome: _Outcome, timeout: float = 0) -> Non
             continue
         if event.kind == msgs.EventKind.READY:
             outcome.ready.add(event.daemon)
+            if "cpus" in event.detail:
+                outcome.placement[event.daemon] = event.detail
         elif event.kind == msgs.EventKind.FINISHED and event.daemon == "device":
             outcome.finished = event.detail
         elif event.kind == msgs.EventKind.RECORDED:

@@ -415,6 +415,19 @@ def test_warm_runs_compile_nothing_after_ready(lockstep: Callable[[str, str], Up
     assert all(n == 0 for n in compiled.values()), compiled
 
 
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="placement needs 2 CPUs")
+def test_the_loop_pair_runs_on_its_own_cpu_and_the_rest_on_the_others(
+    lockstep: Callable[[str, str], UpRun],
+) -> None:
+    placed = lockstep("fpid", "circle").out["placement"]
+    cpus = sorted(os.sched_getaffinity(0))
+    assert set(placed) == {"up", *msgs.DAEMONS}
+    for name, where in placed.items():
+        loop = name in ("device", "controller")
+        assert where["cpus"] == (cpus[-1:] if loop else cpus[:-1]), (name, where)
+        assert where["priority"] == 0
+
+
 def test_a_first_run_compiles_every_kernel_before_ready(
     children: Children, hub: BusConfig, tmp_path: Path
 ) -> None:
