@@ -16,6 +16,7 @@ import numpy as np
 from lab import bus
 from lab.core import messages as msgs
 from lab.core import warm
+from lab.core.durations import Durations
 from lab.core.join import ReferenceJoin
 from lab.core.switch import Switchable
 from lab.runtime.daemon import Daemon
@@ -31,6 +32,7 @@ def run(d: Daemon) -> None:
     command_pub = d.publisher(msgs.Command, bus.Flow.LOOP)
     telemetry_pub = d.publisher(msgs.Telemetry, bus.Flow.TELEMETRY)
     active = Switchable(plan.kind, plan.config.controllers)
+    transport, compute = Durations(last + 1), Durations(last + 1)  # state in; state -> command
     join = ReferenceJoin(plan.config.run.lockstep_timeout_s)
 
     def on_switch(event: msgs.Event) -> None:
@@ -42,6 +44,7 @@ def run(d: Daemon) -> None:
         warm.controller(plan.config.controllers, plan.dt)
         d.ready()
         d.wait_start()
+        n = 0  # samples stepped
         while not d.stop.is_set():
             received = states.get(REFERENCE_WAIT_S)
             d.poll_events()
@@ -51,7 +54,7 @@ def run(d: Daemon) -> None:
                 state = msgs.decode(msgs.RigState, received.payload)
             except msgs.MessageError:
                 continue  # malformed input on the bus moves nothing
-            k = state.sample
+            k, arrived_ns = state.sample, received.received_ns
             d.report(active.apply(k))
             join.due(k, time.monotonic_ns())
             while (reference := join.take(k)) is None:
@@ -65,13 +68,19 @@ def run(d: Daemon) -> None:
                     d.check_stop()
                     join.check(time.monotonic_ns())
             duty = active.step(np.array(state.angle), reference, plan.dt)
-            stamp = msgs.stamp_from_ns(time.time_ns())
+            put_ns = time.time_ns()
+            stamp = msgs.stamp_from_ns(put_ns)
             kind = active.controller.kind
             command_pub.put(msgs.encode(msgs.Command(stamp, k, tuple(duty), int(kind))), k)
             telemetry = msgs.Telemetry.from_terms(stamp, k, kind, active.controller.terms)
             telemetry_pub.put(msgs.encode(telemetry), k)
+            transport.record(k, arrived_ns - msgs.stamp_to_ns(state.stamp))
+            compute.record(k, put_ns - arrived_ns)
+            n = k + 1
             if k == last:
                 break
+        path = {**transport.summary("state_transport", n), **compute.summary("controller", n)}
+        d.report(msgs.Notice(msgs.EventKind.FINISHED, max(n - 1, 0), {"samples": n, **path}))
     finally:
         states.close()
         references.close()

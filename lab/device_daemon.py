@@ -62,7 +62,8 @@ def run(d: Daemon) -> None:
                     command = msgs.decode(msgs.Command, received.payload)
                 except msgs.MessageError:
                     continue  # malformed input on the bus moves nothing
-                if loop.command(command.sample, command.duty, received.received_ns):
+                stamp_ns = msgs.stamp_to_ns(command.stamp)
+                if loop.command(command.sample, command.duty, received.received_ns, stamp_ns):
                     break
             d.report(loop.close(time.time_ns()))
             plant.step(loop.duty, dt)

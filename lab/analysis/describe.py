@@ -13,6 +13,8 @@ import pandas as pd
 from lab.analysis.reading import frame_of, run_config, run_metadata, scan_recording
 from lab.analysis.steps import step_metrics
 from lab.analysis.tracking import AnalysisError, metrics, sample_time
+from lab.core import durations
+from lab.core.messages import EventKind
 from lab.recording import Summary
 from lab.recording.arrays import Scan, TopicArrays
 
@@ -72,6 +74,7 @@ def _describe(scan: Scan, rig_name: str | None, df: pd.DataFrame) -> dict[str, A
         for d in scan.topics.values()
         for m in d.messages
     ]
+    finished = {e["daemon"]: e["detail"] for e in events if e["kind"] == EventKind.FINISHED}
     summary = scan.metadata.get("summary")
     try:
         recorder = Summary.from_metadata(summary) if summary else None
@@ -100,6 +103,9 @@ def _describe(scan: Scan, rig_name: str | None, df: pd.DataFrame) -> dict[str, A
             "rejected": recorder.rejected,
             "malformed": {t: s.malformed for t, s in recorder.topics.items() if s.malformed},
         },
+        "loop": durations.loop(finished["device"], finished.get("controller", {}))
+        if "device" in finished
+        else None,
         "metrics": None,
         "steps": None,
     }

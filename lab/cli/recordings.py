@@ -39,7 +39,7 @@ def _print_info(out: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from lab.cli.tables import metrics_table
+    from lab.cli.tables import loop_lines, metrics_table
 
     console = Console()
     run = out.get("run", {})
@@ -64,6 +64,8 @@ def _print_info(out: dict[str, Any]) -> None:
             str(t.get("missing", "")),
         )
     console.print(topics)
+    for line in loop_lines(out["loop"]) if out.get("loop") else ():
+        console.print(line, highlight=False, soft_wrap=True)
     if out.get("metrics"):
         console.print(metrics_table(out["metrics"]))
 

@@ -96,25 +96,17 @@ def up(
     if json_out:
         sys.stdout.write(json.dumps(out) + "\n")
         return code
-    from lab.cli.tables import print_run
+    from lab.cli.tables import loop_lines, print_run
 
     print_run(out)
-    loop = out["loop"]
-    typer.echo(
-        f"loop: {loop['samples']} samples, {loop['late_commands']} late and "
-        f"{loop['missing_commands']} missing commands, state->command latency "
-        f"p50 {_us(loop['latency_p50_us'])} p99 {_us(loop['latency_p99_us'])}"
-    )
+    for line in loop_lines(out["loop"]):
+        typer.echo(line)
     if out["record"]:
         drops = sum(out["drops"].values())
         typer.echo(f"recorded {out['record']} ({drops} samples missing across topics)")
     for fault in out.get("faults", []):
         typer.echo(f"lab: {fault}", err=True)
     return code
-
-
-def _us(value: float | None) -> str:
-    return "n/a" if value is None else f"{value:.0f} us"
 
 
 def daemon(

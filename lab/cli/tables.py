@@ -8,6 +8,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from lab.core import durations
 from lab.core.metrics import LABELS
 
 
@@ -36,3 +37,28 @@ def print_run(summary: Mapping[str, Any]) -> None:
     console = Console()
     console.print(title, highlight=False, soft_wrap=True)
     console.print(metrics_table(summary["metrics"]))
+
+
+def _us(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.0f} us"
+
+
+def loop_lines(loop: Mapping[str, Any]) -> list[str]:
+    """The realtime loop as `lab up` and `lab info` print it: deadlines and latency, then the
+    path of state->command stage by stage (p50 / p99)."""
+    lines = [
+        f"loop: {loop['samples']} samples, {loop['late_commands']} late and "
+        f"{loop['missing_commands']} missing commands, state->command latency "
+        f"p50 {_us(loop['latency_p50_us'])} p99 {_us(loop['latency_p99_us'])}"
+    ]
+    path = loop.get("path") or {}
+    stages = dict(zip(("state in", "controller", "command back"), durations.PATH))
+    if any(v is not None for v in path.values()):
+        lines.append(
+            "path p50 / p99: "
+            + ", ".join(
+                f"{label} {_us(path[f'{s}_p50_us'])} / {_us(path[f'{s}_p99_us'])}"
+                for label, s in stages.items()
+            )
+        )
+    return lines

@@ -14,13 +14,15 @@ one of sample k or the deadline, then takes the duty to hold (:meth:`DeviceLoop.
 Every time is an integer in ns passed in by the caller, on two clocks: ``now_ns`` a steady
 clock (deadlines, ticks), ``wall_ns`` the clock of the bus's receive stamps (latency,
 watchdog). The state-to-command latency of a sample is taken from the first command of that
-sample seen, whichever sample the loop is at.
+sample seen, whichever sample the loop is at; so is the command's transport, from its stamp
+(the controller's put, on the same wall clock) to its arrival.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from lab.core.durations import Durations
 from lab.core.messages import EventKind, Notice
 from lab.errors import LabError
 
@@ -55,7 +57,8 @@ class DeviceLoop:
         self.tripped = False
         self.done = 0  # samples closed
         self._sent_ns = np.zeros(samples, dtype=np.int64)
-        self._latency_ns = np.full(samples, -1, dtype=np.int64)
+        self._latency = Durations(samples)
+        self._transport = Durations(samples)
         self._t0_ns = 0
         self._last_command_ns = 0
         self._k = -1
@@ -76,11 +79,19 @@ class DeviceLoop:
         self._sent_ns[k] = wall_ns
         return (self.tick_ns(k) if self.realtime else now_ns) + self.wait_ns
 
-    def command(self, sample: int, duty: tuple[float, float], received_ns: int) -> bool:
-        """A command for ``sample`` arrived at ``received_ns`` (wall); True if it is the one
-        the current sample waits for (then it is taken)."""
-        if 0 <= sample < self.samples and self._latency_ns[sample] < 0:
-            self._latency_ns[sample] = received_ns - self._sent_ns[sample]
+    def command(
+        self,
+        sample: int,
+        duty: tuple[float, float],
+        received_ns: int,
+        stamp_ns: int | None = None,
+    ) -> bool:
+        """A command for ``sample`` arrived at ``received_ns`` (wall), put at ``stamp_ns`` (its
+        stamp, if known); True if it is the one the current sample waits for (then taken)."""
+        if 0 <= sample < self.samples:
+            self._latency.record(sample, received_ns - int(self._sent_ns[sample]))
+            if stamp_ns is not None:
+                self._transport.record(sample, received_ns - stamp_ns)
         if sample != self._k:
             return False
         self.duty = np.array(duty)
@@ -111,17 +122,16 @@ class DeviceLoop:
         return notice
 
     def finished(self) -> Notice:
-        """The ``finished`` event of the samples closed so far: counts and latency (us)."""
-        latency = self._latency_ns[: self.done]
-        measured = latency[latency >= 0] / 1e3
+        """The ``finished`` event of the samples closed so far: counts, the state-to-command
+        latency and the command's transport (us)."""
         return Notice(
             EventKind.FINISHED,
             self.done - 1,
             {
                 "samples": self.done,
                 "late_commands": self.late,
-                "missing_commands": int(np.count_nonzero(latency < 0)),
-                "latency_p50_us": float(np.percentile(measured, 50)) if len(measured) else None,
-                "latency_p99_us": float(np.percentile(measured, 99)) if len(measured) else None,
+                "missing_commands": self._latency.missing(self.done),
+                **self._latency.summary("latency", self.done),
+                **self._transport.summary("command_transport", self.done),
             },
         )

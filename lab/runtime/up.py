@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from lab import bus
+from lab.core import durations
 from lab.core import messages as msgs
 from lab.core.metrics import tracking
 from lab.errors import ConfigError, LabError
@@ -44,6 +45,7 @@ class _Outcome:
     ready: set[str] = field(default_factory=set)
     placement: dict[str, Any] = field(default_factory=dict)  # by process: what it applied
     finished: dict[str, Any] | None = None
+    controller: dict[str, Any] = field(default_factory=dict)  # the controller's finished event
     recorded: dict[str, Any] | None = None
     faults: list[str] = field(default_factory=list)
 
@@ -112,14 +114,9 @@ def up(
     out = summary(plan, opts.mode, tracking(error, plan.dt) if done.any() else {}, wall)
     out["record"] = None if record is None else str(record)
     out["drops"] = outcome.recorded.get("drops", {}) if outcome.recorded else {}
-    finished = outcome.finished or {}
-    out["loop"] = {
-        "samples": finished.get("samples", int(done.sum())),
-        "late_commands": finished.get("late_commands"),
-        "missing_commands": finished.get("missing_commands"),
-        "latency_p50_us": finished.get("latency_p50_us"),
-        "latency_p99_us": finished.get("latency_p99_us"),
-    }
+    out["loop"] = durations.loop(outcome.finished or {}, outcome.controller)
+    if out["loop"]["samples"] is None:
+        out["loop"]["samples"] = int(done.sum())
     out["daemons"] = codes
     out["placement"] = outcome.placement
     failed = outcome.faults or [
@@ -188,6 +185,8 @@ def _take_events(events: bus.Fifo, outcome: _Outcome, timeout: float = 0) -> Non
                 outcome.placement[event.daemon] = event.detail
         elif event.kind == msgs.EventKind.FINISHED and event.daemon == "device":
             outcome.finished = event.detail
+        elif event.kind == msgs.EventKind.FINISHED and event.daemon == "controller":
+            outcome.controller = event.detail
         elif event.kind == msgs.EventKind.RECORDED:
             outcome.recorded = event.detail
         elif event.kind == msgs.EventKind.FAULT:

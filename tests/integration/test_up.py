@@ -52,7 +52,14 @@ SIM_KEYS = {
     "metrics",
 }
 METRIC_KEYS = {"max_abs_error_deg", "rms_error_deg", "iae_deg_s", "p2p_error_deg"}
-LOOP_KEYS = {"samples", "late_commands", "missing_commands", "latency_p50_us", "latency_p99_us"}
+LOOP_KEYS = {
+    "samples",
+    "late_commands",
+    "missing_commands",
+    "latency_p50_us",
+    "latency_p99_us",
+    "path",
+}
 CDR_TYPES = tuple(c for c in msgs.TYPES if c.ENCODING == "cdr")
 
 
@@ -406,6 +413,16 @@ def compiled_after_ready(path: Path) -> dict[str, Any]:
 
 def read_rig(path: Path) -> str:
     return read_recording(path).metadata["run"]["rig"]
+
+
+def test_the_loop_reports_each_stage_of_state_to_command(
+    lockstep: Callable[[str, str], UpRun],
+) -> None:
+    path = lockstep("fn", "circle").out["loop"]["path"]
+    stages = ("state_transport", "controller", "command_transport")
+    assert set(path) == {f"{s}_{q}_us" for s in stages for q in ("p50", "p99")}
+    for s in stages:
+        assert 0 <= path[f"{s}_p50_us"] <= path[f"{s}_p99_us"], path
 
 
 def test_warm_runs_compile_nothing_after_ready(lockstep: Callable[[str, str], UpRun]) -> None:

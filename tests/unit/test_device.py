@@ -146,7 +146,24 @@ def test_finished_reports_the_samples_counts_and_latency_percentiles() -> None:
         "missing_commands": 2,
         "latency_p50_us": float(np.percentile(measured, 50)),
         "latency_p99_us": float(np.percentile(measured, 99)),
+        "command_transport_p50_us": None,  # no command stamps were given
+        "command_transport_p99_us": None,
     }
+
+
+def test_the_command_transport_runs_from_its_stamp_to_its_arrival() -> None:
+    loop = realtime(samples=4, watchdog_ms=1_000.0)
+    for k in range(4):
+        sent = W0 + k * T
+        loop.sent(k, T0 + k * T, sent)
+        put = sent + 200_000  # the controller put command k 200 us after state k
+        assert loop.command(k, (0.0, 0.0), put + (k + 1) * 10_000, stamp_ns=put)
+        loop.close(sent + 800_000)
+    detail = loop.finished().detail
+    transport = [10.0, 20.0, 30.0, 40.0]  # us
+    assert detail["command_transport_p50_us"] == float(np.percentile(transport, 50))
+    assert detail["command_transport_p99_us"] == float(np.percentile(transport, 99))
+    assert detail["latency_p50_us"] == float(np.percentile([210.0, 220.0, 230.0, 240.0], 50))
 
 
 def test_latency_is_taken_from_the_first_command_of_a_sample_seen() -> None:

@@ -1,0 +1,64 @@
+"""Per-sample durations of the loop's path (state out -> command back), and their summary.
+
+Each stage of sample k is recorded once, the first time it is seen (times are integer ns
+passed in); the summary is the p50 and p99 over the samples recorded, in microseconds, and
+how many of the first ``upto`` samples have none.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+
+class Durations:
+    """One duration per sample index of a run of ``samples`` samples."""
+
+    def __init__(self, samples: int) -> None:
+        self._ns = np.full(samples, -1, dtype=np.int64)
+
+    def record(self, k: int, ns: int) -> None:
+        """Sample ``k`` took ``ns`` (kept only if it is the first for k; ignored off the run)."""
+        if 0 <= k < len(self._ns) and self._ns[k] < 0:
+            self._ns[k] = max(ns, 0)
+
+    def missing(self, upto: int) -> int:
+        """Samples among the first ``upto`` with no duration."""
+        return int(np.count_nonzero(self._ns[:upto] < 0))
+
+    def percentiles(self, upto: int) -> tuple[float | None, float | None]:
+        """(p50, p99) in us of the first ``upto`` samples' durations; None without any."""
+        got = self._ns[:upto]
+        us = got[got >= 0] / 1e3
+        if not len(us):
+            return None, None
+        return float(np.percentile(us, 50)), float(np.percentile(us, 99))
+
+    def summary(self, name: str, upto: int) -> dict[str, float | None]:
+        """``{name_p50_us, name_p99_us}`` of the first ``upto`` samples."""
+        p50, p99 = self.percentiles(upto)
+        return {f"{name}_p50_us": p50, f"{name}_p99_us": p99}
+
+
+PATH = ("state_transport", "controller", "command_transport")
+"""The stages of state->command: the device's put to the controller's receive, on to the
+controller's put of the command, on to the device's receive of it."""
+
+
+def path(*details: Mapping[str, Any]) -> dict[str, Any]:
+    """``{stage_p50_us, stage_p99_us}`` of each stage of PATH, from the ``finished`` events'
+    details that hold them (the device's and the controller's); None where none does."""
+    keys = [f"{stage}_{q}_us" for stage in PATH for q in ("p50", "p99")]
+    return {key: next((d[key] for d in details if key in d), None) for key in keys}
+
+
+LOOP_KEYS = ("samples", "late_commands", "missing_commands", "latency_p50_us", "latency_p99_us")
+"""What the device's ``finished`` event says of the loop."""
+
+
+def loop(device: Mapping[str, Any], controller: Mapping[str, Any]) -> dict[str, Any]:
+    """The loop's figures, as `lab up --json` and `lab info` give them, from the details of
+    the device's and the controller's ``finished`` events (None where an event lacks one)."""
+    return {**{k: device.get(k) for k in LOOP_KEYS}, "path": path(device, controller)}
