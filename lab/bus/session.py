@@ -15,6 +15,7 @@ incoming data but sends nothing except subscriptions and liveliness and schema q
 from __future__ import annotations
 
 import json
+import os
 import re
 import time
 from collections.abc import Iterable
@@ -29,6 +30,13 @@ from lab.core.messages import NAMESPACE
 from lab.errors import BusError
 
 CLIENT_RETRY_S = 0.25  # how often a viewer tries again to reach the hub
+RUNTIME = (
+    "(app:(worker_threads:1),tx:(worker_threads:1),"
+    "rx:(handover:app),net:(handover:app),acc:(handover:app))"
+)
+"""zenoh's runtime pools for every lab process unless ``$ZENOH_RUNTIME`` says otherwise: one
+app and one tx worker, the rest handed over to app. Fewer threads wake on the loop's CPU;
+BENCHMARKS.md has the runs that chose it."""
 _RUST_LOCATION = re.compile(r" at /\S+\.rs:\d+\.?")
 _BIND_ERROR = re.compile(r"bound to (?P<endpoint>\S+): \[.*?: (?P<reason>[^\[\]]*?) \(os error")
 _ALL_MESSAGES = (
@@ -131,6 +139,7 @@ def open_session(
     """
     cfg = override(cfg, listen, connect)
     conf = json.dumps(zenoh_config(cfg, read_only=read_only, router=router))
+    os.environ.setdefault("ZENOH_RUNTIME", RUNTIME)  # read when the first session opens
     deadline = time.monotonic() + wait_s
     while True:
         try:
