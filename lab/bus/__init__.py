@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from lab.bus.presence import Presence, alive, declare_alive
     from lab.bus.schemas import fetch_schemas, serve_schemas
     from lab.bus.session import intersects, key_expr, open_session, zenoh_config
-    from lab.bus.subscribers import Fifo, Flow, Latest, Publisher, Received
+    from lab.bus.subscribers import Fifo, Flow, Latest, Publisher, Received, Tap
 
 __all__ = [
     "BusConfig",
@@ -27,6 +27,7 @@ __all__ = [
     "Presence",
     "Publisher",
     "Received",
+    "Tap",
     "alive",
     "check_endpoint",
     "check_name",

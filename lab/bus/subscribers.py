@@ -136,6 +136,28 @@ class Fifo(Declared):
         return self._queue.qsize()
 
 
+class Tap(Declared):
+    """Every sample of a key expression in arrival order, queued inside zenoh and taken in
+    batches by polling (the recorder's): no Python runs per sample until it is taken.
+
+    The queue holds ``capacity`` samples (minutes of a run at 1 kHz); a consumer that far
+    behind would make zenoh block its publishers, as lossless delivery must.
+    """
+
+    def __init__(self, session: zenoh.Session, key_expr: str, capacity: int = 1 << 20) -> None:
+        self.key = key_expr
+        self._sub = session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(capacity))
+        super().__init__(self._sub)
+
+    def take(self) -> list[Received]:
+        """Every sample queued now, oldest first (empty: none)."""
+        out = []
+        while (sample := self._sub.try_recv()) is not None:
+            if _wake_ticket(sample) is None:
+                out.append(_received(sample))
+        return out
+
+
 class Latest(Declared):
     """The newest sample of one key (no wildcards), for one consumer thread: the loop's inbox.
 
