@@ -30,6 +30,7 @@ from lab.runplan import RunOptions, RunPlan, summary
 from lab.runtime import placement
 from lab.runtime.daemon import COMMAND_LINE_ENV, READY_TIMEOUT_S
 
+POLL_S = 0.05  # how often lab up takes the states that came, while the run goes
 COMPILING_HINT_S = 3.0  # waiting this long for ready means kernels compile: say so
 EXIT_WAIT_S = 10.0  # how long children get to exit after the run, before SIGTERM
 
@@ -86,7 +87,7 @@ def up(
     outcome.placement["up"] = placement.place("up", plan.config.run, cpus)
     with bus.open_session(hub, router=True) as session:
         events = bus.Fifo(session, msgs.key(msgs.Event, hub.rig))
-        states = bus.Fifo(session, msgs.key(msgs.RigState, hub.rig))
+        states = bus.Tap(session, msgs.key(msgs.RigState, hub.rig))
         start_pub = bus.Publisher(
             session, msgs.key(msgs.Event, hub.rig), bus.Flow.EVENT, "application/json"
         )
@@ -193,18 +194,28 @@ def _take_events(events: bus.Fifo, outcome: _Outcome, timeout: float = 0) -> Non
             outcome.faults.append(f"{event.daemon}: {event.detail.get('error', 'fault')}")
 
 
-def _take_states(states: bus.Fifo, angles: np.ndarray, bar: _Progress | None) -> None:
-    received = states.get(0.05 if bar is not None else 0)
-    while received is not None:
-        try:
-            state = msgs.decode(msgs.RigState, received.payload)
-        except msgs.MessageError:
-            state = None
-        if state is not None and 0 <= state.sample < len(angles):
-            angles[state.sample] = state.angle
-            if bar is not None:
-                bar.update(state.sample + 1)
-        received = states.get(0)
+def _take_states(states: bus.Tap, angles: np.ndarray, bar: _Progress | None) -> None:
+    """Note the angles of the states that came (after a pause of POLL_S while the run goes)."""
+    if bar is not None:
+        time.sleep(POLL_S)
+    payloads = [r.payload for r in states.take()]
+    try:
+        table = msgs.decode_many(msgs.RigState, payloads)
+    except msgs.MessageError:  # some payload is malformed: keep the others
+        table = msgs.decode_many(msgs.RigState, [p for p in payloads if _is_state(p)])
+    k = table["sample"].astype(np.int64)
+    inside = (k >= 0) & (k < len(angles))
+    angles[k[inside]] = table["angle"][inside]
+    if bar is not None and inside.any():
+        bar.update(int(k[inside].max()) + 1)
+
+
+def _is_state(payload: bytes) -> bool:
+    try:
+        msgs.check(msgs.RigState, payload)
+    except msgs.MessageError:
+        return False
+    return True
 
 
 def _check_children(children: dict[str, subprocess.Popen[bytes]], outcome: _Outcome) -> None:
