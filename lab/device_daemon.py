@@ -48,7 +48,7 @@ def run(d: Daemon) -> None:
             stamp = msgs.stamp_from_ns(now)
             state = msgs.RigState(stamp, k, k * dt, tuple(angles), tuple(counts))
             state_pub.put(msgs.encode(state), k)
-            truth_pub.put(msgs.encode(msgs.RigTruth.from_truth(stamp, k, plant.truth())), k)
+            truth_pub.put(msgs.encode_values(msgs.RigTruth, stamp, k, plant.truth()), k)
             deadline = loop.sent(k, time.monotonic_ns(), now)
             while True:
                 wait = max((deadline - time.monotonic_ns()) / 1e9, 0.0)

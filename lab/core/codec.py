@@ -65,6 +65,7 @@ class Schema:
 # ---- CDR --------------------------------------------------------------------------------
 
 _TIME = "builtin_interfaces/Time"
+_HEAD = struct.Struct("<4siIQ")  # encapsulation, stamp.sec, stamp.nanosec, sample
 _PRIMITIVES = {"uint8": "B", "int32": "i", "uint32": "I", "uint64": "Q", "float64": "d"}
 STRUCTS = {_TIME: (Time._make, (("sec", "int32"), ("nanosec", "uint32")))}
 _RULE = "=" * 80
@@ -111,6 +112,17 @@ class Cdr:
             {"names": names, "formats": formats, "offsets": offsets, "itemsize": self.size}
         )
         self.schema = Schema(f"lab_msgs/msg/{cls.NAME}", "ros2msg", ros2msg(cls).encode(), "cdr")
+        # how many float64 follow stamp and sample, back to back, if nothing else does (else 0)
+        body = [split(f.metadata["ros"]) for f in dataclasses.fields(cls)[2:]]
+        self.floats = sum(max(n, 1) for _, n in body) if all(t == "float64" for t, _ in body) else 0
+
+    def pack(self, stamp: tuple[int, int], sample: int, values: np.ndarray) -> bytes:
+        """The payload whose fields after stamp and sample are ``values``, in field order: the
+        same bytes as :meth:`encode`, without building the message (float64 bodies only)."""
+        body = np.ascontiguousarray(values, dtype="<f8")
+        if not self.floats or body.shape != (self.floats,):
+            raise MessageError(f"{self.cls.NAME}: cannot pack {body.shape} values as its body")
+        return _HEAD.pack(CDR_LE, stamp[0], stamp[1], sample) + body.tobytes()
 
     def encode(self, msg: Any) -> bytes:
         values: list[Any] = []

@@ -221,6 +221,15 @@ def encode(msg: Message) -> bytes:
     return _CODECS[type(msg)].encode(msg)
 
 
+def encode_values(cls: type[Message], stamp: Time, sample: int, values: np.ndarray) -> bytes:
+    """The payload of ``cls`` whose fields after stamp and sample are ``values`` (float64, in
+    field order: a :class:`RigTruth`'s is the truth vector), as :func:`encode` would give it."""
+    codec = _CODECS[cls]
+    if not isinstance(codec, Cdr):
+        raise MessageError(f"{cls.NAME}: JSON has no fixed layout")
+    return codec.pack(stamp, sample, values)
+
+
 def decode(cls: type[M], payload: bytes) -> M:
     """The message of type ``cls`` in ``payload``; MessageError if it is malformed."""
     return _CODECS[cls].decode(payload)  # type: ignore[return-value]

@@ -24,7 +24,7 @@ def device(params: rig.RigParams, dt: float) -> None:
     stamp = msgs.stamp_from_ns(0)
     state = msgs.RigState(stamp, 0, 0.0, tuple(angles), tuple(counts))
     msgs.decode(msgs.RigState, msgs.encode(state))
-    msgs.encode(msgs.RigTruth.from_truth(stamp, 0, plant.truth()))
+    msgs.encode_values(msgs.RigTruth, stamp, 0, plant.truth())
     msgs.decode(msgs.Command, msgs.encode(msgs.Command(stamp, 0, (0.0, 0.0), 0)))
     plant.step(np.zeros(2), dt)
 

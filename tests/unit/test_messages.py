@@ -338,6 +338,17 @@ def test_rig_truth_takes_the_truth_vector_in_field_order() -> None:
     assert values == truth.tolist()
     assert msg.angle == tuple(plant.x[rig.X_Q : rig.X_Q + 2])
     assert m.decode(m.RigTruth, m.encode(msg)) == msg
+    assert m.encode_values(m.RigTruth, m.Time(1, 2), 3, truth) == m.encode(msg)
+
+
+def test_only_float64_bodies_pack_from_values() -> None:
+    ref = m.Reference(m.Time(5, 6), 7, (0.1, 0.2), (0.3, 0.4), 0.5, 0.6)
+    values = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+    assert m.encode_values(m.Reference, m.Time(5, 6), 7, values) == m.encode(ref)
+    with pytest.raises(m.MessageError, match="RigState"):
+        m.encode_values(m.RigState, m.Time(0, 0), 0, np.zeros(5))  # int32 counts in its body
+    with pytest.raises(m.MessageError, match="Reference"):
+        m.encode_values(m.Reference, m.Time(0, 0), 0, np.zeros(5))  # one value short
 
 
 def test_telemetry_takes_the_controller_terms() -> None:
