@@ -21,14 +21,15 @@ from lab.core.join import ReferenceJoin
 from lab.core.switch import Switchable
 from lab.runtime.daemon import Daemon
 
-REFERENCE_WAIT_S = 0.1  # slice of waiting for a state or reference, between checks for a stop
+STATE_WAIT_S = 0.1  # slice of waiting for a state, between checks for a stop
+REFERENCE_POLL_S = 0.001  # how often to look again for a reference that has not come yet
 
 
 def run(d: Daemon) -> None:
     plan = d.run.plan
     last = len(plan.reference) - 1
     states = bus.Latest(d.session, msgs.key(msgs.RigState, d.rig))
-    references = bus.Fifo(d.session, msgs.key(msgs.Reference, d.rig))
+    references = bus.Tap(d.session, msgs.key(msgs.Reference, d.rig))
     command_pub = d.publisher(msgs.Command, bus.Flow.LOOP)
     telemetry_pub = d.publisher(msgs.Telemetry, bus.Flow.TELEMETRY)
     active = Switchable(plan.kind, plan.config.controllers)
@@ -46,7 +47,7 @@ def run(d: Daemon) -> None:
         d.wait_start()
         n = 0  # samples stepped
         while not d.stop.is_set():
-            received = states.get(REFERENCE_WAIT_S)
+            received = states.get(STATE_WAIT_S)
             d.poll_events()
             if received is None:
                 continue
@@ -58,13 +59,15 @@ def run(d: Daemon) -> None:
             d.report(active.apply(k))
             join.due(k, time.monotonic_ns())
             while (reference := join.take(k)) is None:
-                if (received := references.get(REFERENCE_WAIT_S)) is not None:
+                batch = references.take()
+                for r in batch:
                     try:
-                        ref = msgs.decode(msgs.Reference, received.payload)
+                        ref = msgs.decode(msgs.Reference, r.payload)
                     except msgs.MessageError:
                         continue
                     join.add(ref.sample, ref.angle)
-                else:
+                if not batch:  # reference k is behind: the trajectory lags (or never came)
+                    time.sleep(REFERENCE_POLL_S)
                     d.check_stop()
                     join.check(time.monotonic_ns())
             duty = active.step(np.array(state.angle), reference, plan.dt)
