@@ -29,3 +29,17 @@ def test_pingpong_measures_round_trips(children: Children, rate: str) -> None:
     assert out["round_trips"] > 0
     assert out["p50_us"] > 0
     assert set(out["cpu_share"]) == {"device", "controller"}
+
+
+def test_loop_realtime_measures_lab_and_its_baselines(children: Children) -> None:
+    script = str(ROOT / "bench" / "loop_realtime.py")
+    child = children.run(
+        [sys.executable, script, "--duration", "1", "--baseline-s", "0.5", "--json"]
+    )
+    assert child.proc.wait(timeout=140) == 0, child.stderr_tail()
+    summary = json.loads(child.expect("{", 10.0))["summary"]
+    assert summary["lab.loop.samples"] == 1001
+    assert summary["pingpong.round_trips"] > 0
+    assert {"device", "controller", "recorder"} <= {
+        k.rsplit(".", 1)[1] for k in summary if k.startswith("lab.cpu_share.")
+    }
