@@ -43,15 +43,18 @@ def split(
 
 
 def allowed() -> set[int] | None:
-    """The CPUs the run may use: ``$LAB_CPUS`` if ``lab up`` set it, else this process's
-    affinity; None where the system has no affinity (not Linux)."""
+    """The CPUs the run may use: ``$LAB_CPUS`` if set, else this process's affinity, which it
+    then records in ``$LAB_CPUS`` for its later runs and its children (placing itself narrows
+    its affinity); None where the system has no affinity (not Linux)."""
     inherited = os.environ.get(CPUS_ENV)
     if inherited:
         return {int(c) for c in inherited.split(",")}
     try:
-        return os.sched_getaffinity(0)
+        cpus = os.sched_getaffinity(0)
     except (AttributeError, OSError):
         return None
+    os.environ[CPUS_ENV] = ",".join(map(str, sorted(cpus)))
+    return cpus
 
 
 def place(who: str, run: RunConfig, cpus: Collection[int] | None) -> dict[str, Any]:

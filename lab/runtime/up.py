@@ -93,7 +93,7 @@ def up(
         )
         try:
             for name in local:
-                children[name] = _spawn(name, opts, expect, record, cpus)
+                children[name] = _spawn(name, opts, expect, record)
             _wait_ready(events, outcome, expect, children, progress)
             t0 = time.perf_counter()
             start_pub.put(msgs.encode(_event(msgs.EventKind.START)))
@@ -137,14 +137,11 @@ def _spawn(
     opts: RunOptions,
     expect: tuple[str, ...],
     record: Path | None,
-    cpus: set[int] | None,
 ) -> subprocess.Popen[bytes]:
     args = [sys.executable, "-m", "lab", "daemon", name, *opts.argv(), "--expect", ",".join(expect)]
     if name == "recorder" and record is not None:
         args += ["--record", str(record)]
     env = {**os.environ, COMMAND_LINE_ENV: os.environ.get(COMMAND_LINE_ENV, shlex.join(sys.argv))}
-    if cpus:
-        env[placement.CPUS_ENV] = ",".join(map(str, sorted(cpus)))
     return subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=sys.stderr, env=env)
 
 

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import pytest
 
 from lab.config import RunConfig, build, load_section, raw
 from lab.errors import ConfigError
-from lab.runtime.placement import split
+from lab.runtime.placement import CPUS_ENV, allowed, split
 
 RUN = load_section("run", RunConfig)
 
@@ -52,3 +53,15 @@ def test_bad_placement_config_is_one_config_error(field: str, value: object, mes
 def test_a_config_may_name_the_cpus() -> None:
     cfg = dataclasses.replace(RUN, cpus=(1,))
     assert split(cfg.cpus, {0, 1}) == ({1}, {0})
+
+
+def test_the_allowed_cpus_are_fixed_at_the_first_look_for_later_runs_and_children(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.delenv(CPUS_ENV, raising=False)
+    first = allowed()
+    if first is None:
+        pytest.skip("no CPU affinity on this system")
+    assert os.environ[CPUS_ENV] == ",".join(map(str, sorted(first)))
+    monkeypatch.setenv(CPUS_ENV, "0,3")  # as a child of lab up sees it, or a second run
+    assert allowed() == {0, 3}
