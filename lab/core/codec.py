@@ -65,7 +65,7 @@ class Schema:
 # ---- CDR --------------------------------------------------------------------------------
 
 _TIME = "builtin_interfaces/Time"
-_HEAD = struct.Struct("<4siIQ")  # encapsulation, stamp.sec, stamp.nanosec, sample
+HEAD = struct.Struct("<4siIQ")  # encapsulation, stamp.sec, stamp.nanosec, sample: every CDR type
 _PRIMITIVES = {"uint8": "B", "int32": "i", "uint32": "I", "uint64": "Q", "float64": "d"}
 STRUCTS = {_TIME: (Time._make, (("sec", "int32"), ("nanosec", "uint32")))}
 _RULE = "=" * 80
@@ -122,7 +122,7 @@ class Cdr:
         body = np.ascontiguousarray(values, dtype="<f8")
         if not self.floats or body.shape != (self.floats,):
             raise MessageError(f"{self.cls.NAME}: cannot pack {body.shape} values as its body")
-        return _HEAD.pack(CDR_LE, stamp[0], stamp[1], sample) + body.tobytes()
+        return HEAD.pack(CDR_LE, stamp[0], stamp[1], sample) + body.tobytes()
 
     def encode(self, msg: Any) -> bytes:
         values: list[Any] = []

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import struct
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -27,8 +26,19 @@ import numpy as np
 from lab.core import JOINTS
 from lab.core import controllers as ctl
 from lab.core.codec import CDR_LE as CDR_LE
+from lab.core.codec import (
+    HEAD,
+    STRUCTS,
+    Cdr,
+    Json,
+    Payloads,
+    Schema,
+    Time,
+    split,
+    stamp_from_ns,
+    wire,
+)
 from lab.core.codec import NS_PER_S as NS_PER_S
-from lab.core.codec import STRUCTS, Cdr, Json, Payloads, Schema, Time, split, stamp_from_ns, wire
 from lab.core.codec import stamp_to_ns as stamp_to_ns
 from lab.errors import MessageError as MessageError
 
@@ -207,7 +217,6 @@ def _pick(where: Mapping[str, int | slice], values: np.ndarray) -> dict[str, tup
     return {name: tuple(values[..., at].ravel().tolist()) for name, at in where.items()}
 
 
-_HEADER = struct.Struct("<iIQ")  # stamp.sec, stamp.nanosec, sample: the start of every CDR type
 _CODECS: dict[type[Message], Cdr | Json] = {
     c: (Json(c) if c.ENCODING == "json" else Cdr(c)) for c in TYPES
 }
@@ -250,7 +259,7 @@ def header(cls: type[Message], payload: bytes) -> tuple[Time, int]:
         msg = codec.decode(payload)
         return msg.stamp, msg.sample
     codec.check(payload)
-    sec, nanosec, sample = _HEADER.unpack_from(payload, len(CDR_LE))
+    _, sec, nanosec, sample = HEAD.unpack_from(payload)
     return Time(sec, nanosec), sample
 
 
