@@ -181,14 +181,13 @@ def serve(name: str, run: Run, body: Callable[[Daemon], None]) -> int:
             try:
                 body(daemon)
             except Stopped:
-                daemon.emit(
-                    msgs.EventKind.STOPPED, compiled_after_ready=daemon.compiled_after_ready
-                )
-                return 0
+                ended = msgs.EventKind.STOPPED
             except LabError as exc:
                 daemon.emit(msgs.EventKind.FAULT, error=str(exc))
                 raise
-            daemon.emit(msgs.EventKind.EXITED, compiled_after_ready=daemon.compiled_after_ready)
+            else:
+                ended = msgs.EventKind.EXITED
+            daemon.emit(ended, compiled_after_ready=daemon.compiled_after_ready)
             return 0
     except LabError as exc:
         print(f"lab {name}: {exc}", file=sys.stderr, flush=True)

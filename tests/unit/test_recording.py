@@ -399,21 +399,26 @@ def test_both_readers_report_the_same_damage(tmp_path: Path, config: Path) -> No
         assert _array_damage(cut) == words, size
 
 
-def test_a_corrupt_chunk_header_is_named_alike(tmp_path: Path) -> None:
-    path = tmp_path / "run.mcap"
+def _ten_chunks(path: Path, index: int) -> tuple[Sent, int, bytearray]:
+    """A recording of 1000 samples in chunks of 100: what was sent, where chunk ``index``
+    starts, and the file's bytes, to damage and write back."""
     sent = record(path, range(1000), flush_interval_ns=100 * DT)
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None
-    chunk = summary.chunk_indexes[2]
-    data = bytearray(path.read_bytes())
-    name = chunk.chunk_start_offset + 9 + 32  # the compression name, after its length
+    return sent, summary.chunk_indexes[index].chunk_start_offset, bytearray(path.read_bytes())
+
+
+def test_a_corrupt_chunk_header_is_named_alike(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    sent, start, data = _ten_chunks(path, 2)
+    name = start + 9 + 32  # the compression name, after its length
     assert data[name : name + 4] == b"zstd"
     data[name : name + 4] = b"zzzz"
     path.write_bytes(bytes(data))
     words = _damage(path)
     assert words is not None
-    assert f"skipped a corrupt CHUNK record at byte {chunk.chunk_start_offset}" in words
+    assert f"skipped a corrupt CHUNK record at byte {start}" in words
     assert "unsupported compression 'zzzz'" in words
     assert _array_damage(path) == words
     assert 0 < len(sent.messages) - arrays.scan_file(path).message_count < len(sent.messages) // 3
@@ -421,13 +426,8 @@ def test_a_corrupt_chunk_header_is_named_alike(tmp_path: Path) -> None:
 
 def test_a_chunk_crc_mismatch_is_caught_by_the_record_reader(tmp_path: Path) -> None:
     path = tmp_path / "run.mcap"
-    sent = record(path, range(1000), flush_interval_ns=100 * DT)
-    with open(path, "rb") as f:
-        summary = make_reader(f).get_summary()
-    assert summary is not None
-    chunk = summary.chunk_indexes[1]
-    data = bytearray(path.read_bytes())
-    crc = chunk.chunk_start_offset + 9 + 24  # the uncompressed CRC in the chunk header
+    sent, start, data = _ten_chunks(path, 1)
+    crc = start + 9 + 24  # the uncompressed CRC in the chunk header
     assert any(data[crc : crc + 4])  # the writer records CRCs
     data[crc] ^= 1
     path.write_bytes(bytes(data))
