@@ -1,6 +1,6 @@
 """Speed of lab.core.fuzzy.infer against scikit-fuzzy on the same rule base and points.
 
-Usage: python bench/fuzzy_speed.py [--points N] [--repeats R] [--seed S]
+Usage: python bench/fuzzy_speed.py [--points N] [--repeats R] [--seed S] [--json]
 
 Both run in this process on the same random points. Times are the median over R
 repeats, per evaluation. skfuzzy runs one evaluation per compute() (how a 1 kHz
@@ -19,6 +19,7 @@ from collections.abc import Callable
 import numba
 import numpy as np
 import skfuzzy
+from harness import emit, row
 from skfuzzy import control as skctrl
 
 from lab.core.fuzzy import CENTRES, HALF_WIDTH, PL, RULE_TABLE, SET_NAMES, infer
@@ -99,6 +100,7 @@ def main() -> None:
     parser.add_argument("--points", type=int, default=50, help="random (e, de) points")
     parser.add_argument("--repeats", type=int, default=5, help="repeats; the median is kept")
     parser.add_argument("--seed", type=int, default=0, help="numpy RNG seed")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
     # scikit-fuzzy 0.5 calls np.maximum(a, b, out) positionally, deprecated in numpy 2.
     warnings.filterwarnings("ignore", "Passing more than 2 positional", DeprecationWarning)
@@ -114,14 +116,25 @@ def main() -> None:
     ]
     results = [(name, *per_eval_s(fn, e, de, args.repeats, n)) for name, fn, n in evaluators]
     base_s, base_u = results[0][1], results[0][2]
-
+    gaps = [float(np.max(np.abs(u - base_u))) for _, _, u in results]
+    if args.json:
+        rows = [
+            row(
+                f"fuzzy inference per call, {name[6:]}",
+                f"{t * 1e6:.3f} us",
+                f"scikit-fuzzy {base_s * 1e3:.1f} ms",
+                f"{base_s / t:.0f}x",
+            )
+            for name, t, _ in results[2:]
+        ]
+        emit(rows, seconds={name: t for name, t, _ in results}, largest_difference=max(gaps))
+        return
     print(
         f"{args.points} random points in [-1, 1]^2, median of {args.repeats} repeats, "
         f"skfuzzy universe of {N_UNIVERSE} points"
     )
     print(f"{'evaluator':34s} {'time/eval':>12s} {'speed-up':>10s} {'max |u - u_sk|':>15s}")
-    for name, t, u in results:
-        gap = np.max(np.abs(u - base_u))
+    for (name, t, _), gap in zip(results, gaps):
         print(f"{name:34s} {t * 1e6:9.3f} us {base_s / t:9.0f}x {gap:15.2e}")
     print(
         "speed-up and u_sk are relative to skfuzzy, one compute() per point; "

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import statistics
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -27,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from harness import emit, row
 from mcap.reader import make_reader
 
 from lab import analysis, runplan
@@ -124,6 +126,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5, help="runs of lab.analysis.load")
     ap.add_argument("--baseline-repeats", type=int, default=1, help="runs of the mcap loop")
     ap.add_argument("--keep", type=Path, help="write the made recording here and keep it")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         path = args.file
@@ -133,7 +136,8 @@ def main() -> None:
             n = make_recording(path, args.minutes)
             print(
                 f"recorded {n} samples in {time.perf_counter() - start:.1f} s: {path} "
-                f"({path.stat().st_size / 1e6:.0f} MB)"
+                f"({path.stat().st_size / 1e6:.0f} MB)",
+                file=sys.stderr if args.json else sys.stdout,
             )
         analysis.load(path)  # warm-up: page cache, numba cache
         ours_s, ours_cpu, ours = timed(analysis.load, path, args.repeats)
@@ -141,6 +145,17 @@ def main() -> None:
         pd.testing.assert_frame_equal(ours, base)
         rows = len(ours)
         messages = analysis.scan_file(path).message_count
+        if args.json:
+            speed = f"{rows / ours_s / 1e6:.2f} M samples/s"
+            plain_speed = f"{rows / base_s / 1e6:.3f} M samples/s (mcap reader loop)"
+            what = f"lab.load of a {rows / 60_000:.3g}-minute 1 kHz recording"
+            emit(
+                [row(what, speed, plain_speed, f"{base_s / ours_s:.0f}x")],
+                samples=rows,
+                messages=messages,
+                seconds={"load": ours_s, "plain": base_s},
+            )
+            return
         print(
             f"{rows} samples, {messages} messages; "
             f"medians of {args.repeats} and {args.baseline_repeats} runs"

@@ -29,9 +29,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from harness import ROOT, emit, lab_env, row
 from pingpong import OVER_NS, cpu_list, free_port, measure
 
-ROOT = Path(__file__).resolve().parents[1]
 TICK = os.sysconf("SC_CLK_TCK")
 DAEMONS = ("device", "controller")  # the loop pair
 LATENCY = ("lab.loop.latency_", "pingpong.", "tick.")  # + p50_us, p99_us
@@ -68,8 +68,7 @@ def lab_run(args: argparse.Namespace, tmp: Path, cold: bool) -> dict:
     cmd += ["--trajectory", "circle", "--mode", "realtime", "--duration", str(args.duration)]
     cmd += ["--rig", args.rig, "--listen", f"tcp/127.0.0.1:{free_port()}", "--json"]
     cmd += ["--record", str(tmp / "run.mcap")] + (["--config", args.config] if args.config else [])
-    path = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
-    env = {**os.environ, "PYTHONPATH": path}
+    env = lab_env()
     if cold:
         env["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="numba-", dir=tmp)
     samples: list[tuple[float, dict[int, int]]] = []  # (monotonic s, {pid: ticks})
@@ -208,7 +207,7 @@ def main() -> None:
     summary["placement"] = runs[-1]["lab"].get("placement")
     summary["loop_cpus"] = runs[-1]["loop_cpus"]
     if args.json:
-        sys.stdout.write(json.dumps({"summary": summary, "runs": runs}) + "\n")
+        emit(rows(args, summary), summary=summary, runs=runs)
     else:
         report(args, summary)
 
@@ -219,6 +218,44 @@ def _fmt(x: float | None, kind: str) -> str:
 
 def _le(x: float | None, bound: float) -> bool:
     return x is not None and x <= bound
+
+
+def _lab_shares(s: dict) -> dict[str, float]:
+    """Each lab process's CPU share, from the summary's ``lab.cpu_share.NAME``."""
+    return {k.rsplit(".", 1)[1]: v for k, v in s.items() if k.startswith("lab.cpu_share.")}
+
+
+def rows(args: argparse.Namespace, s: dict) -> list[dict[str, str]]:
+    """The table's rows: the lab's loop against the bare ping-pong beside it."""
+    warmth = ", first run (empty kernel cache)" if args.cold else ""
+    run = f"lab up -c {args.controller}, {args.duration:g} s realtime{warmth}"
+    shares = _lab_shares(s)
+    bare = [s.get(f"pingpong.cpu_share.{n}") for n in DAEMONS]
+    out = [
+        row(
+            f"{run}: commands over 0.8 ms",
+            _fmt(s.get("lab.late_fraction"), "%"),
+            f"ping-pong {_fmt(s.get('pingpong.over_0p8ms'), '%')}",
+            "",
+        )
+    ]
+    for q in ("p50", "p99"):
+        lab, pp, _ = (_fmt(s.get(f"{w}{q}_us"), "us") for w in LATENCY)
+        ratio = "n/a" if s.get(f"ratio.{q}") is None else f"{s[f'ratio.{q}']:.1f}x"
+        out.append(row(f"{run}: state->command {q}", lab, f"ping-pong {pp}", ratio))
+    pair = [shares.get(n) for n in DAEMONS]
+    if shares and None not in pair + bare:
+        out.append(
+            row(
+                f"{run}: CPU of the loop pair (device + controller), of one core",
+                f"{sum(pair):.2f}",
+                f"ping-pong {sum(bare):.2f}",
+                f"{sum(pair) / sum(bare):.1f}x",
+            )
+        )
+        listed = ", ".join(f"{n} {_fmt(v, '%')}" for n, v in shares.items())
+        out.append(row(f"{run}: CPU, whole lab", f"{sum(shares.values()):.2f} ({listed})", "", ""))
+    return out
 
 
 def report(args: argparse.Namespace, s: dict) -> None:
@@ -239,7 +276,7 @@ def report(args: argparse.Namespace, s: dict) -> None:
         ratio = "n/a" if s.get(f"ratio.{q}") is None else f"{s[f'ratio.{q}']:.2f}x"
         print(f"{q:18}{lab:>15}{pp:>14}{ratio:>9}{tk:>10}")
     print(f"{'missing commands':18}{_fmt(s.get('lab.missing_fraction'), '%'):>15}")
-    shares = {k.rsplit(".", 1)[1]: v for k, v in s.items() if k.startswith("lab.cpu_share.")}
+    shares = _lab_shares(s)
     total = sum(shares.values())
     listed = ", ".join(f"{n} {_fmt(v, '%')}" for n, v in shares.items())
     print(f"CPU share of one core: {listed}; lab total {total:.2f} core")

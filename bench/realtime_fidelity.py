@@ -12,20 +12,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import statistics
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
+from pingpong import free_port
+
 
 def run(mode: str, controller: str, duration: float | None, port: int, out: Path) -> dict:
-    lab = shutil.which("lab") or sys.exit(
-        "bench: the `lab` command is not on PATH; pip install . first"
-    )
     cmd = [
-        lab,
+        sys.executable,
+        "-m",
+        "lab",
         "up",
         "--controller",
         controller,
@@ -51,8 +51,10 @@ def main() -> None:
     parser.add_argument(
         "--repeats", type=int, default=1, help="realtime runs; the median ratio is printed"
     )
-    parser.add_argument("--port", type=int, default=7651)
+    parser.add_argument("--port", type=int, default=None, help="hub port (default: a free one)")
     args = parser.parse_args()
+    if args.port is None:
+        args.port = free_port()
     with tempfile.TemporaryDirectory() as tmp:
         base = run("lockstep", args.controller, args.duration, args.port, Path(tmp))
         runs = [

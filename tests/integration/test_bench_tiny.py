@@ -43,3 +43,45 @@ def test_loop_realtime_measures_lab_and_its_baselines(children: Children) -> Non
     assert {"device", "controller", "recorder"} <= {
         k.rsplit(".", 1)[1] for k in summary if k.startswith("lab.cpu_share.")
     }
+
+
+def test_run_all_writes_every_table_between_its_markers(children: Children, tmp_path) -> None:
+    out = tmp_path / "BENCHMARKS.md"
+    out.write_text(
+        "# Benchmarks\n\nbefore\n\n<!-- run_all:begin -->\nold\n<!-- run_all:end -->\nafter\n"
+    )
+    script = str(ROOT / "bench" / "run_all.py")
+    child = children.run([sys.executable, script, "--tiny", "--out", str(out)])
+    assert child.proc.wait(timeout=280) == 0, child.stderr_tail()
+    text = out.read_text()
+    assert text.startswith("# Benchmarks\n\nbefore\n\n<!-- run_all:begin -->\n")
+    assert text.endswith("<!-- run_all:end -->\nafter\n")
+    assert "\nold\n" not in text
+    table = [line for line in text.splitlines() if line.startswith("| `")]
+    scripts = {line.split("`")[1] for line in table}
+    assert scripts == {
+        "loop_realtime",
+        "loop_lockstep",
+        "recorder_rate",
+        "fuzzy_speed",
+        "sim_speed",
+        "load_speed",
+    }
+    assert all(line.count(" | ") == 4 for line in table)  # script, figure, lab, baseline, ratio
+
+
+@pytest.mark.parametrize(
+    ("figure", "argv"),
+    [
+        ("encode_values is", ["codec_speed.py", "--calls", "100", "--repeats", "1"]),
+        ("full model, baseline", ["rig_substep.py", "--reference-us", "10", "--substeps-us", "50"]),
+        ("largest deviation", ["realtime_fidelity.py", "--duration", "1"]),
+    ],
+    ids=["codec_speed", "rig_substep", "realtime_fidelity"],
+)
+def test_the_other_scripts_run_on_a_tiny_size(
+    children: Children, figure: str, argv: list[str]
+) -> None:
+    child = children.run([sys.executable, str(ROOT / "bench" / argv[0]), *argv[1:]])
+    assert figure in child.expect(figure, 240.0)
+    assert child.proc.wait(timeout=60) == 0, child.stderr_tail()

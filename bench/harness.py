@@ -1,0 +1,32 @@
+"""What the bench scripts share: the rows each prints with ``--json`` (which
+``bench/run_all.py`` tabulates), and the environment of the lab processes they start.
+
+A row is one figure: what was measured, the lab's figure, the baseline measured beside it in
+the same run, and their ratio (all strings, formatted by the script that measured them).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def row(what: str, lab: str, baseline: str, ratio: str) -> dict[str, str]:
+    """One line of the table."""
+    return {"what": what, "lab": lab, "baseline": baseline, "ratio": ratio}
+
+
+def emit(rows: list[dict[str, str]], **data: Any) -> None:
+    """Print the script's one JSON object: its ``rows`` and whatever else it measured."""
+    sys.stdout.write(json.dumps({"rows": rows, **data}) + "\n")
+
+
+def lab_env(**extra: str) -> dict[str, str]:
+    """This environment with the checkout first on PYTHONPATH (``python -m lab`` runs it)."""
+    path = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
+    return {**os.environ, "PYTHONPATH": path, **extra}
