@@ -1,11 +1,13 @@
-"""Cost of encoding the device's truth: packed from the truth vector against built and encoded.
+"""Cost of the per-sample payloads built from arrays: the device's truth and the controller's
+telemetry, packed from their values against built and encoded.
 
 Usage: python bench/codec_speed.py [--calls 20000] [--repeats 5]
 
-The baseline is the general path, ``encode(RigTruth.from_truth(...))``: a message object
-built from the vector, then packed field by field. Ours is ``encode_values``, which packs the
-same bytes from the vector in one go (checked equal here). Prints the median time per call
-of each over the repeats, and their ratio.
+The baseline is the general path, ``encode(RigTruth.from_truth(...))`` and
+``encode(Telemetry.from_terms(...))``: a message object built from the array, then packed
+field by field. Ours is ``encode_values``, which packs the same bytes from the values in one
+go (checked equal here). Prints the median time per call of each over the repeats, and their
+ratio.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from collections.abc import Callable
 import numpy as np
 
 from lab.core import messages as msgs
+from lab.core.controllers import NTERMS
 
 
 def per_call_us(f: Callable[[], bytes], calls: int) -> float:
@@ -33,22 +36,28 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     truth = np.linspace(-1.0, 1.0, 2 * len(msgs.TRUTH_VALUES))
+    terms = np.linspace(-1.0, 1.0, 2 * NTERMS).reshape(2, NTERMS)
     stamp = msgs.stamp_from_ns(1_700_000_000_123_456_789)
-
-    def general() -> bytes:
-        return msgs.encode(msgs.RigTruth.from_truth(stamp, 42, truth))
-
-    def packed() -> bytes:
-        return msgs.encode_values(msgs.RigTruth, stamp, 42, truth)
-
-    assert general() == packed()
-    times = {}
-    for name, f in (("encode(from_truth)", general), ("encode_values", packed)):
-        per_call_us(f, 1000)  # warm-up
-        times[name] = statistics.median(per_call_us(f, args.calls) for _ in range(args.repeats))
-        print(f"{name:20} {times[name]:7.2f} us per call")
-    ratio = times["encode(from_truth)"] / times["encode_values"]
-    print(f"encode_values is {ratio:.1f}x the general path")
+    pairs = {
+        "truth": (
+            lambda: msgs.encode(msgs.RigTruth.from_truth(stamp, 42, truth)),
+            lambda: msgs.encode_values(msgs.RigTruth, stamp, 42, truth),
+        ),
+        "telemetry": (
+            lambda: msgs.encode(msgs.Telemetry.from_terms(stamp, 42, 1, terms)),
+            lambda: msgs.encode_values(msgs.Telemetry, stamp, 42, msgs.telemetry_values(1, terms)),
+        ),
+    }
+    for name, (general, packed) in pairs.items():
+        assert general() == packed()
+        times = []
+        for f in (general, packed):
+            per_call_us(f, 1000)  # warm-up
+            times.append(statistics.median(per_call_us(f, args.calls) for _ in range(args.repeats)))
+        print(
+            f"{name:10} built and encoded {times[0]:6.2f} us, encode_values {times[1]:6.2f} us "
+            f"per call: encode_values is {times[0] / times[1]:.1f}x the general path"
+        )
 
 
 if __name__ == "__main__":

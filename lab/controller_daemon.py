@@ -75,8 +75,8 @@ def run(d: Daemon) -> None:
             stamp = msgs.stamp_from_ns(put_ns)
             kind = active.controller.kind
             command_pub.put(msgs.encode(msgs.Command(stamp, k, tuple(duty), int(kind))), k)
-            telemetry = msgs.Telemetry.from_terms(stamp, k, kind, active.controller.terms)
-            telemetry_pub.put(msgs.encode(telemetry), k)
+            terms = msgs.telemetry_values(kind, active.controller.terms)
+            telemetry_pub.put(msgs.encode_values(msgs.Telemetry, stamp, k, terms), k)
             transport.record(k, arrived_ns - msgs.stamp_to_ns(state.stamp))
             compute.record(k, put_ns - arrived_ns)
             n = k + 1

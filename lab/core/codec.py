@@ -116,13 +116,19 @@ class Cdr:
         body = [split(f.metadata["ros"]) for f in dataclasses.fields(cls)[2:]]
         self.floats = sum(max(n, 1) for _, n in body) if all(t == "float64" for t, _ in body) else 0
 
-    def pack(self, stamp: tuple[int, int], sample: int, values: np.ndarray) -> bytes:
-        """The payload whose fields after stamp and sample are ``values``, in field order: the
-        same bytes as :meth:`encode`, without building the message (float64 bodies only)."""
-        body = np.ascontiguousarray(values, dtype="<f8")
-        if not self.floats or body.shape != (self.floats,):
-            raise MessageError(f"{self.cls.NAME}: cannot pack {body.shape} values as its body")
-        return HEAD.pack(CDR_LE, stamp[0], stamp[1], sample) + body.tobytes()
+    def pack(self, stamp: tuple[int, int], sample: int, values: Any) -> bytes:
+        """The payload whose fields after stamp and sample are ``values``, flattened in field
+        order: the same bytes as :meth:`encode`, without building the message. A float64-only
+        body packs from an array in one go."""
+        if self.floats:
+            body = np.ascontiguousarray(values, dtype="<f8")
+            if body.shape != (self.floats,):
+                raise MessageError(f"{self.cls.NAME}: cannot pack {body.shape} values as its body")
+            return HEAD.pack(CDR_LE, stamp[0], stamp[1], sample) + body.tobytes()
+        try:
+            return self.struct.pack(CDR_LE, stamp[0], stamp[1], sample, *values)
+        except struct.error as exc:
+            raise MessageError(f"{self.cls.NAME}: cannot pack its body: {exc}") from None
 
     def encode(self, msg: Any) -> bytes:
         values: list[Any] = []

@@ -24,6 +24,7 @@ class ReferenceJoin:
     def __init__(self, timeout_s: float) -> None:
         self.timeout_s = timeout_s
         self._refs: dict[int, np.ndarray] = {}
+        self._taken = -1  # the last sample taken: references at or before it are not needed
         self._k = -1
         self._deadline_ns = 0
 
@@ -32,8 +33,9 @@ class ReferenceJoin:
         return len(self._refs)
 
     def add(self, sample: int, angle: tuple[float, float]) -> None:
-        """Reference ``sample`` arrived: joint angles (rad)."""
-        self._refs[sample] = np.array(angle)
+        """Reference ``sample`` arrived: joint angles (rad); kept unless it is already past."""
+        if sample > self._taken:
+            self._refs[sample] = np.array(angle)
 
     def due(self, k: int, now_ns: int) -> None:
         """State ``k`` arrived at ``now_ns``: its reference is due within ``timeout_s``."""
@@ -44,8 +46,13 @@ class ReferenceJoin:
         """Reference ``k`` (angles, rad) if it is here, and the older ones dropped; else None."""
         if k not in self._refs:
             return None
-        for old in [i for i in self._refs if i < k]:
-            del self._refs[old]
+        if k - self._taken <= len(self._refs):  # the usual next sample: only the gap to drop
+            for old in range(self._taken + 1, k):
+                self._refs.pop(old, None)
+        else:
+            for old in [i for i in self._refs if i < k]:
+                del self._refs[old]
+        self._taken = max(self._taken, k)
         return self._refs.pop(k)
 
     def check(self, now_ns: int) -> None:

@@ -211,6 +211,19 @@ TELEMETRY_TERMS: Mapping[str, int | slice] = MappingProxyType(
 """Each array field of :class:`Telemetry` and its index in the last axis of the controller
 terms (per joint); the weights take three, boom's then arm's on the wire."""
 
+_TELEMETRY_FLAT = np.concatenate(
+    [
+        np.arange(2 * ctl.NTERMS).reshape(2, ctl.NTERMS)[:, at].ravel()
+        for at in TELEMETRY_TERMS.values()
+    ]
+)  # where each float of a Telemetry's body is in the flattened terms
+
+
+def telemetry_values(kind: int, terms: np.ndarray) -> list[float]:
+    """The body of the :class:`Telemetry` of a controller's terms (shape (2, NTERMS)), for
+    :func:`encode_values`: the same message as :meth:`Telemetry.from_terms`."""
+    return [int(kind), *np.asarray(terms).ravel()[_TELEMETRY_FLAT].tolist()]
+
 
 def _pick(where: Mapping[str, int | slice], values: np.ndarray) -> dict[str, tuple[Any, ...]]:
     """Field values taken from the last axis of ``values`` at ``where``, flattened."""
@@ -230,9 +243,10 @@ def encode(msg: Message) -> bytes:
     return _CODECS[type(msg)].encode(msg)
 
 
-def encode_values(cls: type[Message], stamp: Time, sample: int, values: np.ndarray) -> bytes:
-    """The payload of ``cls`` whose fields after stamp and sample are ``values`` (float64, in
-    field order: a :class:`RigTruth`'s is the truth vector), as :func:`encode` would give it."""
+def encode_values(cls: type[Message], stamp: Time, sample: int, values: Any) -> bytes:
+    """The payload of ``cls`` whose fields after stamp and sample are ``values``, flattened in
+    field order (a :class:`RigTruth`'s is the truth vector, a :class:`Telemetry`'s
+    :func:`telemetry_values`), as :func:`encode` would give it; MessageError if they do not fit."""
     codec = _CODECS[cls]
     if not isinstance(codec, Cdr):
         raise MessageError(f"{cls.NAME}: JSON has no fixed layout")

@@ -38,7 +38,7 @@ def controller(cfg: ctl.ControllersConfig, dt: float) -> None:
         c.reset(np.zeros(2))
         duty = c.step(np.zeros(2), np.zeros(2), dt)
         msgs.encode(msgs.Command(stamp, 0, (float(duty[0]), float(duty[1])), int(kind)))
-        msgs.encode(msgs.Telemetry.from_terms(stamp, 0, kind, c.terms))
+        msgs.encode_values(msgs.Telemetry, stamp, 0, msgs.telemetry_values(kind, c.terms))
     state = msgs.RigState(stamp, 0, 0.0, (0.0, 0.0), (0, 0))
     msgs.decode(msgs.RigState, msgs.encode(state))
     reference = msgs.Reference(stamp, 0, (0.0, 0.0), (0.0, 0.0), 0.0, 0.0)

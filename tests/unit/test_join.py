@@ -38,6 +38,26 @@ def test_a_reference_that_has_not_come_yet_is_none_and_drops_nothing() -> None:
     assert len(join) == 0
 
 
+def test_a_reference_already_past_is_not_kept_and_the_join_stays_bounded() -> None:
+    join = ReferenceJoin(2.0)
+    for k in range(50):
+        join.add(k, (float(k), 0.0))
+    for k in range(1000):  # the trajectory keeps 50 ahead of the rig
+        join.add(k + 50, (float(k + 50), 0.0))
+        np.testing.assert_array_equal(join.take(k), [float(k), 0.0])
+        join.add(k, (0.0, 0.0))  # a repeat of a sample taken: too late to matter
+        assert len(join) == 50
+    assert join.take(999) is None
+
+
+def test_a_state_far_ahead_drops_every_older_reference() -> None:
+    join = ReferenceJoin(2.0)
+    for k in (3, 5, 10**9, 10**9 + 1):
+        join.add(k, (float(k), 0.0))
+    np.testing.assert_array_equal(join.take(10**9), [1e9, 0.0])
+    assert len(join) == 1
+
+
 def test_references_arriving_out_of_order_join_by_sample() -> None:
     join = ReferenceJoin(2.0)
     join.add(2, (0.2, 0.0))

@@ -341,14 +341,28 @@ def test_rig_truth_takes_the_truth_vector_in_field_order() -> None:
     assert m.encode_values(m.RigTruth, m.Time(1, 2), 3, truth) == m.encode(msg)
 
 
-def test_only_float64_bodies_pack_from_values() -> None:
+def test_values_pack_any_body_in_field_order() -> None:
     ref = m.Reference(m.Time(5, 6), 7, (0.1, 0.2), (0.3, 0.4), 0.5, 0.6)
     values = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
     assert m.encode_values(m.Reference, m.Time(5, 6), 7, values) == m.encode(ref)
+    state = m.RigState(m.Time(1, 2), 3, 0.003, (0.1, 0.2), (10, -20))
+    assert m.encode_values(m.RigState, m.Time(1, 2), 3, [0.003, 0.1, 0.2, 10, -20]) == m.encode(
+        state
+    )
     with pytest.raises(m.MessageError, match="RigState"):
-        m.encode_values(m.RigState, m.Time(0, 0), 0, np.zeros(5))  # int32 counts in its body
+        m.encode_values(m.RigState, m.Time(0, 0), 0, np.zeros(5))  # its counts are int32
     with pytest.raises(m.MessageError, match="Reference"):
         m.encode_values(m.Reference, m.Time(0, 0), 0, np.zeros(5))  # one value short
+
+
+def test_telemetry_values_give_the_message_of_the_terms() -> None:
+    from lab.core.controllers import NTERMS, Kind
+
+    terms = np.random.default_rng(0).normal(size=(2, NTERMS))
+    for kind in Kind:
+        msg = m.Telemetry.from_terms(m.Time(1, 2), 3, kind, terms)
+        packed = m.encode_values(m.Telemetry, m.Time(1, 2), 3, m.telemetry_values(kind, terms))
+        assert packed == m.encode(msg)
 
 
 def test_telemetry_takes_the_controller_terms() -> None:
