@@ -42,6 +42,31 @@ def read_toml(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: invalid TOML: {exc}") from None
 
 
+def dumps(table: Mapping[str, Any], header: str = "") -> str:
+    """A TOML override file of nested tables of numbers, strings and arrays (what ``lab
+    identify`` and ``lab tune`` write); ``header`` lines become comments. Floats keep every
+    digit (repr), so the file reads back to the same values."""
+
+    def value(v: Any) -> str:
+        if isinstance(v, list | tuple):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return repr(float(v)) if isinstance(v, float) else str(v)
+
+    def section(name: str, t: Mapping[str, Any]) -> list[str]:
+        plain = [f"{k} = {value(v)}" for k, v in t.items() if not isinstance(v, Mapping)]
+        lines = ([f"[{name}]"] if name and plain else []) + plain
+        for k, v in t.items():
+            if isinstance(v, Mapping):
+                sub = section(f"{name}.{k}" if name else k, v)
+                lines += ["", *sub] if sub and sub[0].startswith("[") else sub
+        return lines
+
+    comments = [f"# {line}" for line in header.splitlines()]
+    return "\n".join([*comments, *section("", table)]).strip("\n") + "\n"
+
+
 def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     """Deep-merge ``over`` into a copy of ``base``: tables merge, other values replace."""
     out = dict(base)

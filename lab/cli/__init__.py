@@ -1,10 +1,10 @@
 """The `lab` command line (typer), one module per verb group.
 
 ``run`` (sim, up, daemon), ``view`` (echo, status, switch), ``recordings`` (info, report,
-compare, recover); ``options`` holds the option types they share and ``tables`` the metrics
-table. Every error a user can cause ends in one line on stderr naming the problem and exit
-code 2; a run that fails ends with exit code 1, Ctrl-C with 130. Commands import what they
-need when they run, so that `lab sim` never loads zenoh.
+compare, recover), ``model`` (identify, tune); ``options`` holds the option types they share
+and ``tables`` the metrics table. Every error a user can cause ends in one line on stderr
+naming the problem and exit code 2; a run that fails ends with exit code 1, Ctrl-C with 130.
+Commands import what they need when they run, so that `lab sim` never loads zenoh.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from typing import Any
 import typer
 from typer.core import TyperGroup
 
-from lab.cli import recordings, run, view
+from lab.cli import model, recordings, run, view
 from lab.errors import LabError
 
 __all__ = ["INTERRUPTED", "app", "main"]
@@ -67,6 +67,8 @@ for command in (
     recordings.report,
     recordings.compare,
     recordings.recover,
+    model.identify,
+    model.tune,
 ):
     app.command()(command)
 

@@ -77,7 +77,8 @@ OFF_GEOM = OFF_DYN + NDYN  # boom mount; the arm mount follows at OFF_GEOM + NGE
 OFF_MMP = OFF_GEOM + 2 * NGEOM
 OFF_RED = OFF_MMP + NMMP
 R_GAIN_EXTEND, R_GAIN_RETRACT, R_TAU, R_SHIFT, R_CREEP = range(5)
-OFF_SENS = OFF_RED + 5
+NRED = 5  # reduced-model values per joint; the arm's block follows the boom's
+OFF_SENS = OFF_RED + 2 * NRED
 NP = OFF_SENS + NSENS
 MODEL_FULL, MODEL_REDUCED = 0.0, 1.0
 
@@ -92,24 +93,51 @@ NTRUTH = 16
 sample, in that order; SI units."""
 
 
+FIELDS_REDUCED = (
+    "gain_extend_m_s_v",
+    "gain_retract_m_s_v",
+    "time_constant_s",
+    "shift_deadzone_v",
+    "creep_m_s",
+)
+"""The fields of ReducedParams in the order of R_GAIN_EXTEND .. R_CREEP."""
+Pair = float | tuple[float, float]
+"""A reduced-model value: one number for both joints, or [boom, arm]."""
+
+
 @dataclass(frozen=True, slots=True)
 class ReducedParams:
-    """First-order duty-to-piston-speed model of one MMP (MODEL.md "Reduced-order default")."""
+    """First-order duty-to-piston-speed model of each MMP (MODEL.md "Reduced-order default").
 
-    gain_extend_m_s_v: float  # K+, piston speed per volt extending, m/s/V
-    gain_retract_m_s_v: float  # K-, piston speed per volt retracting, m/s/V
-    time_constant_s: float  # tau, s
-    shift_deadzone_v: float  # u' = sign(u) max(0, |u| - shift), V
-    creep_m_s: float  # piston speed at u' = 0 (negative retracts), m/s
+    Each value is one number for both joints or a (boom, arm) pair (``lab identify`` fits one
+    per joint); it is stored as the pair.
+    """
+
+    gain_extend_m_s_v: Pair  # K+, piston speed per volt extending, m/s/V
+    gain_retract_m_s_v: Pair  # K-, piston speed per volt retracting, m/s/V
+    time_constant_s: Pair  # tau, s
+    shift_deadzone_v: Pair  # u' = sign(u) max(0, |u| - shift), V
+    creep_m_s: Pair  # piston speed at u' = 0 (negative retracts), m/s
 
     def __post_init__(self) -> None:
+        for name in FIELDS_REDUCED:
+            value = getattr(self, name)
+            object.__setattr__(
+                self,
+                name,
+                (float(value), float(value)) if isinstance(value, int | float) else value,
+            )
         for name in ("gain_extend_m_s_v", "gain_retract_m_s_v", "time_constant_s"):
-            if not getattr(self, name) > 0:
+            if not all(v > 0 for v in getattr(self, name)):
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        if not self.shift_deadzone_v >= 0:
+        if not all(v >= 0 for v in self.shift_deadzone_v):
             raise ValueError(f"shift_deadzone_v must be >= 0, got {self.shift_deadzone_v}")
-        if not abs(self.creep_m_s) <= 1e-3:
+        if not all(abs(v) <= 1e-3 for v in self.creep_m_s):
             raise ValueError(f"|creep_m_s| must be <= 1e-3 m/s, got {self.creep_m_s}")
+
+    def joint(self, j: int) -> tuple[float, ...]:
+        """The NRED values of joint j (0 boom, 1 arm), in the kernels' R_* order."""
+        return tuple(getattr(self, name)[j] for name in FIELDS_REDUCED)  # type: ignore[index]
 
 
 @dataclass(frozen=True, slots=True)
@@ -148,7 +176,6 @@ class RigParams:
 
 def pack(params: RigParams) -> np.ndarray:
     """The float64 parameter vector P the kernels read (model choice included)."""
-    r = params.reduced
     return np.concatenate(
         [
             [MODEL_FULL if params.model == "full" else MODEL_REDUCED, params.substep_s],
@@ -156,13 +183,8 @@ def pack(params: RigParams) -> np.ndarray:
             pack_mount(params.boom),
             pack_mount(params.arm),
             pack_mmp(params.mmp),
-            [
-                r.gain_extend_m_s_v,
-                r.gain_retract_m_s_v,
-                r.time_constant_s,
-                r.shift_deadzone_v,
-                r.creep_m_s,
-            ],
+            params.reduced.joint(0),
+            params.reduced.joint(1),
             pack_sensors(params.encoder, params.pwm),
         ]
     )
@@ -291,19 +313,19 @@ def _full_step(x: np.ndarray, dt: float, p: np.ndarray) -> None:
 
 @numba.njit(cache=True, error_model="numpy")
 def _reduced_step(x: np.ndarray, dt: float, p: np.ndarray) -> None:
-    tau = p[OFF_RED + R_TAU]
-    decay = math.exp(-dt / tau)
     stroke_max = p[OFF_MMP + M_STROKE]
     for j in range(2):
-        gb = OFF_GEOM + j * NGEOM
+        gb, rb = OFF_GEOM + j * NGEOM, OFF_RED + j * NRED
+        tau = p[rb + R_TAU]
+        decay = math.exp(-dt / tau)
         u = x[X_V + j]
-        mag = abs(u) - p[OFF_RED + R_SHIFT]
+        mag = abs(u) - p[rb + R_SHIFT]
         if mag <= 0.0:
-            target = p[OFF_RED + R_CREEP]
+            target = p[rb + R_CREEP]
         elif u > 0.0:
-            target = p[OFF_RED + R_GAIN_EXTEND] * mag
+            target = p[rb + R_GAIN_EXTEND] * mag
         else:
-            target = -p[OFF_RED + R_GAIN_RETRACT] * mag
+            target = -p[rb + R_GAIN_RETRACT] * mag
         v = x[X_SPEED + j]
         stroke = x[X_STROKE + j] + target * dt + (v - target) * tau * (1.0 - decay)
         v = target + (v - target) * decay
@@ -327,6 +349,14 @@ def step(x: np.ndarray, duty: np.ndarray, dt: float, p: np.ndarray) -> None:
         _full_step(x, dt, p)
     else:
         _reduced_step(x, dt, p)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def place(x: np.ndarray, p: np.ndarray, j: int, q: float) -> None:
+    """Put joint j at angle q (rad), its other state kept (the reduced model: its stroke)."""
+    x[X_Q + j] = q
+    if p[P_MODEL] == MODEL_REDUCED:
+        x[X_STROKE + j], _ = cylinder(p, OFF_GEOM + j * NGEOM, math.cos(q), math.sin(q))
 
 
 @numba.njit(cache=True, error_model="numpy")

@@ -10,6 +10,7 @@ Three sources (``build``):
   assumed, MODEL.md section 5), x = xc + R cos(phi), y = yc + R sin(phi),
   phi = phi0 +/- 2 pi t / period; joint angles by IK, rates by the inverse Jacobian of the
   analytic tip velocity. "ccw" is counter-clockwise in the x-y plane (x forward, y up).
+- ``"prbs"``, ``"chirp"``: excitation for identification runs (:mod:`lab.core.excitation`).
 - a CSV file with header ``t,x,y`` (s, m) or ``t,boom_deg,arm_deg`` (s, deg), ``#`` comment
   and blank lines allowed, linearly interpolated onto the grid (np.interp). Rates are the exact
   derivative of that interpolant: the slope of the segment starting at or before t, 0 where
@@ -35,6 +36,8 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from lab.core import excitation
+from lab.core.excitation import ExciteConfig
 from lab.core.kinematics import (
     Singular,
     Unreachable,
@@ -112,10 +115,11 @@ class CircleConfig:
 
 @dataclass(frozen=True, slots=True)
 class TrajectoryConfig:
-    """The ``[trajectory]`` table: both built-in trajectories and the joint-limit margin (deg)."""
+    """The ``[trajectory]`` table: the built-in trajectories and the joint-limit margin (deg)."""
 
     steps: StepsConfig
     circle: CircleConfig
+    excite: ExciteConfig
     limit_margin_deg: float
 
     def __post_init__(self) -> None:
@@ -165,8 +169,8 @@ def build(
 ) -> Trajectory:
     """The reference of ``spec`` on the grid of step dt (s).
 
-    ``spec`` is "steps", "circle" or a CSV path (a Path is always a file); ``duration`` (s)
-    None means the trajectory's own length; l1, l2 are the link lengths (m). Raises
+    ``spec`` is "steps", "circle", "prbs", "chirp" or a CSV path (a Path is always a file);
+    ``duration`` (s) None means the trajectory's own length; l1, l2 are the link lengths (m). Raises
     TrajectoryError for a bad file or option, Unreachable for a tip point outside the
     workspace and Singular for a tip path through a kinematic singularity.
     """
@@ -176,6 +180,9 @@ def build(
         return _steps(cfg.steps, dt, duration, l1, l2)
     if spec == "circle":
         return _circle(cfg.circle, dt, duration, l1, l2)
+    if spec in excitation.KINDS:
+        t = _grid(dt, cfg.excite.duration_s if duration is None else duration)
+        return _from_angles(str(spec), t, *excitation.angles(str(spec), cfg.excite, t), l1, l2)
     return _from_file(Path(spec), dt, duration, l1, l2)
 
 

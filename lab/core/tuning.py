@@ -1,0 +1,273 @@
+"""Tuning a controller's gains on the in-process loop (``lab tune``).
+
+The objective of a gain set is, summed over both joints, its tracking metric (max |e|, RMS e
+or IAE) on the tuning trajectory divided by the configured gains' own, so 2.0 is the
+configured gains and both joints weigh alike. A gain set that holds the duty at +-1 on
+more of the run than allowed (``saturation_limit``) pays a penalty growing with the excess.
+``scipy.optimize.differential_evolution`` searches the bounds (in [0, 1] coordinates,
+logarithmic where the lower bound is > 0: :mod:`lab.core.bounded`), from a population that
+holds the configured gains, with a fixed seed and deferred updating, so a generation is
+evaluated as one batch through any ``map``: the result is the same in one process or many.
+
+The tuned gains are then run on the validation trajectory and refused (:func:`verdict`) if
+they saturate there beyond the limit, or are unstable there: any error not finite, or the
+RMS error over the run's last tenth (a settled hold on the steps) more than
+``UNSTABLE_FACTOR`` times the configured gains' plus one encoder count.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from functools import partial
+from typing import Any, Literal
+
+import numpy as np
+from scipy.optimize import differential_evolution
+
+from lab.core import JOINTS, loop
+from lab.core import controllers as ctl
+from lab.core.bounded import Bounded
+from lab.core.metrics import JointMetrics, tracking
+from lab.core.rig import RigParams, rad_per_count
+from lab.core.trajectory import Trajectory
+from lab.core.units import DEG_PER_RAD
+from lab.errors import LabError
+
+Objective = Literal["max", "rms", "iae"]
+OBJECTIVES: dict[str, str] = {
+    "max": "max_abs_error_deg",
+    "rms": "rms_error_deg",
+    "iae": "iae_deg_s",
+}
+GAINS: dict[ctl.Kind, dict[str, tuple[float, float]]] = {
+    ctl.Kind.PID: {"kp_v_per_deg": (0.1, 20.0), "ti_s": (0.02, 20.0), "td_s": (0.0, 0.1)},
+    ctl.Kind.FPID: {
+        "k1_per_deg": (0.05, 5.0),
+        "k2_s_per_deg": (0.005, 0.5),
+        "alpha": (0.5, 100.0),
+        "beta": (0.5, 12.0),
+    },
+    ctl.Kind.FN: {
+        "k1_per_deg": (0.05, 5.0),
+        "k2_s_per_deg": (0.005, 0.5),
+        "eta": (0.0, 1.0),
+        "kpd_v_per_deg": (0.0, 5.0),
+    },
+}
+"""What ``lab tune`` moves per controller ([controllers.<name>] keys) and within what bounds."""
+SATURATION_SHARE = 0.10  # a gain set may hold |duty| = 1 this share of a run, or as the configured
+UNSTABLE_FACTOR = 3.0
+PENALTY = 10.0  # objective added per unit of saturated share beyond the limit
+
+
+class TuneError(LabError, ValueError):
+    """A tuning that cannot be set up: unknown gain or impossible bounds."""
+
+
+def gains(
+    kind: ctl.Kind,
+    config: ctl.ControllersConfig,
+    bounds: dict[str, tuple[float, float]] | None = None,
+) -> list[Bounded]:
+    """The gains of ``kind`` to tune, ``bounds`` replacing the default ones, checked."""
+    table = _table(kind, config)
+    known = GAINS[kind]
+    unknown = sorted(set(bounds or {}) - set(known))
+    if unknown:
+        raise TuneError(
+            f"unknown gain {unknown[0]!r} of {kind.name.lower()} (tuned: {', '.join(known)})"
+        )
+    out = []
+    for name, default in known.items():
+        low, high = (bounds or {}).get(name, default)
+        try:
+            g = Bounded(name, None, low, high)
+            start = float(getattr(table, name))
+            if not low <= start <= high:
+                raise ValueError(f"the configured {name} {start:g} is outside [{low:g}, {high:g}]")
+            for edge in (low, high):
+                apply(kind, config, [g], [edge])
+        except ValueError as exc:
+            raise TuneError(f"bounds of {name} cannot hold: {exc}") from None
+        out.append(g)
+    return out
+
+
+def _table(kind: ctl.Kind, config: ctl.ControllersConfig) -> Any:
+    return getattr(config, kind.name.lower())
+
+
+def apply(
+    kind: ctl.Kind, config: ctl.ControllersConfig, names: list[Bounded], values: Iterable[float]
+) -> ctl.ControllersConfig:
+    """``config`` with the gains of ``kind`` set (ValueError if the controller refuses one)."""
+    changes = {g.name: float(v) for g, v in zip(names, values)}
+    table = dataclasses.replace(_table(kind, config), **changes)
+    return dataclasses.replace(config, **{kind.name.lower(): table})
+
+
+@dataclass(frozen=True, slots=True)
+class Score:
+    """One gain set on one trajectory: metrics per joint, share of samples at |duty| = 1
+    per joint, and the RMS error (deg) over the run's last tenth per joint."""
+
+    metrics: dict[str, JointMetrics]
+    saturated: tuple[float, float]
+    tail_rms_deg: tuple[float, float]
+
+    @property
+    def finite(self) -> bool:
+        return all(math.isfinite(v) for m in self.metrics.values() for v in m.as_dict().values())
+
+
+def score(
+    rig: RigParams,
+    config: ctl.ControllersConfig,
+    kind: ctl.Kind,
+    reference: Trajectory,
+    dt: float,
+) -> Score:
+    """Run ``kind`` with ``config`` on ``reference`` in process and score it."""
+    result = loop.simulate(rig, config, kind, reference, dt)
+    e = result.error_deg
+    tail = e[-max(1, len(e) // 10) :]
+    sat = np.mean(np.abs(result.duty) >= 1.0 - 1e-9, axis=0)
+    rms = np.sqrt(np.mean(tail * tail, axis=0))
+    return Score(tracking(e, dt), (float(sat[0]), float(sat[1])), (float(rms[0]), float(rms[1])))
+
+
+@dataclass(frozen=True, slots=True)
+class Problem:
+    """Everything one evaluation needs (picklable, so a process pool can run it)."""
+
+    rig: RigParams
+    config: ctl.ControllersConfig
+    kind: ctl.Kind
+    reference: Trajectory
+    dt: float
+    gains: tuple[Bounded, ...]
+    objective: Objective
+    baseline: Score
+
+
+def allowed(baseline: Score, j: int) -> float:
+    """Share of a run joint j may spend at |duty| = 1: SATURATION_SHARE, or as much as the
+    configured gains (``baseline``) do on that trajectory."""
+    return max(SATURATION_SHARE, baseline.saturated[j])
+
+
+def cost(problem: Problem, s: Score) -> float:
+    """The objective of a score: 2.0 for the baseline's, lower is better."""
+    if not s.finite:
+        return math.inf
+    key = OBJECTIVES[problem.objective]
+    total = 0.0
+    for j, name in enumerate(JOINTS):
+        base = getattr(problem.baseline.metrics[name], key)
+        total += getattr(s.metrics[name], key) / base if base > 0 else 0.0
+        total += PENALTY * max(0.0, s.saturated[j] - allowed(problem.baseline, j))
+    return total
+
+
+def evaluate(problem: Problem, u: np.ndarray) -> float:
+    """The objective of the gains at unit coordinates u; inf if the controller refuses them."""
+    try:
+        config = apply(
+            problem.kind,
+            problem.config,
+            list(problem.gains),
+            [g.from_unit(float(x)) for g, x in zip(problem.gains, u)],
+        )
+    except ValueError:
+        return math.inf
+    return cost(problem, score(problem.rig, config, problem.kind, problem.reference, problem.dt))
+
+
+@dataclass(frozen=True, slots=True)
+class Tuned:
+    """What :func:`tune` found: the gains, their objective and how many runs it took."""
+
+    config: ctl.ControllersConfig
+    values: dict[str, float]
+    cost: float
+    evaluations: int
+    generations: int
+
+
+Mapper = Callable[[Callable[[Any], float], Iterable[Any]], Iterator[float]]
+
+
+def population(evaluations: int, dims: int) -> tuple[int, int]:
+    """(population multiplier, generations after the first) spending about ``evaluations``."""
+    multiplier = max(2, min(5, evaluations // (4 * dims)))
+    return multiplier, max(0, evaluations // (multiplier * dims) - 1)
+
+
+def tune(
+    problem: Problem,
+    evaluations: int,
+    seed: int,
+    mapper: Mapper = map,
+    progress: Callable[[int, int, float], None] | None = None,
+) -> Tuned:
+    """Differential evolution over ``problem.gains`` within about ``evaluations`` runs.
+
+    ``mapper`` evaluates a generation (``map``, or a process pool's); ``progress`` is called
+    after each generation with (generation, generations, best cost so far).
+    """
+    table = _table(problem.kind, problem.config)
+    x0 = [g.to_unit(float(getattr(table, g.name))) for g in problem.gains]
+    multiplier, generations = population(evaluations, len(problem.gains))
+    done = 0
+
+    def callback(intermediate_result: Any) -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, generations, float(intermediate_result.fun))
+
+    result = differential_evolution(
+        partial(evaluate, problem),
+        [(0.0, 1.0)] * len(problem.gains),
+        x0=x0,
+        seed=seed,
+        popsize=multiplier,
+        maxiter=generations,
+        polish=False,
+        updating="deferred",
+        workers=mapper,
+        callback=callback,
+    )
+    values = [g.from_unit(float(x)) for g, x in zip(problem.gains, result.x)]
+    config = apply(problem.kind, problem.config, list(problem.gains), values)
+    return Tuned(
+        config,
+        {g.name: v for g, v in zip(problem.gains, values)},
+        float(result.fun),
+        int(result.nfev),
+        done,
+    )
+
+
+def verdict(rig: RigParams, baseline: Score, tuned: Score) -> str:
+    """Why tuned gains are refused on a trajectory ("" if they are not); ``baseline`` is the
+    configured gains' score there."""
+    if not tuned.finite:
+        return "the errors are not finite (unstable)"
+    count_deg = rad_per_count(rig) * DEG_PER_RAD
+    for j, name in enumerate(JOINTS):
+        if tuned.saturated[j] > allowed(baseline, j):
+            return (
+                f"{name}: the duty is saturated {100 * tuned.saturated[j]:.1f} % of the run"
+                f" (at most {100 * allowed(baseline, j):.1f} %)"
+            )
+        bound = UNSTABLE_FACTOR * baseline.tail_rms_deg[j] + count_deg
+        if tuned.tail_rms_deg[j] > bound:
+            return (
+                f"{name}: unstable, RMS error {tuned.tail_rms_deg[j]:.3f} deg over the last"
+                f" tenth of the run (the configured gains: {baseline.tail_rms_deg[j]:.3f} deg)"
+            )
+    return ""
