@@ -58,7 +58,7 @@ def _write(path: Path, table: dict[str, Any], header: str) -> None:
 
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(dumps(table, header))
-    typer.echo(f"wrote {path}")
+    typer.echo(f"wrote {path}", err=True)
 
 
 def identify(

@@ -10,7 +10,8 @@ its duty, recorded like any run's, is what ``lab identify`` fits the model to.
   through every amplitude (the deadband and the gain are then told apart). Seeded: the same
   seed gives the same reference.
 - ``chirp``: a sine swept logarithmically over ``band_hz`` (boom up, arm down, so the joints
-  are not in step), its amplitude cut where the peak rate would exceed ``rate_deg_s``.
+  are not in step), its amplitude cut where the sine's peak rate would exceed ``rate_deg_s``
+  (the falling amplitude adds a few per cent to the rate).
 """
 
 from __future__ import annotations

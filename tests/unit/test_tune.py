@@ -1,0 +1,109 @@
+"""`lab tune`: differential evolution on the in-process loop, on tiny budgets, one process."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from lab import config, runplan
+from lab.cli import app
+from lab.core import tuning
+from lab.core.controllers import Kind
+
+runner = CliRunner()
+
+
+def problem(kind: str, trajectory: str = "circle", seconds: float = 4.0) -> tuning.Problem:
+    p = runplan.plan(kind, trajectory, model="reduced", duration_s=seconds)
+    cfg = p.config
+    base = tuning.score(cfg.rig, cfg.controllers, p.kind, p.reference, p.dt)
+    names = tuning.gains(p.kind, cfg.controllers)
+    return tuning.Problem(
+        cfg.rig, cfg.controllers, p.kind, p.reference, p.dt, tuple(names), "max", base
+    )
+
+
+@pytest.mark.parametrize("kind", ["pid", "fpid"])
+def test_tuned_gains_beat_the_configured_ones_and_repeat(kind: str) -> None:
+    prob = problem(kind)
+    seen: list[tuple[int, int, float]] = []
+    first = tuning.tune(prob, 12, seed=3, progress=lambda *a: seen.append(a))
+    again = tuning.tune(prob, 12, seed=3)
+    assert first.values == again.values and first.cost == again.cost
+    assert first.cost < 2.0  # 2.0: the configured gains, which the first population holds
+    after = tuning.score(prob.rig, first.config, prob.kind, prob.reference, prob.dt)
+    for joint, m in after.metrics.items():
+        assert m.max_abs_error_deg < prob.baseline.metrics[joint].max_abs_error_deg
+    assert [s[0] for s in seen] == list(range(1, first.generations + 1))
+    assert first.evaluations <= 12 + len(prob.gains) * 2
+
+
+def test_another_seed_searches_elsewhere() -> None:
+    prob = problem("pid")
+    assert tuning.tune(prob, 12, seed=3).values != tuning.tune(prob, 12, seed=4).values
+
+
+def test_saturating_and_unstable_gains_are_refused() -> None:
+    p = runplan.plan("pid", "steps", model="reduced", duration_s=20.0)
+    cfg = p.config
+    base = tuning.score(cfg.rig, cfg.controllers, p.kind, p.reference, p.dt)
+    assert tuning.verdict(cfg.rig, base, base) == ""
+    bang = dataclasses.replace(
+        cfg.controllers, pid=dataclasses.replace(cfg.controllers.pid, kp_v_per_deg=500.0)
+    )
+    why = tuning.verdict(cfg.rig, base, tuning.score(cfg.rig, bang, p.kind, p.reference, p.dt))
+    assert "saturated" in why
+    hunting = dataclasses.replace(
+        cfg.controllers, pid=dataclasses.replace(cfg.controllers.pid, kp_v_per_deg=0.05, ti_s=0.005)
+    )
+    why = tuning.verdict(cfg.rig, base, tuning.score(cfg.rig, hunting, p.kind, p.reference, p.dt))
+    assert "unstable" in why or "saturated" in why
+
+
+def test_unknown_gain_and_impossible_bounds_are_refused() -> None:
+    controllers = config.load().controllers
+    with pytest.raises(tuning.TuneError, match="unknown gain 'kd'"):
+        tuning.gains(Kind.PID, controllers, {"kd": (0.0, 1.0)})
+    with pytest.raises(tuning.TuneError, match="low < high"):
+        tuning.gains(Kind.PID, controllers, {"kp_v_per_deg": (5.0, 1.0)})
+    with pytest.raises(tuning.TuneError, match="outside"):
+        tuning.gains(Kind.PID, controllers, {"kp_v_per_deg": (2.0, 5.0)})
+    with pytest.raises(tuning.TuneError, match="cannot hold"):
+        tuning.gains(Kind.PID, controllers, {"ti_s": (-1.0, 5.0)})  # Ti must be > 0
+
+
+def test_tune_writes_gains_lab_sim_takes(tmp_path: Path) -> None:
+    out = tmp_path / "pid.toml"
+    args = ["tune", "-c", "pid", "--model", "reduced", "--evaluations", "6", "--workers", "1"]
+    result = runner.invoke(app, [*args, "--json", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert summary["tuned_on"] == "circle" and summary["validated_on"] == "steps"
+    assert set(summary["before"]) == set(summary["after"]) == {"circle", "steps"}
+    assert "generation 1/" in result.stderr
+    tuned = config.load(out).controllers.pid
+    assert tuned.kp_v_per_deg == pytest.approx(summary["tuned"]["kp_v_per_deg"])
+    sim = runner.invoke(app, ["sim", "-c", "pid", "--duration", "1", "--config", str(out)])
+    assert sim.exit_code == 0, sim.output
+
+
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        (["--bound", "kp_v_per_deg=5,1"], "low < high"),
+        (["--bound", "kd=0,1"], "unknown gain"),
+        (["--evaluations", "0"], "--evaluations"),
+        (["--objective", "peak"], "peak"),
+    ],
+)
+def test_bad_tune_input_is_one_line(extra: list[str], needle: str) -> None:
+    result = runner.invoke(
+        app, ["tune", "-c", "pid", "--model", "reduced", "--workers", "1", *extra]
+    )
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], result.stderr
