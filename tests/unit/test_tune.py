@@ -78,7 +78,7 @@ def test_unknown_gain_and_impossible_bounds_are_refused() -> None:
 
 def test_tune_writes_gains_lab_sim_takes(tmp_path: Path) -> None:
     out = tmp_path / "pid.toml"
-    args = ["tune", "-c", "pid", "--model", "reduced", "--evaluations", "6", "--workers", "1"]
+    args = ["tune", "-c", "pid", "--model", "reduced", "--evaluations", "12", "--workers", "1"]
     result = runner.invoke(app, [*args, "--json", "--out", str(out)])
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
