@@ -6,11 +6,13 @@ in-process loop) and ``--mode lockstep`` (``lab up``, plugged in by the caller) 
 table, the figures and ``compare.md``. The paper quotes errors for Case 2, the circle
 (section 5, Figs 20-22): max error and error amplitude (peak-to-peak) per joint, and the
 max-error reduction against PID; a step run shows ours only, with the step responses.
+Tuned configurations (``lab tune --out``) add a column each for the controllers whose gains
+they set, run as the three are, so configured PID, tuned PID and FN share one table.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from lab import analysis as la
-from lab import runplan
+from lab import config, runplan
 from lab.analysis import report
 from lab.analysis.frames import CONTROLLERS
 from lab.core import JOINTS, loop
@@ -57,7 +59,7 @@ class CompareResult:
 
     trajectory: str
     mode: str
-    frames: dict[str, pd.DataFrame]  # by controller
+    frames: dict[str, pd.DataFrame]  # by controller, then tuned runs by label
     table: pd.DataFrame  # index (joint, metric); columns pid, pid paper, fpid, ...
     steps: dict[str, pd.DataFrame]  # step responses by controller (empty unless steps)
     files: list[Path]  # figures, then compare.md
@@ -90,17 +92,32 @@ def compare(
     model: str | None = None,
     duration: float | None = None,
     runner: Runner | None = None,
+    tuned: Sequence[Path] = (),
+    tuned_runner: Callable[[Path], Runner] | None = None,
 ) -> CompareResult:
     """Run PID, FPID and FN and write the comparison into ``out_dir``.
 
     ``mode`` "sim" runs in process unless ``runner`` is given; any other mode needs the
     ``runner`` that does it (``lab up --mode lockstep`` per controller, by the CLI).
+    Each of ``tuned`` (config files, merged over the defaults) adds a run of every controller
+    it sets gains for, by ``tuned_runner(path)`` (default: in process).
     """
-    if runner is None:
-        if mode != "sim":
-            raise LabError(f"compare --mode {mode} needs a runner for it; only sim runs in process")
-        runner = sim_runner(trajectory, config_path, model, duration)
-    return compare_runs(runner, trajectory, mode, Path(out_dir))
+    if (runner is None or (tuned and tuned_runner is None)) and mode != "sim":
+        raise LabError(f"compare --mode {mode} needs a runner for it; only sim runs in process")
+    runner = runner or sim_runner(trajectory, config_path, model, duration)
+    runner_for = tuned_runner or (lambda path: sim_runner(trajectory, path, model, duration))
+    extra = {}
+    for path in tuned:
+        run = runner_for(path)
+        for c in tuned_controllers(path):
+            extra[f"{LABELS[c]} {path.stem}"] = run(c)
+    return compare_runs(runner, trajectory, mode, Path(out_dir), extra)
+
+
+def tuned_controllers(path: Path) -> list[str]:
+    """The controllers whose gains a config file sets (its [controllers.<name>] tables)."""
+    table = config.read_toml(path).get("controllers", {})
+    return [c for c in CONTROLLERS if isinstance(table, dict) and c in table]
 
 
 def _reduction(ours: pd.DataFrame, base: pd.DataFrame, column: str) -> pd.Series:
@@ -108,17 +125,18 @@ def _reduction(ours: pd.DataFrame, base: pd.DataFrame, column: str) -> pd.Series
 
 
 def _table(metrics: dict[str, pd.DataFrame], paper: bool) -> pd.DataFrame:
-    """Ours beside the paper's, rows (joint, metric), NaN where the paper gives nothing."""
+    """Ours beside the paper's, rows (joint, metric), NaN where the paper gives nothing;
+    ``metrics`` by controller, then any tuned run by its label."""
     cols: dict[str, list[float]] = {}
-    for c in CONTROLLERS:
+    for c in metrics:
         m = metrics[c].assign(
             max_reduction_pct=_reduction(metrics[c], metrics["pid"], "max_abs_error_deg"),
             p2p_reduction_pct=_reduction(metrics[c], metrics["pid"], "p2p_error_deg"),
         )
         if c == "pid":
             m[["max_reduction_pct", "p2p_reduction_pct"]] = np.nan
-        cols[LABELS[c]] = [float(m.loc[j, key]) for j in JOINTS for key in ROWS]
-        if paper:
+        cols[LABELS.get(c, c)] = [float(m.loc[j, key]) for j in JOINTS for key in ROWS]
+        if paper and c in PAPER_CASE2:
             quoted = PAPER_CASE2[c] | (
                 {"max_reduction_pct": PAPER_REDUCTION[c]} if c in PAPER_REDUCTION else {}
             )
@@ -150,19 +168,28 @@ def _ranking(table: pd.DataFrame, column_of: Callable[[str], str]) -> dict[str, 
     }
 
 
-def compare_runs(run: Runner, trajectory: str, mode: str, out_dir: Path) -> CompareResult:
+def compare_runs(
+    run: Runner,
+    trajectory: str,
+    mode: str,
+    out_dir: Path,
+    extra: dict[str, pd.DataFrame] | None = None,
+) -> CompareResult:
     """The hook for any way of running: ``run(controller)`` gives that controller's frame
-    (from ``frame_from_sim``, or ``analysis.load`` of a lockstep recording); writes the
-    overlaid figures and ``compare.md`` into ``out_dir``.
+    (from ``frame_from_sim``, or ``analysis.load`` of a lockstep recording); ``extra`` adds
+    frames by label (tuned runs); writes the overlaid figures and ``compare.md`` into
+    ``out_dir``.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
-    frames = {c: run(c) for c in CONTROLLERS}
+    frames = {c: run(c) for c in CONTROLLERS} | (extra or {})
     metrics = {c: la.metrics(df) for c, df in frames.items()}
     paper = trajectory == "circle"
     table = _table(metrics, paper)
     steps = {c: la.step_metrics(df) for c, df in frames.items()}
     title = f"PID vs FPID vs FN, {trajectory} ({mode})"
-    drawn = report.figures({LABELS[c]: df for c, df in frames.items()}, out_dir, title, "compare_")
+    drawn = report.figures(
+        {LABELS.get(c, c): df for c, df in frames.items()}, out_dir, title, "compare_"
+    )
     first = frames["pid"]
     facts = [
         ("trajectory", trajectory),
@@ -208,7 +235,7 @@ def compare_runs(run: Runner, trajectory: str, mode: str, out_dir: Path) -> Comp
     if any(len(s) for s in steps.values()):
         lines += ["", "## Step responses", ""]
         for c, s in steps.items():
-            lines += [f"### {LABELS[c]}", "", report.steps_table(s), ""]
+            lines += [f"### {LABELS.get(c, c)}", "", report.steps_table(s), ""]
         lines.append(report.STEPS_NOTE)
     lines += ["", "## Figures", ""]
     for name, p in drawn.items():

@@ -11,7 +11,6 @@ import typer
 
 from lab.cli.options import (
     CompareMode,
-    ConfigOpt,
     ControllerName,
     DurationOpt,
     JsonOpt,
@@ -91,19 +90,42 @@ def compare(
     ] = CompareMode.sim,
     model: ModelOpt = None,
     duration: DurationOpt = None,
-    config: ConfigOpt = None,
+    config: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--config",
+            help="TOML file merged over the defaults (repeatable): one that sets controller"
+            " gains (lab tune --out) adds a column for each controller it tunes.",
+            show_default=False,
+        ),
+    ] = None,
     out: Annotated[
         Path, typer.Option("--out", help="Folder for compare.md and the figures.")
     ] = Path("compare"),
 ) -> None:
     """PID vs FPID vs FN on one trajectory and rig, beside the paper's figures (compare.md)."""
     from lab.analysis.compare import compare as run_compare
+    from lab.analysis.compare import tuned_controllers
 
-    runner = None
+    tuned = [p for p in config or () if tuned_controllers(p)]
+    bases = [p for p in config or () if p not in tuned]
+    if len(bases) > 1:
+        raise typer.BadParameter("--config: at most one file that sets no controller gains")
+    base = bases[0] if bases else None
+    runner = tuned_runner = None
     if mode is CompareMode.lockstep:
-        runner = _lockstep_runner(trajectory, model, duration, config, out)
+        runner = _lockstep_runner(trajectory, model, duration, base, out)
+        tuned_runner = lambda p: _lockstep_runner(trajectory, model, duration, p, out)  # noqa: E731
     result = run_compare(
-        trajectory, mode.value, out, config, model.value if model else None, duration, runner
+        trajectory,
+        mode.value,
+        out,
+        base,
+        model.value if model else None,
+        duration,
+        runner,
+        tuned,
+        tuned_runner,
     )
     for written in result.files:
         typer.echo(str(written))
@@ -125,7 +147,8 @@ def _lockstep_runner(
         opts = run_options(
             ControllerName(controller), trajectory, ModeName.lockstep, model, duration, config
         )
-        record = out / f"{controller}-{Path(trajectory).stem}.mcap"
+        tag = f"-{config.stem}" if config is not None else ""
+        record = out / f"{controller}-{Path(trajectory).stem}{tag}.mcap"
         summary, code = run_up(opts, record, None, progress=False)
         if code != 0:
             raise RunFailed(

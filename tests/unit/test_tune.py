@@ -107,3 +107,20 @@ def test_bad_tune_input_is_one_line(extra: list[str], needle: str) -> None:
     assert result.exit_code == 2, result.output
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], result.stderr
+
+
+def test_compare_takes_tuned_configs_as_columns(tmp_path: Path) -> None:
+    tuned = tmp_path / "tuned_pid.toml"
+    tuned.write_text("[controllers.pid]\nkp_v_per_deg = 3.0\nti_s = 0.5\n")
+    base = tmp_path / "base.toml"
+    base.write_text("[rig]\nmodel = 'reduced'\n")
+    out = tmp_path / "compare"
+    args = ["compare", "--duration", "2", "--out", str(out), "--config", str(tuned)]
+    result = runner.invoke(app, [*args, "--config", str(base)])
+    assert result.exit_code == 0, result.output
+    md = (out / "compare.md").read_text()
+    heads = next(line for line in md.splitlines() if line.startswith("| joint"))
+    assert "| PID tuned_pid |" in heads and "| FN |" in heads
+    assert "reduced" in md
+    twice = runner.invoke(app, [*args, "--config", str(base), "--config", str(base)])
+    assert twice.exit_code == 2 and "at most one" in twice.stderr
