@@ -30,7 +30,10 @@ ControllerOpt = Annotated[
     ControllerName, typer.Option("--controller", "-c", help="Joint controller.")
 ]
 TrajectoryOpt = Annotated[
-    str, typer.Option("--trajectory", "-t", help="steps (Table 3), circle (Case 2) or a CSV file.")
+    str,
+    typer.Option(
+        "--trajectory", "-t", help="steps (Table 3), circle (Case 2), prbs, chirp or a CSV file."
+    ),
 ]
 ModelOpt = Annotated[
     ModelName | None,
