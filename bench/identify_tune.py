@@ -14,6 +14,7 @@ CPU, each against one model run or one loop run timed beside it (the ratio). The
 in process (``loop.simulate``), which gives the lockstep recordings' samples bit for bit.
 
     python bench/identify_tune.py [--evaluations 100] [--out DIR]
+    python bench/identify_tune.py --seconds 6 --evaluations 6 --duration 1   # tiny
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -37,7 +39,7 @@ TRUTH = {
 }
 
 
-def excitation(rig: config.RigParams | None, seconds: float = 60.0) -> loop.SimResult:
+def excitation(rig: config.RigParams | None, seconds: float) -> loop.SimResult:
     p = runplan.plan("pid", "prbs", duration_s=seconds)
     return loop.simulate(rig or p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
 
@@ -56,13 +58,13 @@ def pct(d: dict[str, float]) -> str:
     return " / ".join(f"{100 * v:.2f} %" for v in d.values())
 
 
-def recovery() -> None:
+def recovery(seconds: float) -> None:
     default = config.load().rig
     truth = dataclasses.replace(
         default, model="reduced", reduced=dataclasses.replace(default.reduced, **TRUTH)
     )
-    found, _ = fit(excitation(truth), 5.0)
-    print("1. reduced rig identified as reduced (60 s PRBS, start: the default values)")
+    found, _ = fit(excitation(truth, seconds), 5.0)
+    print(f"1. reduced rig identified as reduced ({seconds:g} s PRBS, start: the default values)")
     for f in found.fitted:
         true = f.parameter.value(truth)
         print(
@@ -72,20 +74,20 @@ def recovery() -> None:
     print(f"   NRMSE fit {pct(found.nrmse_fit)}, held out {pct(found.nrmse_held_out)}")
 
 
-def full_as_reduced(out: Path) -> None:
-    run = excitation(None)
+def full_as_reduced(seconds: float, out: Path) -> None:
+    run = excitation(None, seconds)
     reduced = dataclasses.replace(config.load().rig, model="reduced")
     one = time.perf_counter()
     identify.simulate(reduced, run.duty, run.measured, run.dt)
     one = time.perf_counter() - one
-    print("2. full model identified as reduced (60 s PRBS, boom / arm)")
+    print(f"2. full model identified as reduced ({seconds:g} s PRBS, boom / arm)")
     for horizon in (5.0, 0.0):
         found, wall = fit(run, horizon)
         how = f"put back every {horizon:g} s" if horizon else "free run"
         print(
             f"   {how:20s} NRMSE fit {pct(found.nrmse_fit)}, held out {pct(found.nrmse_held_out)};"
             f" {found.evaluations} model runs in {wall:.2f} s ({found.evaluations / wall:.0f}/s,"
-            f" {60.0 * found.evaluations / wall:.0f} s of record per s), {wall / one:.0f}x one"
+            f" {seconds * found.evaluations / wall:.0f} s of record per s), {wall / one:.0f}x one"
             f" model run ({one * 1e3:.1f} ms)"
         )
         if horizon:
@@ -104,9 +106,9 @@ def full_as_reduced(out: Path) -> None:
     print(f"   ranking by max |e|, boom: {order[0]}; arm: {order[1]}")
 
 
-def tune(kind: str, evaluations: int, workers: int, out: Path) -> None:
-    tuned_on = runplan.plan(kind, "circle")
-    checked_on = runplan.plan(kind, "steps")
+def tune(kind: str, evaluations: int, workers: int, duration: float | None, out: Path) -> None:
+    tuned_on = runplan.plan(kind, "circle", duration_s=duration)
+    checked_on = runplan.plan(kind, "steps", duration_s=duration)
     cfg = tuned_on.config
     one = time.perf_counter()
     base = {
@@ -160,9 +162,9 @@ def tune(kind: str, evaluations: int, workers: int, out: Path) -> None:
     )
 
 
-def fn_reference() -> None:
+def fn_reference(duration: float | None) -> None:
     for t in ("circle", "steps"):
-        p = runplan.plan("fn", t)
+        p = runplan.plan("fn", t, duration_s=duration)
         s = tuning.score(p.config.rig, p.config.controllers, Kind.FN, p.reference, p.dt)
         for key in ("max_abs_error_deg", "rms_error_deg", "iae_deg_s"):
             b, a = (getattr(m, key) for m in s.metrics.values())
@@ -172,18 +174,22 @@ def fn_reference() -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--evaluations", type=int, default=100)
-    parser.add_argument("--out", type=Path, default=Path("bench-identify-tune"))
+    parser.add_argument("--seconds", type=float, default=60.0, help="excitation length, s")
+    parser.add_argument("--duration", type=float, default=None, help="tuning runs, s")
+    parser.add_argument("--out", type=Path, default=None, help="keep the TOML files here")
     parser.add_argument("--only", choices=("identify", "tune"), default=None)
     args = parser.parse_args()
-    args.out.mkdir(parents=True, exist_ok=True)
-    workers = len(os.sched_getaffinity(0))
-    if args.only != "tune":
-        recovery()
-        full_as_reduced(args.out)
-    if args.only != "identify":
-        for kind in ("pid", "fpid"):
-            tune(kind, args.evaluations, workers, args.out)
-        fn_reference()
+    with tempfile.TemporaryDirectory() as scratch:
+        out = args.out or Path(scratch)
+        out.mkdir(parents=True, exist_ok=True)
+        workers = len(os.sched_getaffinity(0))
+        if args.only != "tune":
+            recovery(args.seconds)
+            full_as_reduced(args.seconds, out)
+        if args.only != "identify":
+            for kind in ("pid", "fpid"):
+                tune(kind, args.evaluations, workers, args.duration, out)
+            fn_reference(args.duration)
 
 
 if __name__ == "__main__":

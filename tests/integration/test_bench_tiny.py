@@ -76,8 +76,12 @@ def test_run_all_writes_every_table_between_its_markers(children: Children, tmp_
         ("encode_values is", ["codec_speed.py", "--calls", "100", "--repeats", "1"]),
         ("full model, baseline", ["rig_substep.py", "--reference-us", "10", "--substeps-us", "50"]),
         ("largest deviation", ["realtime_fidelity.py", "--duration", "1"]),
+        (
+            "fn (configured)",
+            ["identify_tune.py", "--seconds", "6", "--evaluations", "6", "--duration", "1"],
+        ),
     ],
-    ids=["codec_speed", "rig_substep", "realtime_fidelity"],
+    ids=["codec_speed", "rig_substep", "realtime_fidelity", "identify_tune"],
 )
 def test_the_other_scripts_run_on_a_tiny_size(
     children: Children, figure: str, argv: list[str]
