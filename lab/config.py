@@ -171,10 +171,27 @@ class RunConfig:
 
 
 @dataclass_frozen
+class RecordConfig:
+    """How the recorder writes: chunk compression, segments, and restarts by `lab up`."""
+
+    compression: Literal["zstd", "lz4", "none"]
+    split_size_mb: float  # a new segment once the file holds this many MB (1e6 bytes); 0: never
+    split_duration_s: float  # a new segment after this many s of log time; 0: never
+    restart: tuple[str, ...]  # daemons lab up restarts when they die: only "recorder" can be
+
+    def __post_init__(self) -> None:
+        if not (self.split_size_mb >= 0 and self.split_duration_s >= 0):
+            raise ValueError("split_size_mb and split_duration_s must be >= 0")
+        if set(self.restart) - {"recorder"}:
+            raise ValueError(f"restart: only the recorder can be restarted, not {self.restart}")
+
+
+@dataclass_frozen
 class LabConfig:
     """The whole resolved configuration of a run."""
 
     run: RunConfig
+    record: RecordConfig
     rig: RigParams
     controllers: ControllersConfig
     trajectory: TrajectoryConfig

@@ -10,6 +10,13 @@ topics reach the last sample (the lossy ones get ``DRAIN_S`` more), then closes 
 emits ``recorded`` with the gaps per topic.
 Unfinished recordings it finds beside its output (a killed recorder's) are recovered first.
 When to close is :class:`lab.core.drain.Drain`'s; this module is its bus, clock and file.
+
+A segmented recording (a split size or duration, or restarts) goes into numbered segments
+(:class:`lab.recording.segments.SegmentedWriter`). For restarts ``lab up`` keeps a standby
+recorder: it holds the last ``STANDBY_SAMPLES`` samples of the bus in a ring inside zenoh (no
+Python runs per sample) and, told on stdin that the recorder died, writes them and carries
+on into the next segment, so the restart loses nothing the ring still holds. A write the
+disk refuses ends the recorder with a ``fault`` naming the file and its filesystem.
 """
 
 from __future__ import annotations
@@ -17,21 +24,80 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import select
 import shlex
 import sys
 import time
+from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
 from lab import bus
+from lab.config import RecordConfig
 from lab.core import messages as msgs
 from lab.core.drain import Drain
+from lab.errors import ConfigError
 from lab.recording import RecordingWriter, recover_unfinished
-from lab.runtime.daemon import COMMAND_LINE_ENV, Daemon
+from lab.recording.segments import SegmentedWriter
+from lab.runtime.daemon import COMMAND_LINE_ENV, Daemon, Stopped
 
 DRAIN_S = 1.0  # after the last loop sample or a stop, how long samples may still trickle in
 BATCH_S = 0.01  # the recorder wakes this often and writes what came, not once per message
 LOSSLESS = (msgs.RigState, msgs.Command, msgs.Reference)
+STANDBY_SAMPLES = 1 << 16  # a standby's ring: the newest samples of the bus, ~10 s of a run
+STANDBY_POLL_S = 0.05  # how often a standby looks for its cue (or a stop)
+GO = b"go\n"  # the line on a standby's stdin that makes it the recorder
+
+
+@dataclass(frozen=True, slots=True)
+class RecordOptions:
+    """How the recorder writes ``path``: chunk compression, and numbered segments
+    (``segmented``) split every ``split_mb`` MB or ``split_s`` s of log time (0: never)."""
+
+    path: Path
+    compression: str
+    split_mb: float = 0.0
+    split_s: float = 0.0
+    segmented: bool = False
+    restart: bool = False  # lab up restarts the recorder if it dies (segmented, then)
+
+    @classmethod
+    def resolve(
+        cls,
+        path: Path,
+        cfg: RecordConfig,
+        *,
+        compression: str | None = None,
+        split_mb: float | None = None,
+        split_s: float | None = None,
+        restart: bool = False,
+    ) -> RecordOptions:
+        """The config's ``[record]`` with the command line's choices over it."""
+        mb = cfg.split_size_mb if split_mb is None else split_mb
+        sec = cfg.split_duration_s if split_s is None else split_s
+        if not (mb >= 0 and sec >= 0):
+            raise ConfigError(f"--split-size and --split-duration must be >= 0, got {mb}, {sec}")
+        again = restart or "recorder" in cfg.restart
+        return cls(path, compression or cfg.compression, mb, sec, again or mb > 0 or sec > 0, again)
+
+    def argv(self) -> list[str]:
+        """These options as ``lab daemon recorder`` arguments."""
+        args = ["--record", str(self.path), "--compression", self.compression]
+        args += ["--split-size", repr(self.split_mb), "--split-duration", repr(self.split_s)]
+        return args + (["--segmented"] if self.segmented else [])
+
+    def writer(self) -> RecordingWriter | SegmentedWriter:
+        def make(path: Path) -> RecordingWriter:
+            return RecordingWriter(path, compression=self.compression)
+
+        if not self.segmented:
+            return make(self.path)
+        return SegmentedWriter(
+            self.path,
+            make,
+            split_bytes=round(self.split_mb * 1e6) or None,
+            split_ns=round(self.split_s * 1e9) or None,
+        )
 
 
 def run_metadata(d: Daemon) -> dict[str, str]:
@@ -52,12 +118,39 @@ def run_metadata(d: Daemon) -> dict[str, str]:
     }
 
 
-def run(d: Daemon, path: Path) -> None:
+def _standby(d: Daemon) -> tuple[bus.Tap, list[bus.Received]]:
+    """Wait for the cue, holding the newest samples in a ring; then the recorder's tap and
+    the samples the ring held (the tap's first samples may be among them)."""
+    ring = bus.Tap(d.session, msgs.wildcard(d.rig), STANDBY_SAMPLES, ring=True)
+    try:
+        while not select.select([sys.stdin], [], [], STANDBY_POLL_S)[0]:
+            d.check_stop()
+        if sys.stdin.buffer.readline() != GO:  # lab up went away
+            raise Stopped(f"{d.name}: standby released")
+        tap = bus.Tap(d.session, msgs.wildcard(d.rig))
+        return tap, ring.take()
+    finally:
+        ring.close()
+
+
+def _unseen(batch: list[bus.Received], seen: set[tuple[str, bytes]]) -> list[bus.Received]:
+    """``batch`` without its leading samples that are ``seen``; ``seen`` is emptied once a
+    sample is not (the tap and the ring overlap only at the tap's start)."""
+    for i, r in enumerate(batch):
+        if (r.key, r.payload) not in seen:
+            seen.clear()
+            return batch[i:]
+    return []
+
+
+def run(d: Daemon, options: RecordOptions, *, standby: bool = False) -> None:
+    path = options.path
     path.parent.mkdir(parents=True, exist_ok=True)
+    tap, held = _standby(d) if standby else (bus.Tap(d.session, msgs.wildcard(d.rig)), [])
+    seen = {(r.key, r.payload) for r in held}
     for fixed in recover_unfinished(path.parent):
         d.emit(msgs.EventKind.RECOVERED, path=str(fixed))
-    tap = bus.Tap(d.session, msgs.wildcard(d.rig))
-    writer = RecordingWriter(path)
+    writer = options.writer()
     events_key = msgs.key(msgs.Event, d.rig)
     drain = Drain(DRAIN_S, [msgs.key(c, d.rig) for c in LOSSLESS])
 
@@ -73,8 +166,11 @@ def run(d: Daemon, path: Path) -> None:
         writer.start(run_metadata(d), d.run.plan.config_path, time_ns=time.time_ns())
         d.ready()
         while True:
-            time.sleep(BATCH_S)
-            batch = tap.take()
+            if held:
+                batch, held = held, []
+            else:
+                time.sleep(BATCH_S)
+                batch = _unseen(tap.take(), seen) if seen else tap.take()
             for r in batch:
                 writer.write(r.key, r.payload, r.received_ns, r.sent_ns, r.seq)
             writer.maybe_flush(time.time_ns())
@@ -85,10 +181,11 @@ def run(d: Daemon, path: Path) -> None:
                 break
     finally:
         tap.close()
-        summary = writer.close()
+        summary = writer.close()  # after a failed write: the counters, nothing written
         d.emit(
             msgs.EventKind.RECORDED,
             path=str(path),
+            segments=[str(p) for p in getattr(writer, "paths", [path])],
             drops={k: t.missing for k, t in summary.topics.items() if k != events_key},
             counts={k: t.count for k, t in summary.topics.items()},
         )

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,29 +16,33 @@ from lab.core import durations
 from lab.core.messages import EventKind
 from lab.recording import Summary
 from lab.recording.arrays import Scan, TopicArrays
+from lab.recording.segments import Sources
 
 __all__ = ["info", "load_with_info"]
 
 
-def info(path: str | Path) -> dict[str, Any]:
+def info(path: Sources) -> dict[str, Any]:
     """What ``lab info`` prints, JSON-ready: file, duration, topics with counts, rates and
     sample-index gaps, events, the run and recorder metadata, and the tracking metrics.
 
     Durations and rates: ``duration_s`` is sim time, first to last sample, ``wall_duration_s``
     and ``rate_hz`` come from the receive (log) times. Metrics and steps need rig/state and
-    trajectory/reference, else they are None.
+    trajectory/reference, else they are None. Segments are joined (see :func:`lab.load`);
+    their samples are counted once, in sample order.
     """
     return load_with_info(path)[1]
 
 
-def load_with_info(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
+def load_with_info(path: Sources) -> tuple[pd.DataFrame, dict[str, Any]]:
     """:func:`lab.analysis.load` and :func:`info` of one recording, from one pass over the file."""
     scan, rig_name = scan_recording(path)
     df = frame_of(scan, rig_name)
     return df, _describe(scan, rig_name, df)
 
 
-def _topic_info(data: TopicArrays, heads: np.ndarray, dt: float) -> dict[str, Any]:
+def _topic_info(data: TopicArrays, heads: np.ndarray, dt: float, joined: bool) -> dict[str, Any]:
+    if joined and data.cls.ENCODING == "cdr":  # segments may overlap: each sample once, in order
+        heads = heads[np.unique(heads[:, 3], return_index=True)[1]]
     n = len(heads)
     span_s = float(heads[:, 1].max() - heads[:, 1].min()) / 1e9 if n else 0.0
     out: dict[str, Any] = {
@@ -65,7 +68,10 @@ def _describe(scan: Scan, rig_name: str | None, df: pd.DataFrame) -> dict[str, A
     run = run_metadata(scan.metadata)
     dt = sample_time(df)
     heads = {t: d.heads() for t, d in scan.topics.items()}
-    topics: dict[str, Any] = {t: _topic_info(d, heads[t], dt) for t, d in scan.topics.items()}
+    joined = bool(scan.parts)
+    topics: dict[str, Any] = {
+        t: _topic_info(d, heads[t], dt, joined) for t, d in scan.topics.items()
+    }
     topics |= {t: {"type": None, "count": c} for t, c in scan.foreign.items()}
     logs = [h[:, 1] for h in heads.values() if len(h)]
     wall = (max(x.max() for x in logs) - min(x.min() for x in logs)) / 1e9 if logs else 0.0
@@ -82,6 +88,7 @@ def _describe(scan: Scan, rig_name: str | None, df: pd.DataFrame) -> dict[str, A
         recorder = None
     result: dict[str, Any] = {
         "path": str(scan.path),
+        "segments": [str(p) for p in scan.parts] or [str(scan.path)],
         "size_bytes": scan.size,
         "complete": scan.complete,
         "problems": scan.problems,

@@ -24,7 +24,15 @@ from lab.analysis.defaults import default_links, default_sample_time
 from lab.analysis.frames import FRAME_TOPICS, FrameBuilder, frame, topic_frame
 from lab.core import messages as msgs
 from lab.recording import RecordingError, warn_damaged
-from lab.recording.arrays import Scan, TopicArrays, open_indexed, parse_topic, scan_file
+from lab.recording.arrays import (
+    Scan,
+    TopicArrays,
+    join_scans,
+    open_indexed,
+    parse_topic,
+    scan_file,
+)
+from lab.recording.segments import Sources, sources
 
 __all__ = ["load", "load_topics"]
 
@@ -63,9 +71,15 @@ def _load_indexed(
     return builder.finish(dt, _links(run))
 
 
-def scan_recording(path: str | Path, rig_name: str | None = None) -> tuple[Scan, str | None]:
-    """Scan a recording, warning once about damage; and the rig whose topics to join."""
-    scan = scan_file(path)
+def scan_recording(path: Sources, rig_name: str | None = None) -> tuple[Scan, str | None]:
+    """Scan a recording (its segments joined), warning once about damage; and the rig whose
+    topics to join. RecordingError if a file holds nothing readable: no message, no metadata.
+    """
+    scans = [scan_file(p) for p in sources(path)]
+    for s in scans:
+        if s.problems and not (s.message_count or s.metadata):
+            raise RecordingError(f"{s.path}: nothing readable ({s.problems[0]})")
+    scan = join_scans(scans)
     if scan.problems:
         warn_damaged(scan.path, scan.problems, scan.message_count, stacklevel=3)
     return scan, _pick_rig(scan.path, scan.topics, run_metadata(scan.metadata), rig_name)
@@ -154,22 +168,26 @@ def frame_of(scan: Scan, rig_name: str | None, topics: Iterable[str] | None = No
 
 
 def load(
-    path: str | Path, topics: Iterable[str] | None = None, rig: str | None = None
+    path: Sources, topics: Iterable[str] | None = None, rig: str | None = None
 ) -> pd.DataFrame:
     """The recording at ``path`` as one frame: a row per sample index, index ``t_s`` (s).
 
-    ``topics`` limits the joined topics (suffixes such as ``"rig/state"``, or full keys);
-    ``rig`` picks the rig of a multi-rig file (default: the run metadata's, or the only one).
+    ``path`` may be a file, a glob, a segmented recording's name (``run.mcap`` for
+    ``run-000.mcap``, ``run-001.mcap``, ...) or a list of them: their samples are joined in
+    sample order (a sample two segments hold is read once). ``topics`` limits the joined
+    topics (suffixes such as ``"rig/state"``, or full keys); ``rig`` picks the rig of a
+    multi-rig file (default: the run metadata's, or the only one).
     A truncated or damaged file gives every intact message and a TruncatedRecordingWarning.
     """
-    fast = _load_indexed(path, topics, rig)
+    files = sources(path)
+    fast = _load_indexed(files[0], topics, rig) if len(files) == 1 else None
     if fast is not None:
         return fast
-    scan, rig_name = scan_recording(path, rig)
+    scan, rig_name = scan_recording(files, rig)
     return frame_of(scan, rig_name, topics)
 
 
-def load_topics(path: str | Path) -> dict[str, pd.DataFrame]:
+def load_topics(path: Sources) -> dict[str, pd.DataFrame]:
     """Every topic apart, by channel topic (the full key), as
     :func:`lab.analysis.frames.topic_frame` gives it: ``log_time``, ``publish_time`` (int64 ns),
     ``sequence``, ``stamp_ns``, then the message fields with SI units in the names:

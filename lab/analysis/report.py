@@ -22,6 +22,7 @@ from lab import analysis as la
 from lab.core import JOINTS
 from lab.core.metrics import LABELS
 from lab.core.trajectory import JOINT_NAMES
+from lab.recording.segments import SEGMENT, Sources, sources
 
 JOINT_TITLES = dict(zip(JOINTS, JOINT_NAMES))  # boom: "joint 1 (boom)", ...
 MAX_POINTS = 4000  # per line: longer series are drawn as their min/max envelope
@@ -280,11 +281,12 @@ def write_report(
     return [*drawn.values(), md]
 
 
-def report_file(path: str | Path, out_dir: str | Path | None = None) -> list[Path]:
-    """``lab report FILE``: the report of a recording, in ``out_dir`` (default: FILE's
-    folder, ``<stem>_report``)."""
-    path = Path(path)
-    df, info = la.load_with_info(path)
+def report_file(path: Sources, out_dir: str | Path | None = None) -> list[Path]:
+    """``lab report FILE``: the report of a recording (its segments joined), in ``out_dir``
+    (default: FILE's folder, ``<stem>_report``, the segment number left out)."""
+    files = sources(path)
+    df, info = la.load_with_info(files)
+    path = files[0] if len(files) == 1 else files[0].with_stem(SEGMENT.sub("", files[0].stem))
     out = Path(out_dir) if out_dir is not None else path.with_name(f"{path.stem}_report")
     run = info["run"]
     metadata = {

@@ -141,12 +141,16 @@ class Tap(Declared):
     batches by polling (the recorder's): no Python runs per sample until it is taken.
 
     The queue holds ``capacity`` samples (minutes of a run at 1 kHz); a consumer that far
-    behind would make zenoh block its publishers, as lossless delivery must.
+    behind would make zenoh block its publishers, as lossless delivery must. With ``ring``
+    it holds the newest ``capacity`` samples instead, dropping the oldest: never blocking.
     """
 
-    def __init__(self, session: zenoh.Session, key_expr: str, capacity: int = 1 << 20) -> None:
+    def __init__(
+        self, session: zenoh.Session, key_expr: str, capacity: int = 1 << 20, *, ring: bool = False
+    ) -> None:
         self.key = key_expr
-        self._sub = session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(capacity))
+        channel = zenoh.handlers.RingChannel if ring else zenoh.handlers.FifoChannel
+        self._sub = session.declare_subscriber(key_expr, channel(capacity))
         super().__init__(self._sub)
 
     def take(self) -> list[Received]:

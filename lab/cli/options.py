@@ -12,6 +12,7 @@ import typer
 from lab.core.controllers import Kind
 from lab.core.messages import DAEMONS
 from lab.core.rig import RigParams
+from lab.recording.writer import COMPRESSIONS
 from lab.runplan import MODES, RunOptions
 
 
@@ -63,7 +64,39 @@ ConnectOpt = Annotated[
         "--connect", help="Zenoh endpoint to connect to (repeatable).", show_default=False
     ),
 ]
-RecordingArg = Annotated[Path, typer.Argument(help="An MCAP recording of lab up.")]
+Compression = _choices("Compression", COMPRESSIONS)
+CompressionOpt = Annotated[
+    Compression | None,
+    typer.Option(
+        "--compression",
+        help="Chunk compression (default [record] compression: zstd).",
+        show_default=False,
+    ),
+]
+SplitSizeOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--split-size",
+        help="A new numbered segment every this many MB (0: one file).",
+        show_default=False,
+    ),
+]
+SplitDurationOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--split-duration",
+        help="A new numbered segment every this many s (0: no limit).",
+        show_default=False,
+    ),
+]
+RecordingArg = Annotated[
+    list[Path],
+    typer.Argument(
+        help="An MCAP recording of lab up, or its segments (files, a glob, or the name they "
+        "share): joined in sample order.",
+        show_default=False,
+    ),
+]
 
 
 def run_options(

@@ -44,8 +44,10 @@ def _print_info(out: dict[str, Any]) -> None:
     console = Console()
     run = out.get("run", {})
     state = "complete" if out["complete"] else "damaged: " + "; ".join(out["problems"])
+    parts = len(out["segments"])
+    name = out["path"] + (f" and {parts - 1} more segments" if parts > 1 else "")
     console.print(
-        f"{out['path']}: {out['samples']} samples, {out['duration_s']:.3f} s sim, "
+        f"{name}: {out['samples']} samples, {out['duration_s']:.3f} s sim, "
         f"{out['wall_duration_s']:.1f} s wall, {out['size_bytes'] / 1e6:.1f} MB, {state}",
         highlight=False,
         soft_wrap=True,
@@ -118,6 +120,7 @@ def _lockstep_runner(
 ) -> Any:
     """Runs `lab up --mode lockstep` for a controller and loads its recording."""
     from lab import analysis
+    from lab.recorder import RecordOptions
     from lab.runtime.up import RunFailed
     from lab.runtime.up import up as run_up
 
@@ -126,7 +129,8 @@ def _lockstep_runner(
             ControllerName(controller), trajectory, ModeName.lockstep, model, duration, config
         )
         record = out / f"{controller}-{Path(trajectory).stem}.mcap"
-        summary, code = run_up(opts, record, None, progress=False)
+        options = RecordOptions.resolve(record, opts.plan().config.record)
+        summary, code = run_up(opts, options, None, progress=False)
         if code != 0:
             raise RunFailed(
                 f"lab up --controller {controller} failed: {'; '.join(summary.get('faults', []))}"

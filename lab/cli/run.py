@@ -12,6 +12,7 @@ from typing import Annotated
 import typer
 
 from lab.cli.options import (
+    CompressionOpt,
     ConfigOpt,
     ConnectOpt,
     ControllerName,
@@ -24,6 +25,8 @@ from lab.cli.options import (
     ModeName,
     ModeOpt,
     RigOpt,
+    SplitDurationOpt,
+    SplitSizeOpt,
     TrajectoryOpt,
     run_options,
 )
@@ -70,6 +73,17 @@ def up(
         ),
     ] = None,
     no_record: Annotated[bool, typer.Option("--no-record", help="Run without a recorder.")] = False,
+    compression: CompressionOpt = None,
+    split_size: SplitSizeOpt = None,
+    split_duration: SplitDurationOpt = None,
+    restart: Annotated[
+        list[DaemonName] | None,
+        typer.Option(
+            "--restart",
+            help="Restart this daemon if it dies (only recorder: into the next segment).",
+            show_default=False,
+        ),
+    ] = None,
     rig: RigOpt = None,
     config: ConfigOpt = None,
     listen: ListenOpt = None,
@@ -84,15 +98,29 @@ def up(
     json_out: JsonOpt = False,
 ) -> int:
     """Start the rig, controller, trajectory and recorder as zenoh processes; run the trajectory."""
+    from lab.recorder import RecordOptions
     from lab.runtime.up import default_record_path
     from lab.runtime.up import up as run_up
 
     opts = run_options(controller, trajectory, mode, model, duration, config, rig, listen, connect)
     if record is not None and no_record:
         raise typer.BadParameter("--record and --no-record exclude each other")
-    path = None if no_record else record or default_record_path(opts.plan())
+    if set(restart or ()) - {DaemonName.recorder}:
+        raise typer.BadParameter("--restart: only the recorder can be restarted")
+    plan = opts.plan()
+    path = None if no_record else record or default_record_path(plan)
+    recording = None
+    if path is not None:
+        recording = RecordOptions.resolve(
+            path,
+            plan.config.record,
+            compression=compression.value if compression else None,
+            split_mb=split_size,
+            split_s=split_duration,
+            restart=bool(restart),
+        )
     names = None if only is None else tuple(n.strip() for n in only.split(",") if n.strip())
-    out, code = run_up(opts, path, names, progress=not json_out and sys.stderr.isatty())
+    out, code = run_up(opts, recording, names, progress=not json_out and sys.stderr.isatty())
     if json_out:
         sys.stdout.write(json.dumps(out) + "\n")
         return code
@@ -103,7 +131,9 @@ def up(
         typer.echo(line)
     if out["record"]:
         drops = sum(out["drops"].values())
-        typer.echo(f"recorded {out['record']} ({drops} samples missing across topics)")
+        files = out["segments"]
+        where = files[0] if len(files) == 1 else f"{out['record']} in {len(files)} segments"
+        typer.echo(f"recorded {where} ({drops} samples missing across topics)")
     for fault in out.get("faults", []):
         typer.echo(f"lab: {fault}", err=True)
     return code
@@ -119,6 +149,15 @@ def daemon(
     record: Annotated[
         Path | None, typer.Option("--record", help="recorder: the MCAP file to write.")
     ] = None,
+    compression: CompressionOpt = None,
+    split_size: SplitSizeOpt = None,
+    split_duration: SplitDurationOpt = None,
+    segmented: Annotated[
+        bool, typer.Option("--segmented", help="recorder: numbered segments, even unsplit.")
+    ] = False,
+    standby: Annotated[
+        bool, typer.Option("--standby", help="recorder: wait for 'go' on stdin (lab up --restart).")
+    ] = False,
     rig: RigOpt = None,
     config: ConfigOpt = None,
     listen: ListenOpt = None,
@@ -139,6 +178,14 @@ def daemon(
         from lab import recorder
 
         path = record or Path("recordings") / "recording.mcap"
-        return serve(name.value, run, lambda d: recorder.run(d, path))
+        options = recorder.RecordOptions.resolve(
+            path,
+            plan.config.record,
+            compression=compression.value if compression else None,
+            split_mb=split_size,
+            split_s=split_duration,
+            restart=segmented,
+        )
+        return serve(name.value, run, lambda d: recorder.run(d, options, standby=standby))
     module = importlib.import_module(f"lab.{name.value}_daemon")
     return serve(name.value, run, module.run)

@@ -15,6 +15,7 @@ not checked, as by default in mcap's reader; record lengths are.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import mmap
@@ -32,6 +33,7 @@ from lab.core import messages as msgs
 from lab.recording import kernels, scan
 from lab.recording.kernels import leaves, read_columns
 from lab.recording.scan import AT_DATA, CORRUPT, RECORDS, Chunk, Framing
+from lab.recording.writer import Summary
 
 __all__ = [
     "Indexed",
@@ -39,6 +41,7 @@ __all__ = [
     "Scan",
     "TopicArrays",
     "fresh",
+    "join_scans",
     "leaves",
     "open_indexed",
     "parse_topic",
@@ -178,6 +181,7 @@ class Scan:
     attachments: list[str] = dataclasses.field(default_factory=list)
     topics: dict[str, TopicArrays] = dataclasses.field(default_factory=dict)
     foreign: dict[str, int] = dataclasses.field(default_factory=dict)  # other topics: counts
+    parts: tuple[Path, ...] = ()  # the segments joined into this scan (empty: one file)
 
     @property
     def message_count(self) -> int:
@@ -206,6 +210,44 @@ def scan_file(path: str | Path) -> Scan:
             records += inner
     out = Scan(framing.path, framing.size, framing.complete, framing.problems)
     _assemble(out, records, blocks)
+    return out
+
+
+def join_scans(scans: list[Scan]) -> Scan:
+    """The segments of one recording as one scan: each topic's messages in segment order
+    (a sample two segments hold appears twice; events once), the first segment's ``run``
+    metadata, the segments' ``summary`` counters added up, and their problems by file."""
+    if len(scans) == 1:
+        return scans[0]
+    out = Scan(scans[0].path, parts=tuple(s.path for s in scans))
+    out.size = sum(s.size for s in scans)
+    out.complete = all(s.complete for s in scans)
+    out.problems = [f"{s.path.name}: {p}" for s in scans for p in s.problems]
+    for s in reversed(scans):
+        out.metadata |= s.metadata
+    summaries = []
+    for s in scans:
+        with contextlib.suppress(KeyError, ValueError, TypeError):  # none, or malformed
+            summaries.append(Summary.from_metadata(s.metadata["summary"]))
+    if summaries:
+        out.metadata["summary"] = Summary.total(summaries).to_metadata()
+    out.attachments = list(dict.fromkeys(a for s in scans for a in s.attachments))
+    for s in scans:
+        for topic, n in s.foreign.items():
+            out.foreign[topic] = out.foreign.get(topic, 0) + n
+    for topic in dict.fromkeys(t for s in scans for t in s.topics):
+        parts = [s.topics[topic] for s in scans if topic in s.topics]
+        heads = np.concatenate([p.json_heads for p in parts])
+        messages = [m for p in parts for m in p.messages]
+        _, once = np.unique(heads[:, 2], return_index=True)  # an event by its publish time
+        once.sort()
+        out.topics[topic] = TopicArrays(
+            topic,
+            parts[0].cls,
+            Payloads(tuple(b for p in parts for b in p.rows.blocks), AT_DATA),
+            tuple(messages[i] for i in once.tolist()),
+            heads[once],
+        )
     return out
 
 

@@ -4,14 +4,18 @@ Payloads go into the file untouched (CDR or JSON, as on the bus), one schema per
 type and one channel per key expression (the channel topic). A ``run`` metadata record and
 the config file (an attachment) are written at start, a ``summary`` metadata record with
 per-topic counts and sample-index gaps at close. Times are integer nanoseconds; the MCAP
-``sequence`` is the sample index (mod 2**32).
+``sequence`` is the sample index (mod 2**32). Chunks are compressed with zstd (default),
+lz4 or none (:data:`COMPRESSIONS`). A write the filesystem refuses (a full disk) raises a
+RecordingError naming the file and its mount point; the file keeps every record written
+before it, which the readers and ``lab recover`` read.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Iterable, Iterator, Mapping
+from contextlib import contextmanager, suppress
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -24,6 +28,7 @@ from lab.errors import MessageError
 from lab.recording.scan import RecordingError
 
 PROFILES = ("", "lab")
+COMPRESSIONS = ("zstd", "lz4", "none")
 NS_PER_S = 1_000_000_000
 MAX_REJECTED_KEYS = 64  # distinct unknown keys remembered; the rest count under "<other>"
 
@@ -74,6 +79,42 @@ class Summary:
         rejected = json.loads(items.pop("rejected", "{}"))
         return cls({t: TopicStats(**json.loads(v)) for t, v in items.items()}, rejected)
 
+    @classmethod
+    def total(cls, parts: Iterable[Summary]) -> Summary:
+        """The counters of consecutive segments added up; a gap between one segment's last
+        sample and the next one's first counts as missing (an overlap does not)."""
+        topics: dict[str, TopicStats] = {}
+        rejected: dict[str, int] = {}
+        for part in parts:
+            for key, n in part.rejected.items():
+                rejected[key] = rejected.get(key, 0) + n
+            for topic, s in part.topics.items():
+                t = topics.setdefault(topic, TopicStats())
+                t.count += s.count
+                t.malformed += s.malformed
+                t.missing += s.missing
+                t.gaps += s.gaps
+                t.backwards += s.backwards
+                if s.first is None or s.last is None:
+                    continue
+                if t.last is not None and s.first > t.last + 1:
+                    t.missing += s.first - t.last - 1
+                    t.gaps += 1
+                t.first = s.first if t.first is None else t.first
+                t.last = s.last if t.last is None else max(t.last, s.last)
+        return cls(topics, rejected)
+
+
+def mount_point(path: Path) -> Path:
+    """The mount point of the filesystem that holds ``path`` (its nearest existing folder)."""
+    here = path.resolve().parent
+    while not here.exists():
+        here = here.parent
+    device = here.stat().st_dev
+    while here != here.parent and here.parent.stat().st_dev == device:
+        here = here.parent
+    return here
+
 
 def sequenced(message_encoding: str) -> bool:
     """Whether a topic's sample indices are counted for gaps: CDR (periodic) ones only."""
@@ -105,13 +146,16 @@ class RecordingWriter:
         try:
             kind = CompressionType[compression.upper() or "NONE"]
         except KeyError:
-            raise RecordingError(f"compression must be zstd, lz4 or '': {compression!r}") from None
+            raise RecordingError(
+                f"compression must be one of {', '.join(COMPRESSIONS)}, got {compression!r}"
+            ) from None
         self.path = Path(path)
         try:
             self._file = open(self.path, "wb")  # noqa: SIM115 (closed by close())
         except OSError as exc:
             raise RecordingError(f"cannot write {self.path}: {exc.strerror}") from None
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=kind)
+        self.failed: RecordingError | None = None  # the write that failed (a full disk)
         self._profile = profile
         self._interval = flush_interval_ns
         self._last_flush = 0
@@ -142,11 +186,12 @@ class RecordingWriter:
                 config, mtime = path.read_bytes(), path.stat().st_mtime_ns
             except OSError as exc:
                 raise RecordingError(f"cannot read {path}: {exc.strerror}") from None
-        self._writer.start(self._profile, f"lab {lab.__version__}; mcap {mcap.__version__}")
-        self._started = True
-        self._writer.add_metadata("run", dict(run))
-        if config_file is not None:
-            self._writer.add_attachment(mtime, time_ns, path.name, "application/toml", config)
+        with self._io():
+            self._writer.start(self._profile, f"lab {lab.__version__}; mcap {mcap.__version__}")
+            self._started = True
+            self._writer.add_metadata("run", dict(run))
+            if config_file is not None:
+                self._writer.add_attachment(mtime, time_ns, path.name, "application/toml", config)
         self.flush(time_ns)
 
     def write(
@@ -162,6 +207,8 @@ class RecordingWriter:
         ``publish_time_ns`` and ``sequence`` default to the payload's stamp and sample index.
         Unknown keys and malformed payloads are counted (see :attr:`stats`), never raised.
         """
+        if self.failed is not None:
+            raise self.failed
         if not self._started or self._closed:
             raise RuntimeError("RecordingWriter.write() outside start() .. close()")
         topic = self._topics.get(key)
@@ -185,7 +232,10 @@ class RecordingWriter:
             stats.malformed += 1
             self.maybe_flush(log_time_ns)
             return False
-        self._writer.add_message(channel, log_time_ns, payload, publish_time_ns, sequence & _U32)
+        with self._io():
+            self._writer.add_message(
+                channel, log_time_ns, payload, publish_time_ns, sequence & _U32
+            )
         self.maybe_flush(log_time_ns)
         stats.count += 1
         if periodic:
@@ -201,9 +251,10 @@ class RecordingWriter:
             self.rejected[name] = self.rejected.get(name, 0) + 1
             return None
         s = msgs.schema(cls)
-        if cls not in self._schemas:
-            self._schemas[cls] = self._writer.register_schema(s.name, s.encoding, s.data)
-        channel = self._writer.register_channel(key, s.message_encoding, self._schemas[cls])
+        with self._io():
+            if cls not in self._schemas:
+                self._schemas[cls] = self._writer.register_schema(s.name, s.encoding, s.data)
+            channel = self._writer.register_channel(key, s.message_encoding, self._schemas[cls])
         topic = self._topics[key] = (cls, channel, TopicStats(), sequenced(s.message_encoding))
         return topic
 
@@ -219,8 +270,32 @@ class RecordingWriter:
 
     def flush(self, now_ns: int) -> None:
         """Close the open chunk and hand everything to the OS (no fsync)."""
-        self._writer.flush()
+        with self._io():
+            self._writer.flush()
         self._last_flush = now_ns
+
+    @contextmanager
+    def _io(self) -> Iterator[None]:
+        """Writes to the file: an OSError (a full disk) becomes a RecordingError naming the
+        file and its filesystem, and the file is closed as it stands (readable up to the
+        last complete record); every later write raises the same error."""
+        if self.failed is not None:
+            raise self.failed
+        try:
+            yield
+        except OSError as exc:
+            self.failed = RecordingError(
+                f"cannot write {self.path} on {mount_point(self.path)}: {exc.strerror}"
+            )
+            self._closed = True
+            with suppress(OSError):
+                self._file.close()
+            raise self.failed from None
+
+    @property
+    def size(self) -> int:
+        """Bytes handed to the file so far (the open chunk is not counted)."""
+        return 0 if self._file.closed else self._file.tell()
 
     @property
     def stats(self) -> Summary:
@@ -232,9 +307,10 @@ class RecordingWriter:
         if not self._closed:
             if not self._started:
                 self.start({}, time_ns=0)
+            with self._io():
+                self._writer.add_metadata("summary", self.stats.to_metadata())
+                self._writer.finish()
             self._closed = True
-            self._writer.add_metadata("summary", self.stats.to_metadata())
-            self._writer.finish()
             self._file.close()
         return self.stats
 

@@ -6,10 +6,15 @@ process with zenoh open), waits until every daemon of the run is ready, emits ``
 follows the measured state (progress, tracking error), and after the device's ``finished``
 and the recorder's ``recorded`` it waits for its children and prints the summary. Ctrl-C
 emits ``stop``; children that do not exit in time are terminated, then killed, by PID.
+
+A daemon that dies fails the run, which stops; with ``[record] restart = ["recorder"]`` (or
+``--restart recorder``) a dead recorder is replaced by its standby (started beside it:
+:mod:`lab.recorder`), which writes the next segment, and a new standby is started.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shlex
 import subprocess
@@ -26,6 +31,7 @@ from lab.core import durations
 from lab.core import messages as msgs
 from lab.core.metrics import tracking
 from lab.errors import ConfigError, LabError
+from lab.recorder import GO, RecordOptions
 from lab.runplan import RunOptions, RunPlan, summary
 from lab.runtime import placement
 from lab.runtime.daemon import COMMAND_LINE_ENV, READY_TIMEOUT_S
@@ -49,6 +55,7 @@ class _Outcome:
     controller: dict[str, Any] = field(default_factory=dict)  # the controller's finished event
     recorded: dict[str, Any] | None = None
     faults: list[str] = field(default_factory=list)
+    restarts: list[dict[str, Any]] = field(default_factory=list)  # daemons replaced, and why
 
 
 def default_record_path(plan: RunPlan) -> Path:
@@ -62,9 +69,10 @@ def default_record_path(plan: RunPlan) -> Path:
 
 
 def up(
-    opts: RunOptions, record: Path | None, only: tuple[str, ...] | None, progress: bool
+    opts: RunOptions, record: RecordOptions | None, only: tuple[str, ...] | None, progress: bool
 ) -> tuple[dict[str, Any], int]:
-    """Run one trajectory on the distributed lab; return (summary, exit code)."""
+    """Run one trajectory on the distributed lab (recorded as ``record`` says, if given);
+    return (summary, exit code)."""
     plan = opts.plan()
     hub = opts.bus(plan.config)
     expect = tuple(d for d in msgs.DAEMONS if d != "recorder" or record is not None)
@@ -76,13 +84,16 @@ def up(
         )
     if record is not None:
         try:
-            record.parent.mkdir(parents=True, exist_ok=True)
+            record.path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise ConfigError(f"--record: cannot create {record.parent}: {exc.strerror}") from None
+            folder = record.path.parent
+            raise ConfigError(f"--record: cannot create {folder}: {exc.strerror}") from None
+    standby = record is not None and record.restart and "recorder" in local
     n = len(plan.reference)
     angles = np.full((n, 2), np.nan)
     outcome = _Outcome()
     children: dict[str, subprocess.Popen[bytes]] = {}
+    spares: dict[str, subprocess.Popen[bytes]] = {}  # standbys, by the daemon they replace
     cpus = placement.allowed()  # before lab up places itself: its children place within these
     outcome.placement["up"] = placement.place("up", plan.config.run, cpus)
     with bus.open_session(hub, router=True) as session:
@@ -94,6 +105,8 @@ def up(
         try:
             for name in local:
                 children[name] = _spawn(name, opts, expect, record)
+            if standby:
+                spares["recorder"] = _spawn("recorder", opts, expect, record, standby=True)
             _wait_ready(events, outcome, expect, children, progress)
             t0 = time.perf_counter()
             start_pub.put(msgs.encode(_event(msgs.EventKind.START)))
@@ -101,19 +114,26 @@ def up(
                 while not _done(outcome, record, children):
                     _take_states(states, angles, bar)
                     _take_events(events, outcome)
+                    _restart(children, spares, outcome, opts, expect, record)
                     _check_children(children, outcome)
             wall = time.perf_counter() - t0
             _take_states(states, angles, None)
         finally:  # the end, Ctrl-C or a failure: stop the run, then reap the children
             start_pub.put(msgs.encode(_event(msgs.EventKind.STOP)))
+            for spare in spares.values():
+                _release(spare)
             codes = _reap(children, EXIT_WAIT_S)
+            _reap(spares, EXIT_WAIT_S)
             events.close()
             states.close()
             start_pub.close()
     done = ~np.isnan(angles[:, 0])
     error = np.degrees(plan.reference.angle[done] - angles[done])
     out = summary(plan, opts.mode, tracking(error, plan.dt) if done.any() else {}, wall)
-    out["record"] = None if record is None else str(record)
+    out["record"] = None if record is None else str(record.path)
+    segments = (outcome.recorded or {}).get("segments")
+    out["segments"] = [] if record is None else segments or [str(record.path)]
+    out["restarts"] = outcome.restarts
     out["drops"] = outcome.recorded.get("drops", {}) if outcome.recorded else {}
     out["loop"] = durations.loop(outcome.finished or {}, outcome.controller)
     if out["loop"]["samples"] is None:
@@ -136,13 +156,46 @@ def _spawn(
     name: str,
     opts: RunOptions,
     expect: tuple[str, ...],
-    record: Path | None,
+    record: RecordOptions | None,
+    *,
+    standby: bool = False,
 ) -> subprocess.Popen[bytes]:
     args = [sys.executable, "-m", "lab", "daemon", name, *opts.argv(), "--expect", ",".join(expect)]
     if name == "recorder" and record is not None:
-        args += ["--record", str(record)]
+        args += record.argv() + (["--standby"] if standby else [])
     env = {**os.environ, COMMAND_LINE_ENV: os.environ.get(COMMAND_LINE_ENV, shlex.join(sys.argv))}
-    return subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=sys.stderr, env=env)
+    stdin = subprocess.PIPE if standby else subprocess.DEVNULL
+    return subprocess.Popen(args, stdin=stdin, stdout=sys.stderr, env=env)
+
+
+def _restart(
+    children: dict[str, subprocess.Popen[bytes]],
+    spares: dict[str, subprocess.Popen[bytes]],
+    outcome: _Outcome,
+    opts: RunOptions,
+    expect: tuple[str, ...],
+    record: RecordOptions | None,
+) -> None:
+    """Replace each dead daemon that has a live standby by it, and start a new standby."""
+    for name, spare in list(spares.items()):
+        code = children[name].poll()
+        if code is None or code == 0 or spare.poll() is not None:
+            continue
+        try:
+            spare.stdin.write(GO)  # type: ignore[union-attr]  # a standby's stdin is a pipe
+            spare.stdin.flush()  # type: ignore[union-attr]
+        except OSError:  # the standby died too: the run fails on the dead daemon
+            continue
+        outcome.restarts.append({"daemon": name, "exit_code": code})
+        children[name] = spare
+        spares[name] = _spawn(name, opts, expect, record, standby=True)
+
+
+def _release(spare: subprocess.Popen[bytes]) -> None:
+    """Tell a standby it is not needed (end of its stdin)."""
+    if spare.stdin is not None:
+        with contextlib.suppress(OSError):  # it is gone already
+            spare.stdin.close()
 
 
 def _wait_ready(
@@ -225,7 +278,7 @@ def _check_children(children: dict[str, subprocess.Popen[bytes]], outcome: _Outc
 
 
 def _done(
-    outcome: _Outcome, record: Path | None, children: dict[str, subprocess.Popen[bytes]]
+    outcome: _Outcome, record: RecordOptions | None, children: dict[str, subprocess.Popen[bytes]]
 ) -> bool:
     if outcome.faults:
         return True
