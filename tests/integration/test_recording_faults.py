@@ -1,0 +1,91 @@
+"""Faults of the recording: a recorder killed mid-run and restarted, segments, a full disk.
+
+Each `lab up` runs on its own rig and hub port, in its own process group (killed at
+teardown). Waits are on bus samples and process exits, never sleeps.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import uuid
+import warnings
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import pytest
+from test_up import RUN_TIMEOUT_S, daemons_of, json_out, stderr_lines, up_argv, wait_state
+
+import lab
+from lab.bus import BusConfig, joiner
+from lab.recording import TruncatedRecordingWarning, is_unfinished
+from lab.recording.segments import segment_paths
+
+if TYPE_CHECKING:  # fixtures' types; tests/ is not a package
+    from conftest import Children, OpenBus
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
+
+
+def _recorder_pids(up_pid: int) -> tuple[int, int | None]:
+    """(the recorder, its standby or None) among the daemons of `lab up` ``up_pid``."""
+    active, spare = None, None
+    for children in Path(f"/proc/{up_pid}/task").glob("*/children"):
+        for pid in map(int, children.read_text().split()):
+            try:
+                argv = Path(f"/proc/{pid}/cmdline").read_bytes().decode().split("\0")
+            except FileNotFoundError:
+                continue
+            if "daemon" in argv and "recorder" in argv:
+                if "--standby" in argv:
+                    spare = pid
+                else:
+                    active = pid
+    assert active is not None, "no recorder running"
+    return active, spare
+
+
+def test_a_killed_recorder_restarts_into_the_next_segment_and_load_joins_them(
+    children: Children, sessions: OpenBus, hub: BusConfig, tmp_path: Path
+) -> None:
+    path = tmp_path / "run.mcap"
+    duration_s = 6.0
+    session = sessions(joiner(hub))
+    child = children.run(
+        up_argv(
+            hub.rig,
+            hub.listen[0],
+            "--mode",
+            "realtime",
+            "--duration",
+            str(duration_s),
+            "--record",
+            str(path),
+            "--restart",
+            "recorder",
+            "--json",
+        )
+    )
+    seen = wait_state(session, hub.rig, child, 2000, RUN_TIMEOUT_S)
+    active, spare = _recorder_pids(child.pid)
+    assert spare is not None, "no standby recorder beside the recorder"
+    os.kill(active, signal.SIGKILL)
+    assert child.proc.wait(timeout=RUN_TIMEOUT_S) == 0, child.stderr_tail()
+    out = json_out(child)
+    assert out["restarts"] == [{"daemon": "recorder", "exit_code": -signal.SIGKILL}]
+    assert out["daemons"]["recorder"] == 0
+    parts = segment_paths(path)
+    assert [p.name for p in parts] == ["run-000.mcap", "run-001.mcap"], parts
+    assert out["segments"] == [str(parts[1])]  # what the second recorder wrote
+    assert not any(is_unfinished(p) for p in parts)  # the first recovered by the second
+    assert (tmp_path / "run-000.mcap.truncated").exists()
+    first, second = (lab.load(p) for p in parts)
+    assert first["sample"].max() >= seen.sample > second["sample"].min()  # the kill: between
+    joined = lab.load(path)
+    samples = len(first) + len(second)
+    assert len(joined) == int(duration_s * 1000) + 1 and samples >= len(joined)
+    missing = joined["boom_deg"].isna().sum()
+    assert missing <= 1000, f"{missing} states missing (at most 1 s)"  # 1 kHz
+    assert joined["sample"].is_monotonic_increasing
+    assert lab.load([str(tmp_path / "run-*.mcap")]).equals(joined)
