@@ -8,18 +8,15 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import uuid
-import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pytest
-from test_up import RUN_TIMEOUT_S, daemons_of, json_out, stderr_lines, up_argv, wait_state
+from test_up import RUN_TIMEOUT_S, json_out, up_argv, wait_state
 
 import lab
 from lab.bus import BusConfig, joiner
-from lab.recording import TruncatedRecordingWarning, is_unfinished
+from lab.recording import is_unfinished
 from lab.recording.segments import segment_paths
 
 if TYPE_CHECKING:  # fixtures' types; tests/ is not a package

@@ -7,6 +7,7 @@ configuration (lab.config). Example counts are bounded so that the suite stays f
 
 from __future__ import annotations
 
+import contextlib
 import tempfile
 import warnings
 from collections.abc import Iterator
@@ -74,15 +75,11 @@ def test_messages_decode_mutated_payloads_or_raise_message_error(
     seed = data.draw(st.sampled_from(PAYLOADS))
     payload = data.draw(mutated(seed) | st.binary(max_size=300))
     for decode in (m.decode, m.check, m.header):
-        try:
+        with contextlib.suppress(MessageError):
             decode(cls, payload)
-        except MessageError:
-            pass
     if cls.ENCODING == "cdr":
-        try:
+        with contextlib.suppress(MessageError):
             m.decode_many(cls, [payload, payload])
-        except MessageError:
-            pass
 
 
 # ---- recordings ---------------------------------------------------------------------------
@@ -141,10 +138,8 @@ def test_recordings_read_mutated_files_or_raise_recording_error(
     path.write_bytes(data.draw(mutated(seed), label="file"))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", r.TruncatedRecordingWarning)
-        try:
+        with contextlib.suppress(r.RecordingError, AnalysisError):
             _read_everything(path, tmp_path / "recovered.mcap")
-        except (r.RecordingError, AnalysisError):
-            pass
 
 
 def test_a_recording_with_nothing_readable_is_an_error(tmp_path: Path) -> None:
@@ -160,7 +155,13 @@ def test_a_recording_with_nothing_readable_is_an_error(tmp_path: Path) -> None:
 
 CSV_SEED = b"t,boom_deg,arm_deg\n0,10,20\n0.5,12,18\n1.0,15,25\n"
 XY_SEED = b"t,x,y\n0,1.2,0.1\n0.5,1.1,0.2\n1,1.0,0.1\n"
-TOML_SEED = b'[run]\nsample_time_s = 0.001\n[rig]\nmodel = "reduced"\n[trajectory.circle]\nradius_m = 0.035\n'
+TOML_SEED = b"""[run]
+sample_time_s = 0.001
+[rig]
+model = "reduced"
+[trajectory.circle]
+radius_m = 0.035
+"""
 
 
 @FUZZ
@@ -172,10 +173,8 @@ def test_trajectory_csv_reads_mutated_files_or_raises_its_errors(
     path = tmp_path / "path.csv"
     path.write_bytes(data.draw(mutated(seed) | st.binary(max_size=200)))
     cfg = config.load().trajectory
-    try:
+    with contextlib.suppress(trajectory.TrajectoryError, Unreachable, Singular):
         trajectory.build(path, cfg, 0.01, l1=0.7, l2=0.6)
-    except (trajectory.TrajectoryError, Unreachable, Singular):
-        pass
 
 
 @FUZZ
@@ -185,7 +184,5 @@ def test_config_reads_mutated_files_or_raises_config_error(
 ) -> None:
     path = tmp_path / "run.toml"
     path.write_bytes(data.draw(mutated(TOML_SEED) | st.binary(max_size=200)))
-    try:
+    with contextlib.suppress(ConfigError):
         config.load(path)
-    except ConfigError:
-        pass
