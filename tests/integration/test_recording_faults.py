@@ -6,17 +6,20 @@ teardown). Waits are on bus samples and process exits, never sleeps.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
+import subprocess
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pytest
-from test_up import RUN_TIMEOUT_S, json_out, up_argv, wait_state
+from test_up import RUN_TIMEOUT_S, daemons_of, json_out, running, up_argv, wait_state
 
 import lab
 from lab.bus import BusConfig, joiner
-from lab.recording import is_unfinished
+from lab.recording import TruncatedRecordingWarning, is_unfinished
 from lab.recording.segments import segment_paths
 
 if TYPE_CHECKING:  # fixtures' types; tests/ is not a package
@@ -86,3 +89,64 @@ def test_a_killed_recorder_restarts_into_the_next_segment_and_load_joins_them(
     assert missing <= 1000, f"{missing} states missing (at most 1 s)"  # 1 kHz
     assert joined["sample"].is_monotonic_increasing
     assert lab.load([str(tmp_path / "run-*.mcap")]).equals(joined)
+
+
+@pytest.fixture
+def small_disk(tmp_path: Path) -> Iterator[Path]:
+    """A 2 MB tmpfs mounted on a folder of its own (root only; skipped elsewhere)."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root")
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(disk)],
+        capture_output=True,
+        text=True,
+    )
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.strip()}")
+    try:
+        yield disk
+    finally:
+        with contextlib.suppress(subprocess.CalledProcessError):
+            subprocess.run(["umount", "-l", str(disk)], check=True, capture_output=True)
+
+
+def test_a_full_disk_is_a_fault_naming_it_and_the_file_reads_to_its_last_flush(
+    children: Children, sessions: OpenBus, hub: BusConfig, small_disk: Path
+) -> None:
+    path = small_disk / "run.mcap"
+    session = sessions(joiner(hub))
+    child = children.run(
+        up_argv(
+            hub.rig,
+            hub.listen[0],
+            "--mode",
+            "realtime",
+            "--duration",
+            "120",
+            "--compression",
+            "none",
+            "--record",
+            str(path),
+            "--json",
+        )
+    )
+    wait_state(session, hub.rig, child, 0, RUN_TIMEOUT_S)
+    daemons = daemons_of(child.pid)
+    assert child.proc.wait(timeout=RUN_TIMEOUT_S) == 1, child.stderr_tail()
+    out = json_out(child)
+    full = [f for f in out["faults"] if "No space left on device" in f]
+    assert full and str(small_disk) in full[0] and full[0].startswith("recorder: "), out["faults"]
+    assert out["daemons"]["recorder"] == 1
+    assert {k: v for k, v in out["daemons"].items() if k != "recorder"} == {
+        "device": 0,
+        "controller": 0,
+        "trajectory": 0,
+    }
+    assert not [d for d in daemons.values() if running(d)]
+    assert out["loop"]["samples"] < 120_000  # the run stopped on the fault
+    with pytest.warns(TruncatedRecordingWarning):
+        df = lab.load(path)
+    k = df["sample"].to_numpy()
+    assert len(k) > 500 and k[0] == 0 and (k[1:] > k[:-1]).all()  # samples up to a flush
