@@ -47,8 +47,17 @@ LATENCY_NS = {  # receive time after the sample's stamp, per topic
 }
 
 
-def make_recording(path: Path, minutes: float) -> int:
+def make_recording(path: Path, minutes: float, compression: str = "zstd") -> int:
     """Record a simulated FN circle run of ``minutes``; returns the number of samples."""
+    return write_recording(path, simulated(minutes), compression)
+
+
+Simulated = tuple[dict[str, str], np.ndarray, dict[str, tuple[np.ndarray, int]]]
+
+
+def simulated(minutes: float) -> Simulated:
+    """A simulated FN circle run of ``minutes``: run metadata, receive stamps, and per key
+    the payload rows and their latency."""
     plan = runplan.plan("fn", "circle", duration_s=minutes * 60.0)
     loop.warm_up(plan.config.rig, plan.config.controllers)
     result = loop.simulate(
@@ -64,7 +73,6 @@ def make_recording(path: Path, minutes: float) -> int:
             table.view(np.uint8).reshape(n, -1),
             LATENCY_NS[suffix],
         )
-    events = m.key(m.Event, RIG)
     run = {
         "controller": "fn",
         "trajectory": "circle",
@@ -74,7 +82,14 @@ def make_recording(path: Path, minutes: float) -> int:
         "rig": RIG,
         "command_line": "bench/load_speed.py",
     }
-    with RecordingWriter(path) as writer:
+    return run, stamps, rows
+
+
+def write_recording(path: Path, sim: Simulated, compression: str = "zstd") -> int:
+    """Write a simulated run as the recorder would; returns the number of samples."""
+    run, stamps, rows = sim
+    n, events = len(stamps), m.key(m.Event, RIG)
+    with RecordingWriter(path, compression=compression) as writer:
         writer.start(run, time_ns=T0)
         for k in range(n):
             for key, (raw, latency) in rows.items():

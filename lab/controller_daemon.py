@@ -54,7 +54,8 @@ def run(d: Daemon) -> None:
             try:
                 state = msgs.decode(msgs.RigState, received.payload)
             except msgs.MessageError:
-                continue  # malformed input on the bus moves nothing
+                d.refuse(received)  # malformed input on the bus moves nothing
+                continue
             k, arrived_ns = state.sample, received.received_ns
             d.report(active.apply(k))
             join.due(k, time.monotonic_ns())
@@ -64,6 +65,7 @@ def run(d: Daemon) -> None:
                     try:
                         ref = msgs.decode(msgs.Reference, r.payload)
                     except msgs.MessageError:
+                        d.refuse(r)
                         continue
                     join.add(ref.sample, ref.angle)
                 if not batch:  # reference k is behind: the trajectory lags (or never came)

@@ -61,7 +61,8 @@ def run(d: Daemon) -> None:
                 try:
                     command = msgs.decode(msgs.Command, received.payload)
                 except msgs.MessageError:
-                    continue  # malformed input on the bus moves nothing
+                    d.refuse(received)  # malformed input on the bus moves nothing
+                    continue
                 stamp_ns = msgs.stamp_to_ns(command.stamp)
                 if loop.command(command.sample, command.duty, received.received_ns, stamp_ns):
                     break

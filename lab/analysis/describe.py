@@ -81,6 +81,8 @@ def _describe(scan: Scan, rig_name: str | None, df: pd.DataFrame) -> dict[str, A
         for m in d.messages
     ]
     finished = {e["daemon"]: e["detail"] for e in events if e["kind"] == EventKind.FINISHED}
+    malformed = {e["daemon"]: e["detail"] for e in events if e["kind"] == EventKind.MALFORMED}
+    malformed |= {d: f["malformed"] for d, f in finished.items() if "malformed" in f}
     summary = scan.metadata.get("summary")
     try:
         recorder = Summary.from_metadata(summary) if summary else None
@@ -110,6 +112,7 @@ def _describe(scan: Scan, rig_name: str | None, df: pd.DataFrame) -> dict[str, A
             "rejected": recorder.rejected,
             "malformed": {t: s.malformed for t, s in recorder.topics.items() if s.malformed},
         },
+        "malformed": malformed,  # daemon: topic: publisher: payloads it refused
         "loop": durations.loop(finished["device"], finished.get("controller", {}))
         if "device" in finished
         else None,

@@ -77,6 +77,12 @@ class Received(NamedTuple):
     seq: int | None  # sample index from the attachment, if the publisher gave one
     sent_ns: int | None  # zenoh HLC timestamp of the put, ns since the UNIX epoch
     received_ns: int  # time.time_ns() on arrival (Fifo) or when taken (Latest)
+    timestamp: zenoh.Timestamp | None = None  # the put's HLC stamp: its id is the publisher's
+
+    @property
+    def publisher(self) -> str:
+        """The zenoh id of the session that published the sample ("unknown" without a stamp)."""
+        return "unknown" if self.timestamp is None else str(self.timestamp.get_id())
 
 
 def _received(sample: zenoh.Sample) -> Received:
@@ -89,6 +95,7 @@ def _received(sample: zenoh.Sample) -> Received:
         None if attachment is None else int.from_bytes(attachment.to_bytes(), "little"),
         None if stamp is None else stamp.get_time_as_ntp64().as_nanos(),
         now,
+        stamp,
     )
 
 

@@ -66,6 +66,10 @@ def _print_info(out: dict[str, Any]) -> None:
             str(t.get("missing", "")),
         )
     console.print(topics)
+    for daemon, refused in out.get("malformed", {}).items():
+        for key, publishers in refused.items():
+            counts = ", ".join(f"{n} from {p}" for p, n in publishers.items())
+            console.print(f"  {daemon} refused malformed {key}: {counts}", highlight=False)
     for line in loop_lines(out["loop"]) if out.get("loop") else ():
         console.print(line, highlight=False, soft_wrap=True)
     if out.get("metrics"):

@@ -56,6 +56,10 @@ def status(rig: RigOpt = None, connect: ConnectOpt = None, json_out: JsonOpt = F
     for key, topic in report["topics"].items():
         table.add_row(key, f"{topic['rate_hz']:.1f}", str(topic["samples"]), str(topic["gaps"]))
     console.print(table if report["topics"] else "no samples on any topic", highlight=False)
+    for daemon, topics in report["malformed"].items():
+        for key, publishers in topics.items():
+            counts = ", ".join(f"{n} from {p}" for p, n in publishers.items())
+            console.print(f"{daemon} refused malformed {key}: {counts}", highlight=False)
 
 
 def switch(

@@ -157,6 +157,7 @@ class EventKind(enum.StrEnum):
     SWITCH = "switch"  # a request to change the controller; detail: controller
     SWITCHED = "switched"  # the controller changed; detail: controller
     SWITCH_REFUSED = "switch_refused"  # a switch request named no controller; detail: error
+    MALFORMED = "malformed"  # payloads a daemon refused; detail: {topic: {publisher: count}}
 
 
 @dataclass(frozen=True, slots=True)

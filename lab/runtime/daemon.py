@@ -9,6 +9,11 @@ The handshake of a run (all of it on ``lab/<rig>/events`` and liveliness, so it 
 3. ``lab up`` (or whoever drives the run) emits ``start`` once every daemon is ready;
 4. the device emits ``finished`` after its last sample, with its loop statistics; anyone may
    emit ``stop`` (Ctrl-C); SIGTERM and SIGINT stop a daemon too.
+
+Payloads a daemon cannot decode move nothing; :meth:`Daemon.refuse` counts them per topic
+and publisher (the zenoh id of the session that put them). While any are counted the daemon
+emits them as a ``malformed`` event every ``MALFORMED_EVERY_S`` (what ``lab status`` shows),
+and its ``finished`` event carries them (so the recording does).
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from lab.runtime import placement
 
 COMMAND_LINE_ENV = "LAB_COMMAND_LINE"  # the command that started the run, for the recording
 READY_TIMEOUT_S = 120.0  # a cold numba cache takes tens of seconds to compile on 2 cores
+MALFORMED_EVERY_S = 0.5  # how often a daemon that refused payloads says how many
 SCHEMAS = {c.SUFFIX: msgs.schema(c) for c in msgs.TYPES}
 """What every daemon answers on ``lab/<rig>/schema/**``, so a viewer can decode without lab."""
 
@@ -89,6 +95,8 @@ class Daemon:
         self._previous: dict[int, Any] = {}
         self._compiles = _Compiles()
         self._compiled_at_ready: int | None = None
+        self.malformed: dict[str, dict[str, int]] = {}  # topic: publisher: payloads refused
+        self._malformed_told = 0.0  # time.monotonic() of the last malformed event
 
     def __enter__(self) -> Self:
         numba.core.event.register("numba:compile", self._compiles)
@@ -121,10 +129,19 @@ class Daemon:
         self._event_pub.put(msgs.encode(event))
 
     def report(self, *notices: msgs.Notice | None) -> None:
-        """Emit the events pure code reported (None: nothing to report)."""
+        """Emit the events pure code reported (None: nothing to report); a ``finished``
+        event carries the payloads refused, if any."""
         for notice in notices:
             if notice is not None:
-                self.emit(notice.kind, notice.sample, **notice.detail)
+                extra = {}
+                if notice.kind == msgs.EventKind.FINISHED and self.malformed:
+                    extra = {"malformed": self.malformed}
+                self.emit(notice.kind, notice.sample, **notice.detail, **extra)
+
+    def refuse(self, received: bus.Received) -> None:
+        """Count a payload that did not decode, by topic and publisher."""
+        by_publisher = self.malformed.setdefault(received.key, {})
+        by_publisher[received.publisher] = by_publisher.get(received.publisher, 0) + 1
 
     def poll_events(self, timeout: float | None = 0) -> None:
         """Handle the events that arrived (waiting up to ``timeout`` s for the first one)."""
@@ -133,7 +150,8 @@ class Daemon:
             try:
                 event = msgs.decode(msgs.Event, received.payload)
             except msgs.MessageError:
-                continue  # malformed input on the bus is not ours to act on
+                self.refuse(received)  # malformed input on the bus is not ours to act on
+                continue
             if event.kind == msgs.EventKind.STOP:
                 self.stop.set()
             elif event.kind == msgs.EventKind.START:
@@ -141,6 +159,9 @@ class Daemon:
             handler = self.handlers.get(event.kind)
             if handler is not None:
                 handler(event)
+        if self.malformed and time.monotonic() - self._malformed_told >= MALFORMED_EVERY_S:
+            self._malformed_told = time.monotonic()
+            self.emit(msgs.EventKind.MALFORMED, **self.malformed)
 
     def ready(self) -> None:
         """Announce this daemon, wait for its peers, emit ``ready``; raise Stopped or BusError."""

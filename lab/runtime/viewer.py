@@ -179,8 +179,12 @@ def status(cfg: bus.BusConfig, window_s: float = WINDOW_S) -> dict[str, Any]:
     """The daemons of ``cfg.rig`` alive, and each topic's rate over ``window_s`` of listening.
 
     Returns ``{"rig", "alive": [names], "window_s", "topics": {key: {"samples", "rate_hz",
-    "gaps"}}}``; ``gaps`` counts sample indices skipped within the window.
+    "gaps"}}, "malformed": {daemon: {key: {publisher: count}}}}``; ``gaps`` counts sample
+    indices skipped within the window, ``malformed`` the payloads each daemon refused so far
+    (from its latest ``malformed`` event in the window).
     """
+    events_key = msgs.key(msgs.Event, cfg.rig)
+    malformed: dict[str, Any] = {}
     with (
         bus.open_session(cfg, read_only=True) as session,
         bus.Presence(session, cfg.rig) as presence,
@@ -199,6 +203,8 @@ def status(cfg: bus.BusConfig, window_s: float = WINDOW_S) -> dict[str, Any]:
                 continue
             k = received.key
             samples[k] = samples.get(k, 0) + 1
+            if k == events_key:
+                _note_malformed(received.payload, malformed)
             if received.seq is not None:
                 if k in last and received.seq > last[k] + 1:
                     gaps[k] = gaps.get(k, 0) + received.seq - last[k] - 1
@@ -212,7 +218,18 @@ def status(cfg: bus.BusConfig, window_s: float = WINDOW_S) -> dict[str, Any]:
             k: {"samples": n, "rate_hz": n / window_s, "gaps": gaps.get(k, 0)}
             for k, n in sorted(samples.items())
         },
+        "malformed": malformed,
     }
+
+
+def _note_malformed(payload: bytes, malformed: dict[str, Any]) -> None:
+    """Keep the counts of a ``malformed`` event, by the daemon that emitted it."""
+    try:
+        event = msgs.decode(msgs.Event, payload)
+    except MessageError:
+        return
+    if event.kind == msgs.EventKind.MALFORMED:
+        malformed[event.daemon] = event.detail
 
 
 def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = CONFIRM_S) -> str:

@@ -76,8 +76,9 @@ def test_run_all_writes_every_table_between_its_markers(children: Children, tmp_
         ("encode_values is", ["codec_speed.py", "--calls", "100", "--repeats", "1"]),
         ("full model, baseline", ["rig_substep.py", "--reference-us", "10", "--substeps-us", "50"]),
         ("largest deviation", ["realtime_fidelity.py", "--duration", "1"]),
+        ("ns cpu/message", ["record_compression.py", "--minutes", "0.05", "--repeats", "1"]),
     ],
-    ids=["codec_speed", "rig_substep", "realtime_fidelity"],
+    ids=["codec_speed", "rig_substep", "realtime_fidelity", "record_compression"],
 )
 def test_the_other_scripts_run_on_a_tiny_size(
     children: Children, figure: str, argv: list[str]

@@ -1,4 +1,5 @@
-"""Faults of the recording: a recorder killed mid-run and restarted, segments, a full disk.
+"""Faults of the recording: a recorder killed mid-run and restarted, segments, a full disk;
+and malformed payloads on the bus, counted by the daemons that refuse them.
 
 Each `lab up` runs on its own rig and hub port, in its own process group (killed at
 teardown). Waits are on bus samples and process exits, never sleeps.
@@ -7,9 +8,11 @@ teardown). Waits are on bus samples and process exits, never sleeps.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -18,7 +21,9 @@ import pytest
 from test_up import RUN_TIMEOUT_S, daemons_of, json_out, running, up_argv, wait_state
 
 import lab
-from lab.bus import BusConfig, joiner
+from lab import analysis
+from lab.bus import BusConfig, Flow, Publisher, joiner
+from lab.core import messages as msgs
 from lab.recording import TruncatedRecordingWarning, is_unfinished
 from lab.recording.segments import segment_paths
 
@@ -150,3 +155,35 @@ def test_a_full_disk_is_a_fault_naming_it_and_the_file_reads_to_its_last_flush(
         df = lab.load(path)
     k = df["sample"].to_numpy()
     assert len(k) > 500 and k[0] == 0 and (k[1:] > k[:-1]).all()  # samples up to a flush
+
+
+def test_malformed_payloads_are_counted_by_topic_and_publisher_shown_and_recorded(
+    children: Children, sessions: OpenBus, hub: BusConfig, tmp_path: Path
+) -> None:
+    path = tmp_path / "run.mcap"
+    session = sessions(joiner(hub))
+    child = children.run(
+        up_argv(
+            hub.rig, hub.listen[0], "--mode", "realtime", "--duration", "8", "--record", str(path)
+        )
+    )
+    wait_state(session, hub.rig, child, 500, RUN_TIMEOUT_S)
+    me = str(session.info.zid())
+    command_key, state_key = msgs.key(msgs.Command, hub.rig), msgs.key(msgs.RigState, hub.rig)
+    with (
+        Publisher(session, command_key, Flow.LOOP, "application/cdr") as commands,
+        Publisher(session, state_key, Flow.LOOP, "application/cdr") as states,
+    ):
+        for _ in range(5):
+            commands.put(b"\x00\x01junk")
+            states.put(b"not a state")
+        lab_status = [sys.executable, "-m", "lab", "status", "--rig", hub.rig, "--json"]
+        status = children.run([*lab_status, "--connect", hub.listen[0]])
+        assert status.proc.wait(timeout=60) == 0, status.stderr_tail()
+    shown = json.loads(status.expect("{", 10.0))["malformed"]
+    assert shown["device"][command_key][me] >= 1, shown
+    assert shown["controller"][state_key][me] >= 1, shown
+    assert child.proc.wait(timeout=RUN_TIMEOUT_S) == 0, child.stderr_tail()
+    recorded = analysis.info(path)["malformed"]
+    assert set(recorded["device"]) == {command_key} and recorded["device"][command_key][me] >= 1
+    assert set(recorded["controller"]) == {state_key}
