@@ -174,3 +174,40 @@ def test_a_truncated_segment_still_joins(tmp_path: Path) -> None:
         df = lab.load(tmp_path / "run.mcap")
     k = df["sample"].to_numpy()
     assert k[0] == 0 and np.all(np.diff(k) > 0) and 500 < len(k) < 1000
+
+
+def test_record_options_take_the_config_with_the_command_line_over_it(tmp_path: Path) -> None:
+    from lab.config import load
+    from lab.recorder import RecordOptions
+
+    cfg = load().record
+    plain = RecordOptions.resolve(tmp_path / "a.mcap", cfg)
+    assert (plain.compression, plain.segmented, plain.restart) == ("zstd", False, False)
+    split = RecordOptions.resolve(tmp_path / "a.mcap", cfg, compression="lz4", split_s=60.0)
+    assert split.segmented and not split.restart
+    assert split.argv()[split.argv().index("--compression") + 1] == "lz4"
+    again = RecordOptions.resolve(tmp_path / "a.mcap", cfg, restart=True)
+    assert again.segmented and again.restart and "--segmented" in again.argv()
+    writer = again.writer()
+    assert isinstance(writer, SegmentedWriter)
+    writer.close()
+    assert segment_paths(tmp_path / "a.mcap") == [tmp_path / "a-000.mcap"]
+    with pytest.raises(lab.errors.ConfigError, match="split"):
+        RecordOptions.resolve(tmp_path / "a.mcap", cfg, split_mb=-1.0)
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ('[record]\nrestart = ["device"]\n', "only the recorder"),
+        ('[record]\ncompression = "gzip"\n', "compression"),
+        ("[record]\nsplit_size_mb = -2\n", "split_size_mb"),
+    ],
+)
+def test_record_config_is_checked(tmp_path: Path, text: str, needle: str) -> None:
+    from lab.config import load
+
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(lab.errors.ConfigError, match=needle):
+        load(path)
