@@ -77,6 +77,12 @@ class Received(NamedTuple):
     seq: int | None  # sample index from the attachment, if the publisher gave one
     sent_ns: int | None  # zenoh HLC timestamp of the put, ns since the UNIX epoch
     received_ns: int  # time.time_ns() on arrival (Fifo) or when taken (Latest)
+    timestamp: zenoh.Timestamp | None = None  # the put's HLC stamp: its id is the publisher's
+
+    @property
+    def publisher(self) -> str:
+        """The zenoh id of the session that published the sample ("unknown" without a stamp)."""
+        return "unknown" if self.timestamp is None else str(self.timestamp.get_id())
 
 
 def _received(sample: zenoh.Sample) -> Received:
@@ -89,6 +95,7 @@ def _received(sample: zenoh.Sample) -> Received:
         None if attachment is None else int.from_bytes(attachment.to_bytes(), "little"),
         None if stamp is None else stamp.get_time_as_ntp64().as_nanos(),
         now,
+        stamp,
     )
 
 
@@ -141,12 +148,16 @@ class Tap(Declared):
     batches by polling (the recorder's): no Python runs per sample until it is taken.
 
     The queue holds ``capacity`` samples (minutes of a run at 1 kHz); a consumer that far
-    behind would make zenoh block its publishers, as lossless delivery must.
+    behind would make zenoh block its publishers, as lossless delivery must. With ``ring``
+    it holds the newest ``capacity`` samples instead, dropping the oldest: never blocking.
     """
 
-    def __init__(self, session: zenoh.Session, key_expr: str, capacity: int = 1 << 20) -> None:
+    def __init__(
+        self, session: zenoh.Session, key_expr: str, capacity: int = 1 << 20, *, ring: bool = False
+    ) -> None:
         self.key = key_expr
-        self._sub = session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(capacity))
+        channel = zenoh.handlers.RingChannel if ring else zenoh.handlers.FifoChannel
+        self._sub = session.declare_subscriber(key_expr, channel(capacity))
         super().__init__(self._sub)
 
     def take(self) -> list[Received]:

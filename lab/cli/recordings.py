@@ -43,8 +43,10 @@ def _print_info(out: dict[str, Any]) -> None:
     console = Console()
     run = out.get("run", {})
     state = "complete" if out["complete"] else "damaged: " + "; ".join(out["problems"])
+    parts = len(out["segments"])
+    name = out["path"] + (f" and {parts - 1} more segments" if parts > 1 else "")
     console.print(
-        f"{out['path']}: {out['samples']} samples, {out['duration_s']:.3f} s sim, "
+        f"{name}: {out['samples']} samples, {out['duration_s']:.3f} s sim, "
         f"{out['wall_duration_s']:.1f} s wall, {out['size_bytes'] / 1e6:.1f} MB, {state}",
         highlight=False,
         soft_wrap=True,
@@ -63,6 +65,10 @@ def _print_info(out: dict[str, Any]) -> None:
             str(t.get("missing", "")),
         )
     console.print(topics)
+    for daemon, refused in out.get("malformed", {}).items():
+        for key, publishers in refused.items():
+            counts = ", ".join(f"{n} from {p}" for p, n in publishers.items())
+            console.print(f"  {daemon} refused malformed {key}: {counts}", highlight=False)
     for line in loop_lines(out["loop"]) if out.get("loop") else ():
         console.print(line, highlight=False, soft_wrap=True)
     if out.get("metrics"):
@@ -140,6 +146,7 @@ def _lockstep_runner(
 ) -> Any:
     """Runs `lab up --mode lockstep` for a controller and loads its recording."""
     from lab import analysis
+    from lab.recorder import RecordOptions
     from lab.runtime.up import RunFailed
     from lab.runtime.up import up as run_up
 
@@ -149,7 +156,8 @@ def _lockstep_runner(
         )
         tag = f"-{config.stem}" if config is not None else ""
         record = out / f"{controller}-{Path(trajectory).stem}{tag}.mcap"
-        summary, code = run_up(opts, record, None, progress=False)
+        options = RecordOptions.resolve(record, opts.plan().config.record)
+        summary, code = run_up(opts, options, None, progress=False)
         if code != 0:
             raise RunFailed(
                 f"lab up --controller {controller} failed: {'; '.join(summary.get('faults', []))}"
