@@ -207,13 +207,13 @@ def ros2msg(cls: type[Any]) -> str:
 # ---- JSON -------------------------------------------------------------------------------
 
 _JSON_TYPES: dict[str, dict[str, Any]] = {
-    _TIME: {
+    _TIME: {  # Foxglove's time shape, so that Foxglove treats a JSON stamp as a time
         "type": "object",
         "properties": {
             "sec": {"type": "integer", "minimum": -(2**31), "maximum": 2**31 - 1},
-            "nanosec": {"type": "integer", "minimum": 0, "maximum": NS_PER_S - 1},
+            "nsec": {"type": "integer", "minimum": 0, "maximum": NS_PER_S - 1},
         },
-        "required": ["sec", "nanosec"],
+        "required": ["sec", "nsec"],
         "additionalProperties": False,
     },
     "uint64": {"type": "integer", "minimum": 0, "maximum": 2**64 - 1},
@@ -239,7 +239,8 @@ def _fits(value: Any, spec: Mapping[str, Any]) -> bool:
 
 
 class Json:
-    """JSON codec of one message type; the stamp travels as ``{"sec", "nanosec"}``."""
+    """JSON codec of one message type; the stamp travels as ``{"sec", "nsec"}`` (Foxglove's time
+    shape; the CDR types keep ROS's ``builtin_interfaces/Time`` with ``nanosec``)."""
 
     def __init__(self, cls: type[Any]) -> None:
         self.cls = cls
@@ -263,7 +264,7 @@ class Json:
 
     def encode(self, msg: Any) -> bytes:
         obj = {name: getattr(msg, name) for name in self.names}
-        obj["stamp"] = {"sec": msg.stamp[0], "nanosec": msg.stamp[1]}
+        obj["stamp"] = {"sec": msg.stamp[0], "nsec": msg.stamp[1]}
         try:
             text = json.dumps(obj, separators=(",", ":"), allow_nan=False)
         except (TypeError, ValueError) as exc:
@@ -280,7 +281,7 @@ class Json:
             raise MessageError(f"{self.cls.NAME}: payload is not JSON: {exc}") from None
         if not _fits(obj, self.spec):
             raise MessageError(f"{self.cls.NAME}: JSON does not match its schema: {str(obj)[:80]}")
-        obj["stamp"] = Time(obj["stamp"]["sec"], obj["stamp"]["nanosec"])
+        obj["stamp"] = Time(obj["stamp"]["sec"], obj["stamp"]["nsec"])
         return self.cls(**obj)
 
     def decode_many(self, payloads: Payloads) -> np.ndarray:

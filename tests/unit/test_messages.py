@@ -221,7 +221,7 @@ def test_event_json() -> None:
     )
     payload = m.encode(event)
     obj = json.loads(payload)
-    assert obj["stamp"] == {"sec": 1_700_000_000, "nanosec": 123_456_789}
+    assert obj["stamp"] == {"sec": 1_700_000_000, "nsec": 123_456_789}
     s = m.schema(m.Event)
     assert (s.name, s.encoding, s.message_encoding) == ("lab_msgs/msg/Event", "jsonschema", "json")
     jsonschema.validate(obj, json.loads(s.data))
@@ -236,11 +236,12 @@ def test_event_json() -> None:
         b"{not json",
         b"\xff\xfe",
         b"[]",
-        b'{"stamp":{"sec":1,"nanosec":2},"sample":-1,"daemon":"d","kind":"k","detail":{}}',
-        b'{"stamp":{"sec":1,"nanosec":1000000000},"sample":1,"daemon":"d","kind":"k","detail":{}}',
-        b'{"stamp":{"sec":1,"nanosec":2},"sample":1,"daemon":"d","kind":"k"}',
-        b'{"stamp":{"sec":1,"nanosec":2},"sample":1,"daemon":"d","kind":"k","detail":[],"x":1}',
-        b'{"stamp":{"sec":1.5,"nanosec":2},"sample":1,"daemon":"d","kind":"k","detail":{}}',
+        b'{"stamp":{"sec":1,"nsec":2},"sample":-1,"daemon":"d","kind":"k","detail":{}}',
+        b'{"stamp":{"sec":1,"nsec":1000000000},"sample":1,"daemon":"d","kind":"k","detail":{}}',
+        b'{"stamp":{"sec":1,"nsec":2},"sample":1,"daemon":"d","kind":"k"}',
+        b'{"stamp":{"sec":1,"nsec":2},"sample":1,"daemon":"d","kind":"k","detail":[],"x":1}',
+        b'{"stamp":{"sec":1.5,"nsec":2},"sample":1,"daemon":"d","kind":"k","detail":{}}',
+        b'{"stamp":{"sec":1,"nanosec":2},"sample":1,"daemon":"d","kind":"k","detail":{}}',
         b"[" * 100_000,
     ],
 )
