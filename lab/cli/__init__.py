@@ -1,6 +1,6 @@
 """The `lab` command line (typer), one module per verb group.
 
-``run`` (sim, up, daemon), ``view`` (echo, status, switch), ``recordings`` (info, report,
+``run`` (sim, up, daemon), ``view`` (echo, status, switch, view), ``recordings`` (info, report,
 compare, recover), ``model`` (identify, tune); ``options`` holds the option types they share
 and ``tables`` the metrics table. Every error a user can cause ends in one line on stderr
 naming the problem and exit code 2; a run that fails ends with exit code 1, Ctrl-C with 130.
@@ -26,9 +26,12 @@ INTERRUPTED = 130  # exit status after Ctrl-C
 class _Group(TyperGroup):
     """Maps usage errors and LabErrors to one line and exit code 2, never a traceback."""
 
-    def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
+    def main(
+        self, args: list[str] | None = None, *rest: Any, standalone_mode: bool = True, **kwargs: Any
+    ) -> Any:
+        args = _optional_values(sys.argv[1:] if args is None else list(args))
         try:
-            rv = super().main(*args, standalone_mode=False, **kwargs)
+            rv = super().main(args, *rest, standalone_mode=False, **kwargs)
         except typer.TyperException as exc:  # usage errors: bad option, value or command
             typer.echo(f"lab: {exc.format_message()}", err=True)
             sys.exit(getattr(exc, "exit_code", 2))
@@ -40,6 +43,21 @@ class _Group(TyperGroup):
         if rv == INTERRUPTED:  # typer turns KeyboardInterrupt into Exit(130)
             typer.echo("lab: interrupted", err=True)
         sys.exit(rv if isinstance(rv, int) else 0)
+
+
+OPTIONAL_VALUES = {"--view": str(view.VIEW_PORT)}
+"""Options whose value may be left out (``lab up --view``): then they take this one."""
+
+
+def _optional_values(args: list[str]) -> list[str]:
+    """``args`` with the default value after each bare option of :data:`OPTIONAL_VALUES`."""
+    out = []
+    for i, arg in enumerate(args):
+        out.append(arg)
+        following = args[i + 1] if i + 1 < len(args) else "-"
+        if arg in OPTIONAL_VALUES and following.startswith("-"):
+            out.append(OPTIONAL_VALUES[arg])
+    return out
 
 
 app = typer.Typer(
@@ -63,6 +81,7 @@ for command in (
     view.echo,
     view.status,
     view.switch,
+    view.view,
     recordings.info,
     recordings.report,
     recordings.compare,

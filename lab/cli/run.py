@@ -95,6 +95,17 @@ def up(
             help="Start only these daemons here (comma-separated); the rest join from elsewhere.",
         ),
     ] = None,
+    view: Annotated[
+        int | None,
+        typer.Option(
+            "--view",
+            min=0,
+            max=65535,
+            metavar="[PORT]",
+            help="Serve the run to Foxglove on 127.0.0.1:PORT (lab view; PORT default 8765).",
+            show_default=False,
+        ),
+    ] = None,
     json_out: JsonOpt = False,
 ) -> int:
     """Start the rig, controller, trajectory and recorder as zenoh processes; run the trajectory."""
@@ -120,7 +131,8 @@ def up(
             restart=bool(restart),
         )
     names = None if only is None else tuple(n.strip() for n in only.split(",") if n.strip())
-    out, code = run_up(opts, recording, names, progress=not json_out and sys.stderr.isatty())
+    progress = not json_out and sys.stderr.isatty()
+    out, code = run_up(opts, recording, names, progress=progress, view_port=view)
     if json_out:
         sys.stdout.write(json.dumps(out) + "\n")
         return code

@@ -1,4 +1,4 @@
-"""Viewing a running rig from anywhere: `lab echo`, `lab status`, `lab switch`."""
+"""Viewing a running rig from anywhere: `lab echo`, `lab status`, `lab switch`, `lab view`."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ from typing import Annotated
 import typer
 
 from lab.cli.options import ConnectOpt, ControllerName, JsonOpt, RigOpt
+
+VIEW_PORT = 8765  # Foxglove's default WebSocket port
 
 
 def echo(
@@ -71,3 +73,22 @@ def switch(
     from lab.runtime import viewer
 
     typer.echo(viewer.switch(viewer.joining_bus(rig, connect or ()), controller.value))
+
+
+def view(
+    connect: ConnectOpt = None,
+    host: Annotated[
+        str, typer.Option("--host", help="Address to serve on (0.0.0.0: every interface).")
+    ] = "127.0.0.1",
+    port: Annotated[
+        int, typer.Option("--port", min=0, max=65535, help="WebSocket port (0: any free one).")
+    ] = VIEW_PORT,
+    rig: RigOpt = None,
+) -> None:
+    """Serve every topic of the rig to Foxglove over its WebSocket protocol (read-only viewer)."""
+    from lab.runtime import bridge, viewer
+
+    counts = bridge.serve(viewer.joining_bus(rig, connect or ()), host, port)
+    forwarded = sum(c.forwarded for c in counts.values())
+    dropped = sum(c.dropped for c in counts.values())
+    typer.echo(f"lab view: forwarded {forwarded} messages on {len(counts)} topics, {dropped} lost")

@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import os
 import shlex
+import signal
 import subprocess
 import sys
 import time
@@ -69,10 +70,15 @@ def default_record_path(plan: RunPlan) -> Path:
 
 
 def up(
-    opts: RunOptions, record: RecordOptions | None, only: tuple[str, ...] | None, progress: bool
+    opts: RunOptions,
+    record: RecordOptions | None,
+    only: tuple[str, ...] | None,
+    progress: bool,
+    view_port: int | None = None,
 ) -> tuple[dict[str, Any], int]:
     """Run one trajectory on the distributed lab (recorded as ``record`` says, if given);
-    return (summary, exit code)."""
+    return (summary, exit code). ``view_port``: also serve the run to Foxglove (`lab view`)
+    on 127.0.0.1 at that port."""
     plan = opts.plan()
     hub = opts.bus(plan.config)
     expect = tuple(d for d in msgs.DAEMONS if d != "recorder" or record is not None)
@@ -102,6 +108,8 @@ def up(
         start_pub = bus.Publisher(
             session, msgs.key(msgs.Event, hub.rig), bus.Flow.EVENT, "application/json"
         )
+        view = None if view_port is None else _spawn_view(hub, view_port)
+        view_code = None
         try:
             for name in local:
                 children[name] = _spawn(name, opts, expect, record)
@@ -124,6 +132,9 @@ def up(
                 _release(spare)
             codes = _reap(children, EXIT_WAIT_S)
             _reap(spares, EXIT_WAIT_S)
+            if view is not None:
+                view.terminate()  # its cue to stop serving
+                view_code = _reap({"view": view}, EXIT_WAIT_S)["view"]
             events.close()
             states.close()
             start_pub.close()
@@ -143,6 +154,10 @@ def up(
     failed = outcome.faults or [
         f"{name} exited with {code}" for name, code in codes.items() if code != 0
     ]
+    if view_port is not None:
+        out["view"] = {"port": view_port, "exit": view_code}
+        if view_code not in (0, -signal.SIGTERM):  # SIGTERM before it took the signal over: ok
+            failed = [*failed, f"view exited with {view_code}"]
     if failed:
         out["faults"] = failed
     return out, 1 if failed else 0
@@ -196,6 +211,14 @@ def _release(spare: subprocess.Popen[bytes]) -> None:
     if spare.stdin is not None:
         with contextlib.suppress(OSError):  # it is gone already
             spare.stdin.close()
+
+
+def _spawn_view(hub: bus.BusConfig, port: int) -> subprocess.Popen[bytes]:
+    """`lab view` of the run's rig, a client of this hub, on 127.0.0.1:``port``."""
+    args = [sys.executable, "-m", "lab", "view", "--rig", hub.rig, "--port", str(port)]
+    for endpoint in bus.joiner(hub).connect:
+        args += ["--connect", endpoint]
+    return subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=sys.stderr)
 
 
 def _wait_ready(
