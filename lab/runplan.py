@@ -20,6 +20,7 @@ Mode = Literal["lockstep", "realtime"]
 """How the daemons of `lab up` keep time: lockstep (each sample waits for its command:
 deterministic) or realtime (the device's wall clock at 1/T)."""
 MODES: tuple[Mode, ...] = get_args(Mode)
+RECORDING_SUFFIX = ".mcap"  # a trajectory spec naming a recording: its trajectory/reference
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,6 +52,9 @@ def plan(
 ) -> RunPlan:
     """Load the configuration, build the reference and check it against the rig's limits.
 
+    ``trajectory_spec`` is what ``trajectory.build`` takes, or a recording (``.mcap``), whose
+    ``trajectory/reference`` is the reference (``lab.recording.reference``).
+
     Raises a LabError (ConfigError, TrajectoryError, Unreachable) naming the problem.
     """
     cfg = config.load(config_path)
@@ -59,14 +63,19 @@ def plan(
     if duration_s is not None and not duration_s > 0:
         raise ConfigError(f"--duration must be > 0 s, got {duration_s}")
     links = cfg.rig.links
-    ref = trajectory.build(
-        trajectory_spec,
-        cfg.trajectory,
-        cfg.run.sample_time_s,
-        duration_s,
-        l1=links.boom_length_m,
-        l2=links.arm_length_m,
-    )
+    if trajectory_spec.endswith(RECORDING_SUFFIX):
+        from lab.recording.reference import recorded_reference
+
+        ref = recorded_reference(Path(trajectory_spec), cfg.run.sample_time_s, duration_s)
+    else:
+        ref = trajectory.build(
+            trajectory_spec,
+            cfg.trajectory,
+            cfg.run.sample_time_s,
+            duration_s,
+            l1=links.boom_length_m,
+            l2=links.arm_length_m,
+        )
     trajectory.check(ref, rig.joint_limits(cfg.rig))
     return RunPlan(cfg, config_path, Kind[controller.upper()], trajectory_spec, ref)
 

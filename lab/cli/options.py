@@ -33,7 +33,10 @@ ControllerOpt = Annotated[
 TrajectoryOpt = Annotated[
     str,
     typer.Option(
-        "--trajectory", "-t", help="steps (Table 3), circle (Case 2), prbs, chirp or a CSV file."
+        "--trajectory",
+        "-t",
+        help="steps (Table 3), circle (Case 2), prbs, chirp, a CSV file, or a recording (.mcap: "
+        "its reference).",
     ),
 ]
 ModelOpt = Annotated[

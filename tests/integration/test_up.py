@@ -22,8 +22,10 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from typer.testing import CliRunner
 
 from lab.bus import BusConfig, Fifo, Presence, joiner
+from lab.cli import app
 from lab.core import messages as msgs
 from lab.core.loop import simulate
 from lab.core.metrics import tracking
@@ -398,6 +400,24 @@ def test_lockstep_up_equals_lab_sim_bit_for_bit(
     assert sim_out.keys() == SIM_KEYS <= run.out.keys()
     assert run.out["metrics"] == sim_out["metrics"]  # JSON floats round-trip exactly
     assert run.out["samples"] == sim_out["samples"]
+
+
+@pytest.mark.parametrize("trajectory", TRAJECTORIES)
+def test_a_pid_recording_as_the_reference_of_fn_equals_fn_on_the_original_bit_for_bit(
+    lockstep: Callable[[str, str], UpRun], trajectory: str
+) -> None:
+    recording = str(lockstep("pid", trajectory).path)
+    original = plan("fn", trajectory, None, DURATION_S).reference
+    recorded = plan("fn", recording).reference
+    for name in ("t", "angle", "rate", "x", "y"):
+        np.testing.assert_array_equal(getattr(recorded, name), getattr(original, name))
+    runner = CliRunner()
+    again = runner.invoke(app, ["sim", "-c", "fn", "--trajectory", recording, "--json"])
+    first = runner.invoke(
+        app, ["sim", "-c", "fn", "-t", trajectory, "--duration", str(DURATION_S), "--json"]
+    )
+    assert again.exit_code == first.exit_code == 0, again.output
+    assert json.loads(again.stdout)["metrics"] == json.loads(first.stdout)["metrics"]
 
 
 def compiled_after_ready(path: Path) -> dict[str, Any]:
