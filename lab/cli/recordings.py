@@ -38,7 +38,7 @@ def _print_info(out: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from lab.cli.tables import loop_lines, metrics_table
+    from lab.cli.tables import loop_lines, metrics_table, print_whole
 
     console = Console()
     run = out.get("run", {})
@@ -64,7 +64,7 @@ def _print_info(out: dict[str, Any]) -> None:
             str(t.get("gaps", "")),
             str(t.get("missing", "")),
         )
-    console.print(topics)
+    print_whole(console, topics)
     for daemon, refused in out.get("malformed", {}).items():
         for key, publishers in refused.items():
             counts = ", ".join(f"{n} from {p}" for p, n in publishers.items())

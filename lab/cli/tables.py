@@ -6,6 +6,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from rich.console import Console
+from rich.measure import Measurement
 from rich.table import Table
 
 from lab.core import durations
@@ -62,3 +63,13 @@ def loop_lines(loop: Mapping[str, Any]) -> list[str]:
             )
         )
     return lines
+
+
+def print_whole(console: Console, table: Table) -> None:
+    """Print ``table`` with no cell cut short: at its natural width if the console is narrower
+    (the terminal then wraps its lines), so that keys like ``lab/<rig>/controller/telemetry``
+    stay whole."""
+    natural = Measurement.get(console, console.options.update_width(10_000), table).maximum
+    if natural > console.width:
+        table.width = natural
+    console.print(table, crop=False)

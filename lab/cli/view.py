@@ -57,7 +57,12 @@ def status(rig: RigOpt = None, connect: ConnectOpt = None, json_out: JsonOpt = F
         table.add_column(col, justify="right")
     for key, topic in report["topics"].items():
         table.add_row(key, f"{topic['rate_hz']:.1f}", str(topic["samples"]), str(topic["gaps"]))
-    console.print(table if report["topics"] else "no samples on any topic", highlight=False)
+    if report["topics"]:
+        from lab.cli.tables import print_whole
+
+        print_whole(console, table)
+    else:
+        console.print("no samples on any topic", highlight=False)
     for daemon, topics in report["malformed"].items():
         for key, publishers in topics.items():
             counts = ", ".join(f"{n} from {p}" for p, n in publishers.items())

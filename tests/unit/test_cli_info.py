@@ -1,0 +1,31 @@
+"""`lab info` through typer's CliRunner (an 80-column console): topic names print whole."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from lab.cli import app
+from lab.core import messages as msgs
+from lab.recording import RecordingWriter
+
+RIG = "excavator-with-a-long-name"
+
+
+def test_info_prints_every_topic_name_whole(tmp_path: Path) -> None:
+    path = tmp_path / "r.mcap"
+    zero = (0.0, 0.0)
+    with RecordingWriter(path) as writer:
+        writer.start({"rig": RIG, "sample_time_s": "0.001"}, time_ns=1)
+        for k in range(3):
+            stamp = msgs.stamp_from_ns(1_000_000 * k)
+            command = msgs.Command(stamp, k, zero, 1)
+            telemetry = msgs.Telemetry(stamp, k, 1, zero, zero, zero, zero, zero, (0.0,) * 6, zero)
+            for message in (command, telemetry):
+                payload = msgs.encode(message)
+                writer.write(msgs.key(type(message), RIG), payload, 10 + k)
+    result = CliRunner().invoke(app, ["info", str(path)])
+    assert result.exit_code == 0, result.output
+    for cls in (msgs.Command, msgs.Telemetry):
+        assert msgs.key(cls, RIG) in result.stdout
