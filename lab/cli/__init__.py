@@ -1,10 +1,10 @@
 """The `lab` command line (typer), one module per verb group.
 
 ``run`` (sim, up, daemon), ``view`` (echo, status, switch, view), ``recordings`` (info, report,
-compare, recover), ``model`` (identify, tune); ``options`` holds the option types they share
-and ``tables`` the metrics table. Every error a user can cause ends in one line on stderr
-naming the problem and exit code 2; a run that fails ends with exit code 1, Ctrl-C with 130.
-Commands import what they need when they run, so that `lab sim` never loads zenoh.
+compare, recover, replay), ``model`` (identify, tune); ``options`` holds the option types they
+share and ``tables`` the metrics table. Every error a user can cause ends in one line on
+stderr naming the problem and exit code 2; a run that fails ends with exit code 1, Ctrl-C with
+130. Commands import what they need when they run, so that `lab sim` never loads zenoh.
 """
 
 from __future__ import annotations
@@ -86,6 +86,7 @@ for command in (
     recordings.report,
     recordings.compare,
     recordings.recover,
+    recordings.replay,
     model.identify,
     model.tune,
 ):

@@ -1,4 +1,4 @@
-"""Reading recordings: `lab info`, `lab report`, `lab compare`, `lab recover`."""
+"""Reading recordings: `lab info`, `lab report`, `lab compare`, `lab recover`, `lab replay`."""
 
 from __future__ import annotations
 
@@ -11,9 +11,11 @@ import typer
 
 from lab.cli.options import (
     CompareMode,
+    ConnectOpt,
     ControllerName,
     DurationOpt,
     JsonOpt,
+    ListenOpt,
     ModelName,
     ModelOpt,
     ModeName,
@@ -60,7 +62,7 @@ def _print_info(out: dict[str, Any]) -> None:
             name,
             t["type"],
             str(t["count"]),
-            f"{t['rate_hz']:.1f}",
+            "" if t.get("rate_hz") is None else f"{t['rate_hz']:.1f}",
             str(t.get("gaps", "")),
             str(t.get("missing", "")),
         )
@@ -187,3 +189,37 @@ def recover(
     )
     for problem in report.problems:
         typer.echo(f"  {problem}")
+
+
+def replay(
+    path: RecordingArg,
+    rate: Annotated[
+        float, typer.Option("--rate", help="Speed: 2 plays twice as fast as recorded.")
+    ] = 1.0,
+    as_fast: Annotated[
+        bool, typer.Option("--max", help="As fast as the bus takes them (no timing).")
+    ] = False,
+    loop: Annotated[
+        bool, typer.Option("--loop", help="Play again from the start, until Ctrl-C.")
+    ] = False,
+    rig: Annotated[
+        str | None,
+        typer.Option("--rig", help="Rig to play into (default replay-<rig>).", show_default=False),
+    ] = None,
+    listen: ListenOpt = None,
+    connect: ConnectOpt = None,
+) -> None:
+    """Publish a recording back onto the bus with its timing, for lab echo, status and view."""
+    from lab import bus
+    from lab.bus.config import BusConfig
+    from lab.config import load_section
+    from lab.runtime.replay import replay as play
+
+    if as_fast and rate != 1.0:
+        raise typer.BadParameter("--rate and --max exclude each other")
+    cfg = bus.override(load_section("bus", BusConfig), listen, connect)
+    done = play(path, cfg, rig, None if as_fast else rate, loop)
+    typer.echo(
+        f"replayed {done.messages} messages of {path} on rig {done.rig} in {done.wall_s:.2f} s "
+        f"({done.passes} x {done.recorded_s:.2f} s recorded)"
+    )
