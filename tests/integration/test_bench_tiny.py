@@ -90,3 +90,13 @@ def test_the_other_scripts_run_on_a_tiny_size(
     child = children.run([sys.executable, str(ROOT / "bench" / argv[0]), *argv[1:]])
     assert figure in child.expect(figure, 240.0)
     assert child.proc.wait(timeout=60) == 0, child.stderr_tail()
+
+
+@pytest.mark.timeout(240)
+def test_view_realtime_measures_the_loop_with_and_without_a_client(children: Children) -> None:
+    script = str(ROOT / "bench" / "view_realtime.py")
+    child = children.run([sys.executable, script, "--duration", "1", "--json"])
+    assert child.proc.wait(timeout=200) == 0, child.stderr_tail()
+    out = json.loads(child.expect("{", 10.0))
+    assert set(out["late_commands"]) == {"alone", "view"}
+    assert out["client"]["state_messages"] > 0 and out["client"]["channels"] >= 5
