@@ -279,6 +279,9 @@ class Json:
             obj = json.loads(bytes(payload))
         except (ValueError, RecursionError) as exc:
             raise MessageError(f"{self.cls.NAME}: payload is not JSON: {exc}") from None
+        stamp = obj.get("stamp") if type(obj) is dict else None
+        if type(stamp) is dict and "nanosec" in stamp and "nsec" not in stamp:
+            stamp["nsec"] = stamp.pop("nanosec")  # recordings made before the Foxglove shape
         if not _fits(obj, self.spec):
             raise MessageError(f"{self.cls.NAME}: JSON does not match its schema: {str(obj)[:80]}")
         obj["stamp"] = Time(obj["stamp"]["sec"], obj["stamp"]["nsec"])

@@ -228,6 +228,8 @@ def test_event_json() -> None:
     assert m.header(m.Event, payload) == (event.stamp, 42)
     with pytest.raises(MessageError, match="no fixed layout"):
         m.decode_many(m.Event, [payload])
+    legacy = payload.replace(b'"nsec"', b'"nanosec"')  # as recordings stored it before
+    assert m.decode(m.Event, legacy) == event
 
 
 @pytest.mark.parametrize(
@@ -241,7 +243,6 @@ def test_event_json() -> None:
         b'{"stamp":{"sec":1,"nsec":2},"sample":1,"daemon":"d","kind":"k"}',
         b'{"stamp":{"sec":1,"nsec":2},"sample":1,"daemon":"d","kind":"k","detail":[],"x":1}',
         b'{"stamp":{"sec":1.5,"nsec":2},"sample":1,"daemon":"d","kind":"k","detail":{}}',
-        b'{"stamp":{"sec":1,"nanosec":2},"sample":1,"daemon":"d","kind":"k","detail":{}}',
         b"[" * 100_000,
     ],
 )
