@@ -94,6 +94,6 @@ def view(
     from lab.runtime import bridge, viewer
 
     counts = bridge.serve(viewer.joining_bus(rig, connect or ()), host, port)
-    forwarded = sum(c.forwarded for c in counts.values())
-    dropped = sum(c.dropped for c in counts.values())
-    typer.echo(f"lab view: forwarded {forwarded} messages on {len(counts)} topics, {dropped} lost")
+    for key, c in counts.items():
+        held = f", {c.unserved} without a schema" if c.unserved else ""
+        typer.echo(f"{key}: {c.forwarded} forwarded, {c.dropped} lost on the way{held}")

@@ -27,7 +27,7 @@ from foxglove.websocket import WebSocketServer
 
 from lab import bus
 from lab.core import messages as msgs
-from lab.errors import ConfigError
+from lab.errors import BusError, ConfigError
 
 POLL_S = 0.005  # how often the bridge takes what came (the bound on its log times' lag)
 INBOX = 1 << 16  # samples the tap holds (over 10 s of every topic at 1 kHz) before dropping
@@ -90,7 +90,10 @@ class Bridge:
         suffix = key.removeprefix(prefix)
         if suffix not in self._schemas and time.monotonic() - self._looked_up >= SCHEMA_RETRY_S:
             self._looked_up = time.monotonic()
-            self._schemas.update(bus.fetch_schemas(self.session, self.rig, SCHEMA_TIMEOUT_S))
+            try:
+                self._schemas.update(bus.fetch_schemas(self.session, self.rig, SCHEMA_TIMEOUT_S))
+            except BusError as exc:  # a malformed reply on the bus: not ours to stop for
+                print(f"lab view: {exc}", file=sys.stderr, flush=True)
         schema = self._schemas.get(suffix)
         if schema is None:
             return None
