@@ -3,10 +3,9 @@
 Runs ``lab up --controller fpid`` (the circle, realtime, no recorder, its own rig name and
 loopback ports) twice: alone (the baseline), then with ``--view PORT`` and one Foxglove
 client (bench/foxglove_client.py, off the loop pair's CPU) subscribed to every channel and
-reading everything. Prints
-the late and missing commands of each run and their ratio (with view / alone), and the
-messages a second the client received: rig/state alone and all channels, over the span from
-its first to its last rig/state message.
+reading everything. Prints the late and missing commands of each run and their ratio (with
+view / alone), and the messages a second the client received: rig/state alone and all
+channels, over the span from its first to its last rig/state message.
 
     python bench/view_realtime.py [--duration 15] [--json]
 """
@@ -23,6 +22,7 @@ import time
 from typing import Any
 
 from foxglove_client import FoxgloveClient
+from harness import emit, lab_env, row
 from pingpong import free_port
 
 STARTUP_S = 120.0  # s: a cold numba cache compiles for tens of seconds
@@ -32,10 +32,15 @@ def lab_up(duration: float, view_port: int | None) -> subprocess.Popen[str]:
     rig = f"bench{free_port()}"
     argv = [sys.executable, "-m", "lab", "up", "--mode", "realtime", "--no-record", "--json"]
     argv += ["--duration", repr(duration), "--rig", rig]
-    argv += ["--listen", f"tcp/127.0.0.1:{free_port()}"]
+    listen = free_port()
+    while listen == view_port:  # both were free a moment ago: they must differ too
+        listen = free_port()
+    argv += ["--listen", f"tcp/127.0.0.1:{listen}"]
     if view_port is not None:
         argv += ["--view", str(view_port)]
-    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    return subprocess.Popen(
+        argv, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=lab_env()
+    )
 
 
 def _finish(up: subprocess.Popen[str]) -> dict[str, Any]:
@@ -100,6 +105,27 @@ def run(duration: float) -> dict[str, Any]:
     }
 
 
+def rows(out: dict[str, Any]) -> list[dict[str, str]]:
+    """The figures beside their baseline: late commands with the view against alone, and what
+    the client received (no baseline)."""
+    late, client = out["late_commands"], out["client"]
+    state, every = client["state_per_s"] or 0.0, client["all_per_s"] or 0.0
+    return [
+        row(
+            "late commands, lab view + a Foxglove client",
+            str(late["view"]),
+            f"{late['alone']} alone",
+            f"{out['late_ratio']:.2f}x",
+        ),
+        row(
+            "Foxglove client: rig/state, all channels",
+            f"{state:.0f} /s, {every:.0f} /s over {client['channels']}",
+            "",
+            "",
+        ),
+    ]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=15.0, help="run length, s")
@@ -107,7 +133,7 @@ def main() -> None:
     args = parser.parse_args()
     out = run(args.duration)
     if args.json:
-        print(json.dumps(out))
+        emit(rows(out), **out)
         return
     late, missing, client = out["late_commands"], out["missing_commands"], out["client"]
     print(f"{args.duration:g} s realtime runs (fpid, circle, no recorder)")
@@ -117,7 +143,7 @@ def main() -> None:
     )
     print(
         f"client: {client['state_messages']} rig/state messages, "
-        f"{client['state_per_s']:.0f} /s rig/state, {client['all_per_s']:.0f} /s over "
+        f"{client['state_per_s'] or 0:.0f} /s rig/state, {client['all_per_s'] or 0:.0f} /s over "
         f"{client['channels']} channels"
     )
 

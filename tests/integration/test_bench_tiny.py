@@ -98,5 +98,5 @@ def test_view_realtime_measures_the_loop_with_and_without_a_client(children: Chi
     child = children.run([sys.executable, script, "--duration", "1", "--json"])
     assert child.proc.wait(timeout=200) == 0, child.stderr_tail()
     out = json.loads(child.expect("{", 10.0))
-    assert set(out["late_commands"]) == {"alone", "view"}
+    assert set(out["late_commands"]) == {"alone", "view"} and len(out["rows"]) == 2
     assert out["client"]["state_messages"] > 0 and out["client"]["channels"] >= 5

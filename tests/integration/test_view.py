@@ -42,6 +42,8 @@ def test_a_foxglove_client_sees_the_rig_live_and_a_stalled_one_holds_nothing_up(
     children: Children, hub: BusConfig, free_port: Callable[[str], int]
 ) -> None:
     port = free_port("127.0.0.1")
+    while hub.listen[0].endswith(f":{port}"):  # both were free a moment ago: they must differ too
+        port = free_port("127.0.0.1")
     up = children.run(
         [
             *LAB,
