@@ -192,7 +192,7 @@ def recover(
 
 
 def replay(
-    path: RecordingArg,
+    path: Annotated[Path, typer.Argument(help="An MCAP recording (one file).")],
     rate: Annotated[
         float, typer.Option("--rate", help="Speed: 2 plays twice as fast as recorded.")
     ] = 1.0,
