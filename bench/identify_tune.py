@@ -6,12 +6,14 @@
 2. The same excitation on the full model, identified as reduced: NRMSE on the fit half and
    the held-out half, with the model put back at the measured angle every 5 s and in free
    run; then PID, FPID and FN on the circle on the identified reduced rig (the ranking).
-3. `lab tune` of PID and FPID on the full-model circle (objective max |e|, seed 0), validated
-   on the steps: before and after on both trajectories, beside FN's configured gains.
+3. `lab tune` of PID and FPID on the full-model circle (objective max |e|, seed 0), not
+   worse on the steps (a constraint of the search): before and after on both trajectories,
+   beside FN's configured gains.
 
-Times: the identification of a 60 s record, and a tune of ``--evaluations`` runs on every
-CPU, each against one model run or one loop run timed beside it (the ratio). The runs are
-in process (``loop.simulate``), which gives the lockstep recordings' samples bit for bit.
+Times: the identification of a 60 s record, and a tune of ``--evaluations`` gain sets on
+every CPU, against one model run, or one steps and one circle run, timed beside (the
+ratio). The runs are in process (``loop.simulate``), which gives the lockstep recordings'
+samples bit for bit.
 
     python bench/identify_tune.py [--evaluations 100] [--out DIR]
     python bench/identify_tune.py --seconds 6 --evaluations 6 --duration 1   # tiny
@@ -115,7 +117,7 @@ def tune(kind: str, evaluations: int, workers: int, duration: float | None, out:
         p.trajectory: tuning.score(cfg.rig, cfg.controllers, tuned_on.kind, p.reference, p.dt)
         for p in (tuned_on, checked_on)
     }
-    one = (time.perf_counter() - one) / 4.0  # the steps are 3x the circle's 40 s
+    one = time.perf_counter() - one  # a gain set: a steps run, then a circle run if not worse
     names = tuning.gains(tuned_on.kind, cfg.controllers)
     problem = tuning.Problem(
         cfg.rig,
@@ -126,6 +128,8 @@ def tune(kind: str, evaluations: int, workers: int, duration: float | None, out:
         tuple(names),
         "max",
         base["circle"],
+        checked_on.reference,
+        base["steps"],
     )
     t0 = time.perf_counter()
     with ProcessPoolExecutor(workers) as pool:
@@ -136,9 +140,11 @@ def tune(kind: str, evaluations: int, workers: int, duration: float | None, out:
         for p in (tuned_on, checked_on)
     }
     refused = [w for t in base if (w := tuning.verdict(cfg.rig, base[t], after[t]))]
+    if not result.improved:
+        refused.append("no gain set better on the circle and not worse on the steps")
     print(
-        f"3. {kind}: {result.evaluations} runs in {wall:.1f} s on {workers} processes"
-        f" ({result.evaluations / wall:.2f} runs/s; one circle run alone {one:.2f} s:"
+        f"3. {kind}: {result.evaluations} gain sets in {wall:.1f} s on {workers} processes"
+        f" ({result.evaluations / wall:.2f}/s; one steps and one circle run alone {one:.2f} s:"
         f" {result.evaluations * one / wall:.2f}x)"
     )
     print(
@@ -156,6 +162,8 @@ def tune(kind: str, evaluations: int, workers: int, duration: float | None, out:
                 f"   {t:6s} {key:18s} configured {b[0]:.3f} / {b[1]:.3f}"
                 f"  tuned {a[0]:.3f} / {a[1]:.3f}"
             )
+    worse = tuning.worse(base["steps"], after["steps"])
+    print(f"   worse than configured on the steps: {'; '.join(worse) or 'none'}")
     print(f"   refused: {'; '.join(refused) or 'no'}")
     (out / f"tuned_{kind}.toml").write_text(
         config.dumps({"controllers": {kind: result.values}}, "bench/identify_tune.py")

@@ -235,6 +235,8 @@ def tune(
         tuple(names),
         objective.value,  # type: ignore[arg-type]
         before[tuned_on.trajectory],
+        checked_on.reference,
+        before[checked_on.trajectory],
     )
     t0 = time.perf_counter()
 
@@ -260,6 +262,12 @@ def tune(
         for name in before
         if (why := tuning.verdict(cfg.rig, before[name], after[name]))
     ]
+    if not result.improved:
+        refused.append(
+            f"no gains of {result.evaluations} tried beat the configured ones on"
+            f" {tuned_on.trajectory} without being worse on {checked_on.trajectory}"
+            f" (max |e|, RMS e or IAE of a joint)"
+        )
     summary = {
         "controller": controller.value,
         "tuned_on": tuned_on.trajectory,

@@ -3,15 +3,21 @@
 The objective of a gain set is, summed over both joints, its tracking metric (max |e|, RMS e
 or IAE) on the tuning trajectory divided by the configured gains' own, so 2.0 is the
 configured gains and both joints weigh alike. A gain set that holds the duty at +-1 on
-more of the run than allowed (``saturation_limit``) pays a penalty growing with the excess.
+more of the run than allowed (:func:`allowed`) pays a penalty growing with the excess.
+
+The validation trajectory is a constraint of the search, not only a report: each gain set
+runs there first, and one that is worse than the configured gains on any of max |e|, RMS e
+and IAE of either joint, or that :func:`verdict` refuses there, scores ``INFEASIBLE`` plus
+its relative excess (:func:`excess`) without the tuning run. As the configured gains score
+2.0 and are feasible, the search returns gains below 2.0 only if they are not worse on the
+validation trajectory.
 ``scipy.optimize.differential_evolution`` searches the bounds (in [0, 1] coordinates,
 logarithmic where the lower bound is > 0: :mod:`lab.core.bounded`), from a population that
 holds the configured gains, with a fixed seed and deferred updating, so a generation is
 evaluated as one batch through any ``map``: the result is the same in one process or many.
 
-The tuned gains are then run on the validation trajectory and refused (:func:`verdict`) if
-they saturate there beyond the limit, or are unstable there: any error not finite, or the
-RMS error over the run's last tenth (a settled hold on the steps) more than
+:func:`verdict` refuses gains that saturate beyond the limit, or are unstable: any error not
+finite, or the RMS error over the run's last tenth (a settled hold on the steps) more than
 ``UNSTABLE_FACTOR`` times the configured gains' plus one encoder count.
 """
 
@@ -30,7 +36,7 @@ from scipy.optimize import differential_evolution
 from lab.core import JOINTS, loop
 from lab.core import controllers as ctl
 from lab.core.bounded import Bounded
-from lab.core.metrics import JointMetrics, tracking
+from lab.core.metrics import LABELS, JointMetrics, tracking
 from lab.core.rig import RigParams, rad_per_count
 from lab.core.trajectory import Trajectory
 from lab.core.units import DEG_PER_RAD
@@ -61,6 +67,8 @@ GAINS: dict[ctl.Kind, dict[str, tuple[float, float]]] = {
 SATURATION_SHARE = 0.10  # a gain set may hold |duty| = 1 this share of a run, or as the configured
 UNSTABLE_FACTOR = 3.0
 PENALTY = 10.0  # objective added per unit of saturated share beyond the limit
+INFEASIBLE = 3.0  # objective of gains worse than the configured ones on the validation trajectory
+CHECKED = ("max_abs_error_deg", "rms_error_deg", "iae_deg_s")  # not worse on validation
 
 
 class TuneError(LabError, ValueError):
@@ -151,6 +159,8 @@ class Problem:
     gains: tuple[Bounded, ...]
     objective: Objective
     baseline: Score
+    validation: Trajectory
+    validation_baseline: Score
 
 
 def allowed(baseline: Score, j: int) -> float:
@@ -172,6 +182,40 @@ def cost(problem: Problem, s: Score) -> float:
     return total
 
 
+def excess(rig: RigParams, baseline: Score, s: Score) -> float:
+    """How far ``s`` is beyond the configured gains' ``baseline`` on the validation trajectory:
+    the relative excess of each of ``CHECKED`` per joint, of the saturated share over
+    :func:`allowed` and of the final tenth's RMS error over :func:`verdict`'s bound, summed;
+    0.0 if not worse on any, inf if not finite."""
+    if not s.finite:
+        return math.inf
+    total = 0.0
+    for j, name in enumerate(JOINTS):
+        for key in CHECKED:
+            total += _beyond(getattr(s.metrics[name], key), getattr(baseline.metrics[name], key))
+        total += max(0.0, s.saturated[j] - allowed(baseline, j))
+        total += _beyond(s.tail_rms_deg[j], _settle_bound(rig, baseline, j))
+    return total
+
+
+def _beyond(value: float, limit: float) -> float:
+    """Relative excess of value over limit (>= 0), inf beyond a limit of 0."""
+    if value <= limit:
+        return 0.0
+    return (value - limit) / limit if limit > 0 else math.inf
+
+
+def worse(baseline: Score, s: Score) -> list[str]:
+    """The metrics of ``CHECKED`` (per joint) on which ``s`` is worse than ``baseline``."""
+    return [
+        f"{name} {LABELS[key]} {getattr(s.metrics[name], key):.3f}"
+        f" > {getattr(baseline.metrics[name], key):.3f}"
+        for name in JOINTS
+        for key in CHECKED
+        if getattr(s.metrics[name], key) > getattr(baseline.metrics[name], key)
+    ]
+
+
 def evaluate(problem: Problem, u: np.ndarray) -> float:
     """The objective of the gains at unit coordinates u; inf if the controller refuses them."""
     try:
@@ -183,18 +227,28 @@ def evaluate(problem: Problem, u: np.ndarray) -> float:
         )
     except ValueError:
         return math.inf
+    checked = score(problem.rig, config, problem.kind, problem.validation, problem.dt)
+    beyond = excess(problem.rig, problem.validation_baseline, checked)
+    if beyond > 0.0:
+        return INFEASIBLE + beyond
     return cost(problem, score(problem.rig, config, problem.kind, problem.reference, problem.dt))
 
 
 @dataclass(frozen=True, slots=True)
 class Tuned:
-    """What :func:`tune` found: the gains, their objective and how many runs it took."""
+    """What :func:`tune` found: the gains, their objective and how many gain sets it tried.
+    A cost below 2.0 is better than the configured gains on the tuning trajectory and not
+    worse on the validation one (:attr:`improved`); else these are the configured gains."""
 
     config: ctl.ControllersConfig
     values: dict[str, float]
     cost: float
     evaluations: int
     generations: int
+
+    @property
+    def improved(self) -> bool:
+        return self.cost < 2.0
 
 
 Mapper = Callable[[Callable[[Any], float], Iterable[Any]], Iterator[float]]
@@ -213,7 +267,8 @@ def tune(
     mapper: Mapper = map,
     progress: Callable[[int, int, float], None] | None = None,
 ) -> Tuned:
-    """Differential evolution over ``problem.gains`` within about ``evaluations`` runs.
+    """Differential evolution over ``problem.gains`` within about ``evaluations`` gain sets
+    (each a run on the validation trajectory, then, if not worse there, on the tuning one).
 
     ``mapper`` evaluates a generation (``map``, or a process pool's); ``progress`` is called
     after each generation with (generation, generations, best cost so far).
@@ -241,7 +296,10 @@ def tune(
         workers=mapper,
         callback=callback,
     )
-    values = [g.from_unit(float(x)) for g, x in zip(problem.gains, result.x)]
+    if result.fun < 2.0:
+        values = [g.from_unit(float(x)) for g, x in zip(problem.gains, result.x)]
+    else:  # none better, or none not worse on the validation trajectory: the configured gains
+        values = [float(getattr(table, g.name)) for g in problem.gains]
     config = apply(problem.kind, problem.config, list(problem.gains), values)
     return Tuned(
         config,
@@ -257,17 +315,20 @@ def verdict(rig: RigParams, baseline: Score, tuned: Score) -> str:
     configured gains' score there."""
     if not tuned.finite:
         return "the errors are not finite (unstable)"
-    count_deg = rad_per_count(rig) * DEG_PER_RAD
     for j, name in enumerate(JOINTS):
         if tuned.saturated[j] > allowed(baseline, j):
             return (
                 f"{name}: the duty is saturated {100 * tuned.saturated[j]:.1f} % of the run"
                 f" (at most {100 * allowed(baseline, j):.1f} %)"
             )
-        bound = UNSTABLE_FACTOR * baseline.tail_rms_deg[j] + count_deg
-        if tuned.tail_rms_deg[j] > bound:
+        if tuned.tail_rms_deg[j] > _settle_bound(rig, baseline, j):
             return (
                 f"{name}: unstable, RMS error {tuned.tail_rms_deg[j]:.3f} deg over the last"
                 f" tenth of the run (the configured gains: {baseline.tail_rms_deg[j]:.3f} deg)"
             )
     return ""
+
+
+def _settle_bound(rig: RigParams, baseline: Score, j: int) -> float:
+    """The largest RMS error (deg) over the last tenth of a run that still counts as settled."""
+    return UNSTABLE_FACTOR * baseline.tail_rms_deg[j] + rad_per_count(rig) * DEG_PER_RAD

@@ -6,24 +6,38 @@ import dataclasses
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from lab import config, runplan
 from lab.cli import app
-from lab.core import tuning
+from lab.core import JOINTS, tuning
 from lab.core.controllers import Kind
 
 runner = CliRunner()
 
 
-def problem(kind: str, trajectory: str = "circle", seconds: float = 4.0) -> tuning.Problem:
-    p = runplan.plan(kind, trajectory, model="reduced", duration_s=seconds)
+def problem(kind: str, seconds: float = 4.0, steps_s: float = 20.0) -> tuning.Problem:
+    """Tuning on a short circle, validated on the steps' first step (at 15 s)."""
+    p = runplan.plan(kind, "circle", model="reduced", duration_s=seconds)
+    v = runplan.plan(kind, "steps", model="reduced", duration_s=steps_s)
     cfg = p.config
-    base = tuning.score(cfg.rig, cfg.controllers, p.kind, p.reference, p.dt)
+    base, checked = (
+        tuning.score(cfg.rig, cfg.controllers, p.kind, r.reference, p.dt) for r in (p, v)
+    )
     names = tuning.gains(p.kind, cfg.controllers)
     return tuning.Problem(
-        cfg.rig, cfg.controllers, p.kind, p.reference, p.dt, tuple(names), "max", base
+        cfg.rig,
+        cfg.controllers,
+        p.kind,
+        p.reference,
+        p.dt,
+        tuple(names),
+        "max",
+        base,
+        v.reference,
+        checked,
     )
 
 
@@ -31,15 +45,36 @@ def problem(kind: str, trajectory: str = "circle", seconds: float = 4.0) -> tuni
 def test_tuned_gains_beat_the_configured_ones_and_repeat(kind: str) -> None:
     prob = problem(kind)
     seen: list[tuple[int, int, float]] = []
-    first = tuning.tune(prob, 12, seed=3, progress=lambda *a: seen.append(a))
-    again = tuning.tune(prob, 12, seed=3)
+    first = tuning.tune(prob, 16, seed=1, progress=lambda *a: seen.append(a))
+    again = tuning.tune(prob, 16, seed=1)
     assert first.values == again.values and first.cost == again.cost
-    assert first.cost < 2.0  # 2.0: the configured gains, which the first population holds
+    assert first.improved  # below 2.0: the configured gains, which the first population holds
     after = tuning.score(prob.rig, first.config, prob.kind, prob.reference, prob.dt)
     for joint, m in after.metrics.items():
         assert m.max_abs_error_deg < prob.baseline.metrics[joint].max_abs_error_deg
     assert [s[0] for s in seen] == list(range(1, first.generations + 1))
-    assert first.evaluations <= 12 + len(prob.gains) * 2
+    assert first.evaluations <= 16 + len(prob.gains) * 2
+
+
+def test_the_chosen_gains_are_not_worse_on_the_validation_trajectory() -> None:
+    prob = problem("pid")
+    tuned = tuning.tune(prob, 12, seed=3)
+    assert tuned.improved
+    checked = tuning.score(prob.rig, tuned.config, prob.kind, prob.validation, prob.dt)
+    base = prob.validation_baseline
+    for joint in JOINTS:
+        for key in tuning.CHECKED:
+            assert getattr(checked.metrics[joint], key) <= getattr(base.metrics[joint], key)
+    assert tuning.verdict(prob.rig, base, checked) == ""
+    # Gains that track the circle better still but overshoot the step are not chosen.
+    aggressive = {"kp_v_per_deg": 17.45, "ti_s": 0.0758, "td_s": 0.0862}
+    harsh = tuning.apply(prob.kind, prob.config, list(prob.gains), aggressive.values())
+    on_circle = tuning.score(prob.rig, harsh, prob.kind, prob.reference, prob.dt)
+    assert tuning.cost(prob, on_circle) < tuned.cost
+    on_steps = tuning.score(prob.rig, harsh, prob.kind, prob.validation, prob.dt)
+    assert tuning.worse(base, on_steps) and tuning.excess(prob.rig, base, on_steps) > 0
+    u = [g.to_unit(aggressive[g.name]) for g in prob.gains]
+    assert tuning.evaluate(prob, np.array(u)) > tuning.INFEASIBLE
 
 
 def test_another_seed_searches_elsewhere() -> None:
@@ -77,18 +112,32 @@ def test_unknown_gain_and_impossible_bounds_are_refused() -> None:
 
 
 def test_tune_writes_gains_lab_sim_takes(tmp_path: Path) -> None:
-    out = tmp_path / "pid.toml"
-    args = ["tune", "-c", "pid", "--model", "reduced", "--evaluations", "12", "--workers", "1"]
+    out = tmp_path / "fpid.toml"
+    args = ["tune", "-c", "fpid", "--model", "reduced", "--evaluations", "16", "--workers", "1"]
     result = runner.invoke(app, [*args, "--json", "--out", str(out)])
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     assert summary["tuned_on"] == "circle" and summary["validated_on"] == "steps"
     assert set(summary["before"]) == set(summary["after"]) == {"circle", "steps"}
     assert "generation 1/" in result.stderr
-    tuned = config.load(out).controllers.pid
-    assert tuned.kp_v_per_deg == pytest.approx(summary["tuned"]["kp_v_per_deg"])
-    sim = runner.invoke(app, ["sim", "-c", "pid", "--duration", "1", "--config", str(out)])
+    steps = summary["before"]["steps"]
+    for joint, metrics in summary["after"]["steps"].items():
+        for key in tuning.CHECKED:
+            assert metrics[key] <= steps[joint][key]
+    tuned = config.load(out).controllers.fpid
+    assert tuned.k1_per_deg == pytest.approx(summary["tuned"]["k1_per_deg"])
+    sim = runner.invoke(app, ["sim", "-c", "fpid", "--duration", "1", "--config", str(out)])
     assert sim.exit_code == 0, sim.output
+
+
+def test_tune_refuses_when_no_gains_are_not_worse_on_the_validation(tmp_path: Path) -> None:
+    out = tmp_path / "pid.toml"
+    args = ["tune", "-c", "pid", "--model", "reduced", "--evaluations", "12", "--workers", "1"]
+    result = runner.invoke(app, [*args, "--json", "--out", str(out)])
+    assert result.exit_code == 1, result.output
+    assert "lab: refused: no gains of 12 tried beat the configured ones" in result.stderr
+    assert json.loads(result.stdout)["after"] == json.loads(result.stdout)["before"]
+    assert not out.exists()
 
 
 @pytest.mark.parametrize(
