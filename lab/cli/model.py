@@ -207,7 +207,7 @@ def tune(
     out: OutOpt = None,
     json_out: JsonOpt = False,
 ) -> int:
-    """Tune a controller's gains on the in-process loop; validate on the other paper trajectory."""
+    """Tune a controller's gains on the in-process loop, not worse on the other paper trajectory."""
     from lab.core import tuning
     from lab.runplan import plan
 
