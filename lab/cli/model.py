@@ -301,7 +301,7 @@ def tune(
             out,
             {"controllers": {controller.value: result.values}},
             f"lab tune -c {controller.value} -t {trajectory} --objective {objective.value}"
-            f" --seed {seed} ({tuned_on.model} model, {result.evaluations} runs)\n"
+            f" --seed {seed} ({tuned_on.model} model, {result.evaluations} gain sets)\n"
             f"Run: lab sim -c {controller.value} --config {out}",
         )
     return 0
@@ -316,9 +316,9 @@ def _print_tuned(s: dict[str, Any]) -> None:
     console = Console()
     console.print(
         f"{s['controller']} tuned on {s['tuned_on']} ({s['model']} model,"
-        f" objective {s['objective']}, seed {s['seed']}): {s['evaluations']} runs"
+        f" objective {s['objective']}, seed {s['seed']}): {s['evaluations']} gain sets"
         f" in {s['wall_s']:.1f} s on {s['workers']}"
-        f" processes ({s['evaluations'] / max(s['wall_s'], 1e-9):.2f} runs/s)",
+        f" processes ({s['evaluations'] / max(s['wall_s'], 1e-9):.2f}/s)",
         highlight=False,
         soft_wrap=True,
     )
