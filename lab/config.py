@@ -179,7 +179,7 @@ class RunConfig:
 
     sample_time_s: float
     command_deadline: float  # realtime: fraction of T the device waits for command k
-    watchdog_ms: float  # realtime: PWM to zero after this long without a command
+    watchdog_ms: float  # realtime: PWM to zero after this long without a fresh command
     lockstep_timeout_s: float  # lockstep: a command this late is a fault
     cpus: Literal["auto", "none"] | tuple[int, ...]  # the loop pair's CPUs (lab.runtime.placement)
     realtime_priority: int  # SCHED_FIFO priority of the loop pair, 1..99; 0: the default policy

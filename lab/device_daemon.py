@@ -1,10 +1,13 @@
 """The device: the simulated rig (MMP dynamics, encoder, PWM) as a process on the bus.
 
 Each sample k it publishes the encoder state k (and the simulator's truth), takes command k
-and holds it for T (zero-order hold), the same order as ``lab.core.loop``. Lockstep waits
-for each command, so the run equals ``lab sim`` bit for bit; realtime ticks at 1/T on the
-wall clock. Deadlines, late commands, the watchdog and the statistics of its ``finished``
-event are :class:`lab.core.device.DeviceLoop`'s; this module is its bus and clock.
+and holds it for T (zero-order hold) within the soft limits, the same order as
+``lab.core.loop``. Lockstep waits for each command, so the run equals ``lab sim`` bit for
+bit; realtime ticks at 1/T on the wall clock. Events are handled every sample, just before
+its duty is settled, so a ``stop`` or an ``estop`` takes effect within one sample. Deadlines,
+late commands, the watchdog, the limits, the e-stop and the statistics of its ``finished``
+event are :class:`lab.core.device.DeviceLoop`'s; this module is its bus and clock. However
+it ends, it leaves the PWM at 0 V.
 """
 
 from __future__ import annotations
@@ -18,7 +21,6 @@ from lab.core.device import DeviceLoop
 from lab.runtime.daemon import Daemon
 
 STOP_CHECK_S = 0.1  # lockstep: slice of waiting for a command, between checks for a stop
-STOP_EVERY = 100  # samples between checks for a stop while the loop runs
 
 
 def run(d: Daemon) -> None:
@@ -33,10 +35,12 @@ def run(d: Daemon) -> None:
         command_deadline=run_cfg.command_deadline,
         watchdog_ms=run_cfg.watchdog_ms,
         lockstep_timeout_s=run_cfg.lockstep_timeout_s,
+        bounds=rig.soft_bounds(plan.config.rig),
     )
     state_pub = d.publisher(msgs.RigState, bus.Flow.LOOP)
     truth_pub = d.publisher(msgs.RigTruth, bus.Flow.TELEMETRY)
     commands = bus.Latest(d.session, msgs.key(msgs.Command, d.rig))
+    d.handlers[msgs.EventKind.ESTOP] = lambda event: d.report(loop.estop(event.daemon))
     try:
         warm.device(plan.config.rig, dt)
         d.ready()
@@ -66,16 +70,16 @@ def run(d: Daemon) -> None:
                 stamp_ns = msgs.stamp_to_ns(command.stamp)
                 if loop.command(command.sample, command.duty, received.received_ns, stamp_ns):
                     break
-            d.report(loop.close(time.time_ns()))
+            d.poll_events()
+            d.report(*loop.close(time.time_ns(), angles))
             plant.step(loop.duty, dt)
-            if k % STOP_EVERY == 0:
-                d.poll_events()
-                if d.stop.is_set():
-                    break
+            if d.stop.is_set():
+                break
             if realtime and (pause := loop.tick_ns(k + 1) - time.monotonic_ns()) > 0:
                 time.sleep(pause / 1e9)
         d.report(loop.finished())
     finally:
+        plant.output_off()
         commands.close()
         state_pub.close()
         truth_pub.close()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, get_args
@@ -50,7 +51,7 @@ def plan(
     duration_s: float | None = None,
     config_path: Path | None = None,
 ) -> RunPlan:
-    """Load the configuration, build the reference and check it against the rig's limits.
+    """Load the configuration, build the reference and check it against the rig's soft limits.
 
     ``trajectory_spec`` is what ``trajectory.build`` takes, or a recording (``.mcap``), whose
     ``trajectory/reference`` is the reference (``lab.recording.reference``).
@@ -62,7 +63,7 @@ def plan(
         cfg = dataclasses.replace(cfg, rig=dataclasses.replace(cfg.rig, model=model))
     if duration_s is not None and not duration_s > 0:
         raise ConfigError(f"--duration must be > 0 s, got {duration_s}")
-    links = cfg.rig.links
+    links, margin_deg = cfg.rig.links, cfg.trajectory.limit_margin_deg
     if trajectory_spec.endswith(RECORDING_SUFFIX):
         from lab.recording.reference import recorded_reference
 
@@ -76,7 +77,8 @@ def plan(
             l1=links.boom_length_m,
             l2=links.arm_length_m,
         )
-    trajectory.check(ref, rig.joint_limits(cfg.rig))
+    bounds = rig.soft_bounds(cfg.rig)
+    trajectory.check(ref, (tuple(bounds[0]), tuple(bounds[1])), math.radians(margin_deg))
     return RunPlan(cfg, config_path, Kind[controller.upper()], trajectory_spec, ref)
 
 

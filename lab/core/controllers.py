@@ -31,6 +31,7 @@ batch loop of ``lab sim`` compute bit-identical commands.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
@@ -63,7 +64,9 @@ def _non_negative(**values: float) -> None:
 
 @dataclass(frozen=True, slots=True)
 class PidGains:
-    """Incremental PID: Kp in V/deg, integral and derivative times in s."""
+    """Incremental PID: Kp in V/deg (negative: the action reversed, which on this rig drives
+    the joints away from the reference, into their soft limits), integral and derivative
+    times in s."""
 
     kp_v_per_deg: float
     ti_s: float
@@ -71,7 +74,9 @@ class PidGains:
     derivative_filter_s: float
 
     def __post_init__(self) -> None:
-        _positive(kp_v_per_deg=self.kp_v_per_deg, ti_s=self.ti_s)
+        if not (self.kp_v_per_deg != 0 and math.isfinite(self.kp_v_per_deg)):
+            raise ValueError(f"kp_v_per_deg must be finite and non-zero, got {self.kp_v_per_deg}")
+        _positive(ti_s=self.ti_s)
         _non_negative(td_s=self.td_s, derivative_filter_s=self.derivative_filter_s)
 
 

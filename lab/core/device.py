@@ -1,15 +1,24 @@
-"""The device's loop logic, without its bus and clock: deadlines, late commands, the watchdog.
+"""The device's loop logic, without its bus and clock: deadlines, late commands, the watchdog,
+the soft limits and the e-stop.
 
 Per sample k the device publishes state k (:meth:`DeviceLoop.sent`, which gives the deadline
 of command k), hands over every command that arrives (:meth:`DeviceLoop.command`) until the
-one of sample k or the deadline, then takes the duty to hold (:meth:`DeviceLoop.close`):
+one of sample k or the deadline, then takes the duty to apply over the sample
+(:meth:`DeviceLoop.close`, given the encoder angles of state k):
 
 - lockstep: command k is due ``lockstep_timeout_s`` after state k went out; without it the
   run fails (:class:`LockstepTimeout`);
 - realtime: command k is due at ``t0 + k T + command_deadline T``; without it the command
-  counts as late and the previous duty is held. After ``watchdog_ms`` without any command
-  (counted from the start) the duty goes to zero with a ``watchdog`` event; the next command
-  clears it (``watchdog_cleared``).
+  counts as late and the previous one is held. Once no fresh command (the one of the sample
+  closing) came for ``watchdog_ms`` (counted from the start), the duty is zero from that
+  sample on, with a ``watchdog`` event, until a fresh command clears it
+  (``watchdog_cleared``). Silence counts both in samples (the rig's time: a device that
+  runs behind and catches up does not stretch it) and on the wall clock since the last
+  fresh command arrived, whichever is longer.
+- both: the duty held is zeroed on a joint it drives past a soft limit
+  (:func:`lab.core.limits.hold`, as ``lab sim`` does), with a ``limit`` event when the held
+  duty starts to press into that limit (not again until it lets go); after
+  :meth:`DeviceLoop.estop` the duty is zero for the rest of the run.
 
 Every time is an integer in ns passed in by the caller, on two clocks: ``now_ns`` a steady
 clock (deadlines, ticks), ``wall_ns`` the clock of the bus's receive stamps (latency,
@@ -22,7 +31,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from lab.core import JOINTS
 from lab.core.durations import Durations
+from lab.core.limits import hold
 from lab.core.messages import EventKind, Notice
 from lab.errors import LabError
 
@@ -32,7 +43,8 @@ class LockstepTimeout(LabError):
 
 
 class DeviceLoop:
-    """The device's loop logic over ``samples`` samples of ``period_ns`` each."""
+    """The device's loop logic over ``samples`` samples of ``period_ns`` each, within the soft
+    limits ``bounds`` (rad, [joint, (min, max)]: ``rig.soft_bounds``)."""
 
     def __init__(
         self,
@@ -43,6 +55,7 @@ class DeviceLoop:
         command_deadline: float,
         watchdog_ms: float,
         lockstep_timeout_s: float,
+        bounds: np.ndarray,
     ) -> None:
         self.samples = samples
         self.period_ns = period_ns
@@ -52,15 +65,22 @@ class DeviceLoop:
             int(command_deadline * period_ns) if realtime else int(lockstep_timeout_s * 1e9)
         )
         self.watchdog_ns = int(watchdog_ms * 1e6)
-        self.duty = np.zeros(2)
+        self.bounds = np.array(bounds, dtype=np.float64)
+        self.asked = np.zeros(2)  # the duty of the command held
+        self.duty = np.zeros(
+            2
+        )  # what to apply over the sample: asked, less limits, watchdog, e-stop
         self.late = 0
         self.tripped = False
+        self.estopped: int | None = None  # the first sample the e-stop zeroed
         self.done = 0  # samples closed
+        self._pressing = [0, 0]  # per joint: the limit the held duty presses into (-1 min, 1 max)
         self._sent_ns = np.zeros(samples, dtype=np.int64)
         self._latency = Durations(samples)
         self._transport = Durations(samples)
         self._t0_ns = 0
         self._last_command_ns = 0
+        self._fresh = 0  # the sample of the last fresh command (the start counts as one)
         self._k = -1
         self._got = False
 
@@ -94,32 +114,65 @@ class DeviceLoop:
                 self._transport.record(sample, received_ns - stamp_ns)
         if sample != self._k:
             return False
-        self.duty = np.array(duty)
+        self.asked[:] = duty
         self._last_command_ns = received_ns
         self._got = True
         return True
 
-    def close(self, wall_ns: int) -> Notice | None:
-        """The wait for the current command is over, at ``wall_ns``: ``duty`` is what to hold
-        over the sample; returns a watchdog event, if any. LockstepTimeout in lockstep
-        without the command."""
-        k, notice = self._k, None
+    def close(self, wall_ns: int, angle: np.ndarray) -> tuple[Notice, ...]:
+        """The wait for the current command is over, at ``wall_ns``, with the encoder at
+        ``angle`` (rad): ``duty`` is what to apply over the sample; returns the events of the
+        sample (watchdog, limits). LockstepTimeout in lockstep without the command."""
+        k, notices = self._k, ()
         self.done = k + 1
         if self._got:
+            self._fresh = k
             if self.tripped:
                 self.tripped = False
-                notice = Notice(EventKind.WATCHDOG_CLEARED, k)
-            return notice
-        if not self.realtime:
+                notices = (Notice(EventKind.WATCHDOG_CLEARED, k),)
+        elif not self.realtime:
             raise LockstepTimeout(f"no command for sample {k} within {self.lockstep_timeout_s:g} s")
-        self.late += 1
-        silent_ns = wall_ns - self._last_command_ns
-        if not self.tripped and silent_ns > self.watchdog_ns:
-            self.tripped = True
-            notice = Notice(EventKind.WATCHDOG, k, {"silent_ms": silent_ns / 1e6})
-        if self.tripped:
-            self.duty = np.zeros(2)
-        return notice
+        else:
+            self.late += 1
+            silent_ns = max((k - self._fresh) * self.period_ns, wall_ns - self._last_command_ns)
+            if not self.tripped and silent_ns >= self.watchdog_ns:
+                self.tripped = True
+                notices = (Notice(EventKind.WATCHDOG, k, {"silent_ms": silent_ns / 1e6}),)
+        if self.tripped or self.estopped is not None:
+            self.duty.fill(0.0)
+            return notices
+        held = hold(angle, self.asked, self.bounds, self.duty)
+        if held or self._pressing[0] or self._pressing[1]:
+            notices += self._limits(k, angle, held)
+        return notices
+
+    def _limits(self, k: int, angle: np.ndarray, held: int) -> tuple[Notice, ...]:
+        """The ``limit`` events of sample k, the joints ``held`` (bit mask) at ``angle``."""
+        notices = []
+        for j, joint in enumerate(JOINTS):
+            asked = float(self.asked[j])
+            if held >> j & 1:
+                side = 1 if asked > 0 else -1
+                if self._pressing[j] != side:
+                    self._pressing[j] = side
+                    limit = float(self.bounds[j, 1 if side > 0 else 0])
+                    detail = {
+                        "joint": joint,
+                        "angle_rad": float(angle[j]),
+                        "limit_rad": limit,
+                        "duty": asked,
+                    }
+                    notices.append(Notice(EventKind.LIMIT, k, detail))
+            elif asked * self._pressing[j] <= 0:  # it lets go: stops, or drives back
+                self._pressing[j] = 0
+        return tuple(notices)
+
+    def estop(self, by: str) -> Notice:
+        """Zero the duty from the sample not closed yet to the end of the run (latched); the
+        ``estopped`` event names that first sample and who asked (``by``), on every request."""
+        if self.estopped is None:
+            self.estopped = self.done
+        return Notice(EventKind.ESTOPPED, self.estopped, {"by": by})
 
     def finished(self) -> Notice:
         """The ``finished`` event of the samples closed so far: counts, the state-to-command

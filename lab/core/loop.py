@@ -3,7 +3,8 @@
 Sample k, at sim time t = k T:
   1. the encoder reads the rig state x_k (counts, measured angles)  -> rig/state k
   2. the controller turns measured angles and reference k into duty k -> controller/command k
-  3. the rig holds duty k for T seconds: x_k -> x_{k+1}
+  3. the device zeroes duty k on a joint it drives past a soft limit (``limits.hold``)
+  4. the rig holds that duty for T seconds: x_k -> x_{k+1}
 
 ``lab sim`` runs all samples in one jitted loop (:func:`simulate`); the daemons run the same
 kernels one sample at a time in separate processes, so a lockstep run over zenoh gives the
@@ -19,6 +20,7 @@ import numpy as np
 
 from lab.core import controllers as ctl
 from lab.core import rig
+from lab.core.limits import hold
 from lab.core.trajectory import Trajectory
 from lab.core.units import DEG_PER_RAD
 
@@ -32,7 +34,7 @@ class SimResult:
     reference: Trajectory
     counts: np.ndarray  # (n, 2) int64 encoder counts
     measured: np.ndarray  # (n, 2) rad, encoder angles
-    duty: np.ndarray  # (n, 2) command, -1..1
+    duty: np.ndarray  # (n, 2) command, -1..1 (the rig holds it less the soft limits: truth)
     terms: np.ndarray  # (n, 2, NTERMS) controller telemetry
     truth: np.ndarray  # (n, NTRUTH) simulator ground truth before the step
 
@@ -51,19 +53,22 @@ def _run(
     sc: np.ndarray,
     ref: np.ndarray,
     dt: float,
+    bounds: np.ndarray,
     counts: np.ndarray,
     measured: np.ndarray,
     duty: np.ndarray,
     terms: np.ndarray,
     truth: np.ndarray,
 ) -> None:
+    applied = np.zeros(2)
     for k in range(ref.shape[0]):
         rig.counts(x, prig, counts[k])
         for j in range(2):
             measured[k, j] = rig.counts_to_angle(counts[k, j], prig)
         rig.truth(x, prig, truth[k])
         ctl.step_kernel(kind, pc, sc, measured[k], ref[k], dt, duty[k], terms[k])
-        rig.step(x, duty[k], dt, prig)
+        hold(measured[k], duty[k], bounds, applied)
+        rig.step(x, applied, dt, prig)
 
 
 def simulate(
@@ -92,6 +97,7 @@ def simulate(
         controller.state,
         np.ascontiguousarray(reference.angle, dtype=np.float64),
         dt,
+        rig.soft_bounds(rig_params),
         counts,
         measured,
         duty,
@@ -112,6 +118,7 @@ def warm_up(rig_params: rig.RigParams, controllers: ctl.ControllersConfig) -> No
         controller.state,
         np.zeros((0, 2)),
         1e-3,
+        rig.soft_bounds(rig_params),
         np.zeros((0, 2), dtype=np.int64),
         np.zeros((0, 2)),
         np.zeros((0, 2)),

@@ -154,6 +154,10 @@ class EventKind(enum.StrEnum):
     EXITED = "exited"  # a daemon ended after its work
     WATCHDOG = "watchdog"  # the device zeroed the PWM after silence; detail: silent_ms
     WATCHDOG_CLEARED = "watchdog_cleared"  # commands came back
+    LIMIT = "limit"  # the device zeroed a duty pressing into a soft limit; detail: joint,
+    # angle_rad (encoder), limit_rad, duty (asked)
+    ESTOP = "estop"  # stop the rig now, for the rest of the run (lab estop, anyone)
+    ESTOPPED = "estopped"  # the device's PWM is zero from this sample on; detail: by
     SWITCH = "switch"  # a request to change the controller; detail: controller
     SWITCHED = "switched"  # the controller changed; detail: controller
     SWITCH_REFUSED = "switch_refused"  # a switch request named no controller; detail: error

@@ -46,6 +46,7 @@ import numpy as np
 
 from lab.core.arm_dynamics import NDYN, LinkParams, bias, gravity, mass_matrix, pack_links, solve2
 from lab.core.geometry import NGEOM, CylinderMount, angle_at_stroke, cylinder, pack_mount
+from lab.core.limits import SoftLimits
 from lab.core.mmp import (
     M_AA,
     M_AB,
@@ -153,6 +154,7 @@ class RigParams:
     reduced: ReducedParams
     encoder: EncoderParams
     pwm: PwmParams
+    limits: SoftLimits  # what the device lets a command drive into (lab.core.limits)
 
     def __post_init__(self) -> None:
         if not 0 < self.substep_s <= 1e-4:
@@ -172,6 +174,14 @@ class RigParams:
                     f"{name}: retracted length + stroke ({longest:.3f} m) must be < a + b"
                     f" ({mount.base_distance_m + mount.rod_eye_distance_m:.3f} m)"
                 )
+        lo, hi = self.limits.stroke_m
+        if not 0 <= lo < hi <= self.mmp.stroke_m:
+            raise ValueError(
+                f"limits.stroke_m {lo, hi} must lie within the stroke [0, {self.mmp.stroke_m}] m"
+            )
+        for name, (lo, hi) in zip(("boom", "arm"), soft_bounds(self)):
+            if not lo < hi:
+                raise ValueError(f"limits: the {name}'s soft angle and stroke ranges do not meet")
 
 
 def pack(params: RigParams) -> np.ndarray:
@@ -198,6 +208,18 @@ def joint_limits(params: RigParams) -> tuple[tuple[float, float], tuple[float, f
         a.angle_at_stroke(0.0),
         a.angle_at_stroke(s),
     )
+
+
+def soft_bounds(params: RigParams) -> np.ndarray:
+    """The soft limits the device enforces as joint angle bounds, rad, [joint, (min, max)]:
+    each joint's soft angle range within the angles its soft stroke range reaches."""
+    lim = params.limits
+    stroke_lo, stroke_hi = lim.stroke_m
+    bounds = np.empty((2, 2))
+    for j, (mount, (lo, hi)) in enumerate(((params.boom, lim.boom_deg), (params.arm, lim.arm_deg))):
+        bounds[j, 0] = max(math.radians(lo), mount.angle_at_stroke(stroke_lo))
+        bounds[j, 1] = min(math.radians(hi), mount.angle_at_stroke(stroke_hi))
+    return bounds
 
 
 def rad_per_count(params: RigParams) -> float:
@@ -339,12 +361,19 @@ def _reduced_step(x: np.ndarray, dt: float, p: np.ndarray) -> None:
 
 
 @numba.njit(cache=True, error_model="numpy")
+def output(x: np.ndarray, duty: np.ndarray, p: np.ndarray) -> None:
+    """Set the PWM stage of x to duty[2] (boom, arm) in [-1, 1]: its voltage is held until
+    the next output."""
+    for j in range(2):
+        x[X_V + j] = pwm_voltage(p, OFF_SENS, duty[j])
+
+
+@numba.njit(cache=True, error_model="numpy")
 def step(x: np.ndarray, duty: np.ndarray, dt: float, p: np.ndarray) -> None:
     """Advance the rig state x in place by dt seconds holding PWM duty[2] (boom, arm) in [-1, 1]."""
     if not dt > 0.0:
         raise ValueError("dt must be > 0")
-    for j in range(2):
-        x[X_V + j] = pwm_voltage(p, OFF_SENS, duty[j])
+    output(x, duty, p)
     if p[P_MODEL] == MODEL_FULL:
         _full_step(x, dt, p)
     else:
@@ -405,6 +434,11 @@ class Rig:
         """Hold duty (boom, arm) in [-1, 1] for dt seconds."""
         self._duty[:] = duty
         step(self.x, self._duty, dt, self.p)
+
+    def output_off(self) -> None:
+        """Zero the PWM stage now, without stepping: what the device leaves when it stops."""
+        self._duty[:] = 0.0
+        output(self.x, self._duty, self.p)
 
     def counts(self) -> np.ndarray:
         """Encoder counts, int64[2]."""

@@ -51,6 +51,7 @@ from lab.errors import LabError
 
 Array = npt.NDArray[np.float64]
 JOINT_NAMES = ("joint 1 (boom)", "joint 2 (arm)")
+AT_LIMIT_RAD = 1e-12  # a reference this close to its limit is on it (degrees to rad round off)
 _HEADERS: dict[tuple[str, ...], Literal["xy", "deg"]] = {
     ("t", "x", "y"): "xy",
     ("t", "boom_deg", "arm_deg"): "deg",
@@ -193,16 +194,17 @@ def check(
 ) -> None:
     """Check a reference's joint angles against the joint limits before a run.
 
-    ``limits`` are ((lo1, hi1), (lo2, hi2)) in rad (the end stops), narrowed by margin_rad on
-    each side. Raises TrajectoryError naming the first offending sample, its time, the joint
-    and the angle in degrees. (Reachability needs no check here: ``build`` refuses any tip
-    point outside the workspace, and joint angles always give a reachable tip.)
+    ``limits`` are ((lo1, hi1), (lo2, hi2)) in rad (the soft limits), narrowed by margin_rad on
+    each side; an angle on a limit is inside. Raises TrajectoryError naming the first
+    offending sample, its time, the joint and the angle in degrees. (Reachability needs no
+    check here: ``build`` refuses any tip point outside the workspace, and joint angles always
+    give a reachable tip.)
     """
     lo = np.array([limits[0][0], limits[1][0]]) + margin_rad
     hi = np.array([limits[0][1], limits[1][1]]) - margin_rad
     if not np.all(lo < hi):
         raise ValueError(f"joint limits {limits} rad leave no range with margin {margin_rad} rad")
-    outside = (ref.angle < lo) | (ref.angle > hi)
+    outside = (ref.angle < lo - AT_LIMIT_RAD) | (ref.angle > hi + AT_LIMIT_RAD)
     if outside.any():
         k = int(np.argmax(outside.any(axis=1)))
         j = int(np.argmax(outside[k]))
@@ -210,7 +212,7 @@ def check(
         raise TrajectoryError(
             f"{_at(ref.source, ref.t, k)}: {JOINT_NAMES[j]} reference "
             f"{np.degrees(ref.angle[k, j]):.2f} deg is outside its limits "
-            f"[{lo_deg:.2f}, {hi_deg:.2f}] deg (end stops less {np.degrees(margin_rad):.2f} deg)"
+            f"[{lo_deg:.2f}, {hi_deg:.2f}] deg (soft limits less {np.degrees(margin_rad):.2f} deg)"
         )
 
 

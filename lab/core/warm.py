@@ -14,10 +14,12 @@ import numpy as np
 from lab.core import controllers as ctl
 from lab.core import messages as msgs
 from lab.core import rig
+from lab.core.limits import hold
 
 
 def device(params: rig.RigParams, dt: float) -> None:
-    """The rig's step, encoder and truth, and the device's messages, at sample time ``dt`` (s)."""
+    """The rig's step, encoder, truth and output, the soft limits, and the device's messages,
+    at sample time ``dt`` (s)."""
     (boom_lo, boom_hi), (arm_lo, arm_hi) = rig.joint_limits(params)
     plant = rig.Rig(params, ((boom_lo + boom_hi) / 2, (arm_lo + arm_hi) / 2))
     counts, angles = plant.encoder()
@@ -27,6 +29,8 @@ def device(params: rig.RigParams, dt: float) -> None:
     msgs.encode_values(msgs.RigTruth, stamp, 0, plant.truth())
     msgs.decode(msgs.Command, msgs.encode(msgs.Command(stamp, 0, (0.0, 0.0), 0)))
     plant.step(np.zeros(2), dt)
+    hold(angles, np.zeros(2), rig.soft_bounds(params), np.zeros(2))
+    plant.output_off()
 
 
 def controller(cfg: ctl.ControllersConfig, dt: float) -> None:

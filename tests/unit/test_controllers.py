@@ -115,7 +115,7 @@ def test_dt_must_be_positive(kind: Kind) -> None:
 @pytest.mark.parametrize(
     ("section", "field", "value", "message"),
     [
-        ("pid", "kp_v_per_deg", 0.0, "kp_v_per_deg must be > 0"),
+        ("pid", "kp_v_per_deg", 0.0, "kp_v_per_deg must be finite and non-zero"),
         ("fpid", "alpha", -1.0, "alpha must be > 0"),
         ("fn", "w_max", -1.0, "w_min"),
     ],

@@ -141,3 +141,15 @@ def test_runs_are_bit_identical(model: str) -> None:
     _run(rig.initial_state(p, MID), duties, rig.pack(p), jitted)
     assert np.array_equal(runs[0], runs[1])
     assert np.array_equal(runs[0], jitted)
+
+
+def test_output_off_zeroes_the_pwm_stage_and_moves_nothing() -> None:
+    """What the device leaves behind when it stops, however it stops."""
+    plant = rig.Rig(BASE, MID)
+    plant.step((0.5, -0.5), DT)
+    np.testing.assert_array_equal(plant.truth()[14:16], [6.0, -6.0])
+    before = plant.x.copy()
+    plant.output_off()
+    np.testing.assert_array_equal(plant.truth()[14:16], [0.0, 0.0])
+    changed = np.flatnonzero(plant.x != before)
+    np.testing.assert_array_equal(changed, [rig.X_V, rig.X_V + 1])
