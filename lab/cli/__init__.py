@@ -1,10 +1,11 @@
 """The `lab` command line (typer), one module per verb group.
 
-``run`` (sim, up, daemon), ``view`` (echo, status, switch, view), ``recordings`` (info, report,
-compare, recover, replay), ``model`` (identify, tune); ``options`` holds the option types they
-share and ``tables`` the metrics table. Every error a user can cause ends in one line on
-stderr naming the problem and exit code 2; a run that fails ends with exit code 1, Ctrl-C with
-130. Commands import what they need when they run, so that `lab sim` never loads zenoh.
+``run`` (sim, up, daemon), ``view`` (echo, status, switch, estop, view), ``recordings``
+(info, report, compare, recover, replay), ``model`` (identify, tune); ``options`` holds the
+option types they share and ``tables`` the metrics table. Every error a user can cause ends
+in one line on stderr naming the problem and exit code 2; a run that fails ends with exit
+code 1, an e-stopped run with 3 (``lab.runtime.up.ESTOP_EXIT``), Ctrl-C with 130, SIGTERM
+with 143. Commands import what they need when they run, so that `lab sim` never loads zenoh.
 """
 
 from __future__ import annotations
@@ -81,6 +82,7 @@ for command in (
     view.echo,
     view.status,
     view.switch,
+    view.estop,
     view.view,
     recordings.info,
     recordings.report,

@@ -108,7 +108,11 @@ def up(
     ] = None,
     json_out: JsonOpt = False,
 ) -> int:
-    """Start the rig, controller, trajectory and recorder as zenoh processes; run the trajectory."""
+    """Start the rig, controller, trajectory and recorder as zenoh processes; run the trajectory.
+
+    Exit code 0 when it ran to the end, 1 if a daemon failed, 3 after an e-stop (`lab estop`),
+    130 on Ctrl-C and 143 on SIGTERM (both stop the daemons and finish the recording first).
+    """
     from lab.recorder import RecordOptions
     from lab.runtime.up import default_record_path
     from lab.runtime.up import up as run_up
@@ -148,6 +152,9 @@ def up(
         typer.echo(f"recorded {where} ({drops} samples missing across topics)")
     for fault in out.get("faults", []):
         typer.echo(f"lab: {fault}", err=True)
+    if "estop" in out:
+        estop = out["estop"]
+        typer.echo(f"lab: e-stop at sample {estop['sample']} (by {estop['by']})", err=True)
     return code
 
 

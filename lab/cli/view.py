@@ -1,4 +1,5 @@
-"""Viewing a running rig from anywhere: `lab echo`, `lab status`, `lab switch`, `lab view`."""
+"""Viewing a running rig from anywhere: `lab echo`, `lab status`, `lab view`; operating it:
+`lab switch`, `lab estop`."""
 
 from __future__ import annotations
 
@@ -97,3 +98,11 @@ def view(
     for key, c in counts.items():
         held = f", {c.unserved} without a schema" if c.unserved else ""
         typer.echo(f"{key}: {c.forwarded} forwarded, {c.dropped} lost on the way{held}")
+
+
+def estop(rig: RigOpt = None, connect: ConnectOpt = None) -> None:
+    """E-stop the running rig: both joints to 0 V within one sample, for the rest of the run
+    (`lab up` then ends it, exit code 3); waits for the device's confirmation (exit 1 if none)."""
+    from lab.runtime import viewer
+
+    typer.echo(viewer.estop(viewer.joining_bus(rig, connect or ())))

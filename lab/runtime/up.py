@@ -4,8 +4,10 @@ The process running `lab up` is the hub of the bus: the daemons it starts join i
 each daemon as a fresh interpreter (``python -m lab daemon NAME``: exec, never a fork of a
 process with zenoh open), waits until every daemon of the run is ready, emits ``start``,
 follows the measured state (progress, tracking error), and after the device's ``finished``
-and the recorder's ``recorded`` it waits for its children and prints the summary. Ctrl-C
-emits ``stop``; children that do not exit in time are terminated, then killed, by PID.
+and the recorder's ``recorded`` it waits for its children and prints the summary. After the
+device's ``estopped`` (``lab estop``) it emits ``stop`` and ends the same way, with exit code
+``ESTOP_EXIT``. Ctrl-C or SIGTERM emits ``stop``; children that do not exit in time are
+terminated, then killed, by PID.
 
 A daemon that dies fails the run, which stops; with ``[record] restart = ["recorder"]`` (or
 ``--restart recorder``) a dead recorder is replaced by its standby (started beside it:
@@ -40,12 +42,24 @@ from lab.runtime.daemon import COMMAND_LINE_ENV, READY_TIMEOUT_S
 POLL_S = 0.05  # how often lab up takes the states that came, while the run goes
 COMPILING_HINT_S = 3.0  # waiting this long for ready means kernels compile: say so
 EXIT_WAIT_S = 10.0  # how long children get to exit after the run, before SIGTERM
+ESTOP_EXIT = 3  # the exit code of a run ended by an e-stop (a failed run still says 1)
 
 
 class RunFailed(LabError):
     """A daemon failed or the run could not complete."""
 
     exit_code = 1
+
+
+class Terminated(LabError):
+    """`lab up` got SIGTERM: it stopped the run and its daemons, as Ctrl-C does."""
+
+    exit_code = 128 + signal.SIGTERM  # 143: what a shell reports for a process SIGTERM ended
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: the stop and reaping that follow finish
+    raise Terminated("terminated: the run was stopped")
 
 
 @dataclass
@@ -55,6 +69,7 @@ class _Outcome:
     finished: dict[str, Any] | None = None
     controller: dict[str, Any] = field(default_factory=dict)  # the controller's finished event
     recorded: dict[str, Any] | None = None
+    estop: dict[str, Any] | None = None  # the device's first estopped event: sample, by
     faults: list[str] = field(default_factory=list)
     restarts: list[dict[str, Any]] = field(default_factory=list)  # daemons replaced, and why
 
@@ -78,7 +93,21 @@ def up(
 ) -> tuple[dict[str, Any], int]:
     """Run one trajectory on the distributed lab (recorded as ``record`` says, if given);
     return (summary, exit code). ``view_port``: also serve the run to Foxglove (`lab view`)
-    on 127.0.0.1 at that port."""
+    on 127.0.0.1 at that port. SIGTERM stops it as Ctrl-C does, then raises Terminated."""
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        return _up(opts, record, only, progress, view_port)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _up(
+    opts: RunOptions,
+    record: RecordOptions | None,
+    only: tuple[str, ...] | None,
+    progress: bool,
+    view_port: int | None,
+) -> tuple[dict[str, Any], int]:
     plan = opts.plan()
     hub = opts.bus(plan.config)
     expect = tuple(d for d in msgs.DAEMONS if d != "recorder" or record is not None)
@@ -118,12 +147,16 @@ def up(
             _wait_ready(events, outcome, expect, children, progress)
             t0 = time.perf_counter()
             start_pub.put(msgs.encode(_event(msgs.EventKind.START)))
+            stopping = False
             with _Progress(n, progress) as bar:
                 while not _done(outcome, record, children):
                     _take_states(states, angles, bar)
                     _take_events(events, outcome)
                     _restart(children, spares, outcome, opts, expect, record)
                     _check_children(children, outcome)
+                    if outcome.estop is not None and not stopping:  # end the run, record it all
+                        start_pub.put(msgs.encode(_event(msgs.EventKind.STOP)))
+                        stopping = True
             wall = time.perf_counter() - t0
             _take_states(states, angles, None)
         finally:  # the end, Ctrl-C or a failure: stop the run, then reap the children
@@ -160,7 +193,9 @@ def up(
             failed = [*failed, f"view exited with {view_code}"]
     if failed:
         out["faults"] = failed
-    return out, 1 if failed else 0
+    if outcome.estop is not None:
+        out["estop"] = outcome.estop
+    return out, 1 if failed else ESTOP_EXIT if outcome.estop is not None else 0
 
 
 def _event(kind: msgs.EventKind) -> msgs.Event:
@@ -263,6 +298,8 @@ def _take_events(events: bus.Fifo, outcome: _Outcome, timeout: float = 0) -> Non
             outcome.controller = event.detail
         elif event.kind == msgs.EventKind.RECORDED:
             outcome.recorded = event.detail
+        elif event.kind == msgs.EventKind.ESTOPPED and outcome.estop is None:
+            outcome.estop = {"sample": event.sample, **event.detail}
         elif event.kind == msgs.EventKind.FAULT:
             outcome.faults.append(f"{event.daemon}: {event.detail.get('error', 'fault')}")
 

@@ -1,16 +1,18 @@
-"""Remote views of a running lab: `lab echo`, `lab status`, and `lab switch`.
+"""Remote views of a running lab: `lab echo`, `lab status`, and the operator's `lab switch`
+and `lab estop`.
 
 Each joins a hub elsewhere: the configured ``[bus] listen`` endpoint (through
 ``bus.joiner``) plus any ``--connect``. ``echo`` and ``status`` open read-only sessions
-(they can never write to the bus); ``switch`` writes one event, so it works only from a
-trusted interface (``[bus] trusted_interfaces``): elsewhere zenoh drops its put silently
-and no confirmation comes.
+(they can never write to the bus); ``switch`` and ``estop`` write one event, so they work
+only from a trusted interface (``[bus] trusted_interfaces``): elsewhere zenoh drops the put
+silently and no confirmation comes.
 
 Values are printed as on the wire: SI units (angles in rad), arrays as ``[boom, arm]``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -18,7 +20,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TextIO
 
 from lab import bus
@@ -31,8 +33,8 @@ POLL_S = 0.2  # how often echo wakes while no sample arrives (Ctrl-C is handled 
 SETTLE_S = 0.5  # status: at most this long for the daemons' links before the rate window
 WINDOW_S = 1.0  # status: how long the topics' rates are measured over
 ALIVE_TIMEOUT_S = 0.5  # status: the liveliness query's timeout
-FIND_S = 3.0  # switch: how long to look for the rig's controller (its links form in ms)
-CONFIRM_S = 5.0  # switch: how long the controller has to confirm
+FIND_S = 3.0  # switch, estop: how long to look for the daemon asked (its links form in ms)
+CONFIRM_S = 5.0  # switch, estop: how long the daemon asked has to confirm
 ACTIVE_WAIT_S = 0.2  # switch: how long to wait for a command showing the active controller
 
 
@@ -232,6 +234,44 @@ def _note_malformed(payload: bytes, malformed: dict[str, Any]) -> None:
         malformed[event.daemon] = event.detail
 
 
+@contextlib.contextmanager
+def _reaching(cfg: bus.BusConfig, daemon: str) -> Iterator[tuple[Any, bus.Fifo, bus.Publisher]]:
+    """A writing session on ``cfg.rig`` once ``daemon`` is alive and hears events: the session,
+    the events from then on and their publisher. NotConfirmed if ``daemon`` is not alive."""
+    events_key = msgs.key(msgs.Event, cfg.rig)
+    with (
+        bus.open_session(cfg) as session,
+        bus.Presence(session, cfg.rig) as presence,
+        bus.Fifo(session, events_key) as events,
+        bus.Publisher(session, events_key, bus.Flow.EVENT, "application/json") as publisher,
+    ):
+        if presence.wait_alive([daemon], FIND_S):
+            raise NotConfirmed(
+                f"no {daemon} of rig {cfg.rig!r} is alive (is a run going? see --rig, --connect)"
+            )
+        publisher.wait_matched(FIND_S)
+        yield session, events, publisher
+
+
+def _reply(
+    events: bus.Fifo, timeout_s: float, confirms: Callable[[msgs.Event], str | None]
+) -> str | None:
+    """The first line ``confirms`` makes of an event within ``timeout_s``; None if none."""
+    deadline = time.monotonic() + timeout_s
+    while (left := deadline - time.monotonic()) > 0:
+        received = events.get(left)
+        if received is None:
+            break
+        try:
+            event = msgs.decode(msgs.Event, received.payload)
+        except MessageError:
+            continue
+        line = confirms(event)
+        if line is not None:
+            return line
+    return None
+
+
 def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = CONFIRM_S) -> str:
     """Ask the controller of ``cfg.rig`` to switch to ``controller`` (pid, fpid, fn).
 
@@ -246,19 +286,18 @@ def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = CONFIRM_S) ->
             f"controller {controller!r}: choose from {', '.join(k.name.lower() for k in Kind)}"
         ) from None
     name = kind.name.lower()
-    events_key = msgs.key(msgs.Event, cfg.rig)
+
+    def confirms(reply: msgs.Event) -> str | None:
+        if reply.kind == msgs.EventKind.SWITCHED and reply.detail.get("controller") == name:
+            return f"switched to {name} at sample {reply.sample}"
+        if reply.kind == msgs.EventKind.SWITCH_REFUSED and reply.daemon == "controller":
+            raise NotConfirmed(f"switch refused: {reply.detail.get('error', '')}")
+        return None
+
     with (
-        bus.open_session(cfg) as session,
-        bus.Presence(session, cfg.rig) as presence,
-        bus.Fifo(session, events_key) as events,
+        _reaching(cfg, "controller") as (session, events, publisher),
         bus.Latest(session, msgs.key(msgs.Command, cfg.rig)) as commands,
-        bus.Publisher(session, events_key, bus.Flow.EVENT, "application/json") as publisher,
     ):
-        if presence.wait_alive(["controller"], FIND_S):
-            raise NotConfirmed(
-                f"no controller of rig {cfg.rig!r} is alive (is a run going? see --rig, --connect)"
-            )
-        publisher.wait_matched(FIND_S)
         current = commands.get(ACTIVE_WAIT_S)
         try:
             command = None if current is None else msgs.decode(msgs.Command, current.payload)
@@ -268,20 +307,32 @@ def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = CONFIRM_S) ->
             return f"controller already {name} (sample {command.sample})"
         event = msgs.Event.of("switch", msgs.EventKind.SWITCH, 0, time.time_ns(), controller=name)
         publisher.put(msgs.encode(event))
-        deadline = time.monotonic() + timeout_s
-        while (left := deadline - time.monotonic()) > 0:
-            received = events.get(left)
-            if received is None:
-                break
-            try:
-                reply = msgs.decode(msgs.Event, received.payload)
-            except MessageError:
-                continue
-            if reply.kind == msgs.EventKind.SWITCHED and reply.detail.get("controller") == name:
-                return f"switched to {name} at sample {reply.sample}"
-            if reply.kind == msgs.EventKind.SWITCH_REFUSED and reply.daemon == "controller":
-                raise NotConfirmed(f"switch refused: {reply.detail.get('error', '')}")
-    raise NotConfirmed(
-        f"no controller confirmed the switch to {name} within {timeout_s:g} s "
-        "(only a trusted interface may switch: [bus] trusted_interfaces)"
-    )
+        confirmed = _reply(events, timeout_s, confirms)
+    if confirmed is None:
+        raise NotConfirmed(
+            f"no controller confirmed the switch to {name} within {timeout_s:g} s "
+            "(only a trusted interface may switch: [bus] trusted_interfaces)"
+        )
+    return confirmed
+
+
+def estop(cfg: bus.BusConfig, timeout_s: float = CONFIRM_S) -> str:
+    """Stop the rig of ``cfg.rig`` now: emit an ``estop`` event, which the device latches for
+    the rest of the run (0 V on both joints within one sample), and wait up to ``timeout_s``
+    for its ``estopped`` event; return the line that confirms it. NotConfirmed if no device is
+    alive or none confirms in time."""
+
+    def confirms(reply: msgs.Event) -> str | None:
+        if reply.kind == msgs.EventKind.ESTOPPED and reply.daemon == "device":
+            return f"e-stop: both joints at 0 V from sample {reply.sample}"
+        return None
+
+    with _reaching(cfg, "device") as (_, events, publisher):
+        publisher.put(msgs.encode(msgs.Event.of("estop", msgs.EventKind.ESTOP, 0, time.time_ns())))
+        confirmed = _reply(events, timeout_s, confirms)
+    if confirmed is None:
+        raise NotConfirmed(
+            f"no device confirmed the e-stop within {timeout_s:g} s "
+            "(only a trusted interface may stop the rig: [bus] trusted_interfaces)"
+        )
+    return confirmed

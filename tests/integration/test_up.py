@@ -611,14 +611,25 @@ def test_a_daemon_that_dies_mid_run_fails_the_run_and_the_rest_stop(
     assert len(state) > run.seen.sample and state == list(range(len(state)))
 
 
-# ---- 4. Ctrl-C ----------------------------------------------------------------------------
+# ---- 4. Ctrl-C and SIGTERM -----------------------------------------------------------------
 
 
-@pytest.mark.parametrize("to_group", [False, True], ids=["lab-up", "process-group"])
-def test_ctrl_c_stops_every_process_and_finishes_the_recording(
-    children: Children, sessions: OpenBus, hub: BusConfig, tmp_path: Path, to_group: bool
+@pytest.mark.parametrize(
+    ("signum", "to_group", "code"),
+    [(signal.SIGINT, False, 130), (signal.SIGINT, True, 130), (signal.SIGTERM, False, 143)],
+    ids=["lab-up", "process-group", "sigterm"],
+)
+def test_ctrl_c_or_sigterm_stops_every_process_and_finishes_the_recording(
+    children: Children,
+    sessions: OpenBus,
+    hub: BusConfig,
+    tmp_path: Path,
+    signum: int,
+    to_group: bool,
+    code: int,
 ) -> None:
-    """SIGINT to `lab up` alone, or to its whole process group as a terminal's Ctrl-C does.
+    """SIGINT to `lab up` alone, or to its whole process group as a terminal's Ctrl-C does;
+    SIGTERM to `lab up` alone, as a service manager stops it.
 
     The recording is closed properly and holds every state the device published, up to the
     last one its ``finished`` event counts.
@@ -637,10 +648,10 @@ def test_ctrl_c_stops_every_process_and_finishes_the_recording(
         at_least=200,
     )
     if to_group:
-        os.killpg(run.child.pid, signal.SIGINT)
+        os.killpg(run.child.pid, signum)
     else:
-        os.kill(run.child.pid, signal.SIGINT)
-    assert run.child.proc.wait(timeout=STOP_TIMEOUT_S) == 130
+        os.kill(run.child.pid, signum)
+    assert run.child.proc.wait(timeout=STOP_TIMEOUT_S) == code
     assert not [line for line in stderr_lines(run.child) if "Traceback" in line]
     assert not [d for d in run.daemons.values() if running(d)]
     published = run.device_finished()["samples"]
