@@ -67,9 +67,7 @@ class DeviceLoop:
         self.watchdog_ns = int(watchdog_ms * 1e6)
         self.bounds = np.array(bounds, dtype=np.float64)
         self.asked = np.zeros(2)  # the duty of the command held
-        self.duty = np.zeros(
-            2
-        )  # what to apply over the sample: asked, less limits, watchdog, e-stop
+        self.duty = np.zeros(2)  # what to apply over the sample: asked, less limits and zeros
         self.late = 0
         self.tripped = False
         self.estopped: int | None = None  # the first sample the e-stop zeroed
