@@ -145,9 +145,10 @@ class Daemon:
 
     def poll_events(self, timeout: float | None = 0) -> None:
         """Handle the events that arrived (waiting up to ``timeout`` s for the first one)."""
-        if timeout == 0 and not self._events.backlog:
-            return  # the common case of a loop's every sample: nothing came
-        while (received := self._events.get(timeout)) is not None:
+        # a loop asks every sample, mostly with nothing queued: then no (costlier) empty get
+        while (timeout != 0 or self._events.backlog) and (
+            received := self._events.get(timeout)
+        ) is not None:
             timeout = 0
             try:
                 event = msgs.decode(msgs.Event, received.payload)
