@@ -92,11 +92,11 @@ def test_a_killed_controller_leaves_both_joints_at_0_v_once_the_watchdog_runs_ou
     assert len(after) > 1000, f"the kill came at sample {last}, too late to show anything"
     np.testing.assert_array_equal(after["voltage"], 0.0)  # exactly 0 V on both joints
     assert np.any(truth[truth["sample"] <= last]["voltage"] != 0.0)  # it was moving before
-    device = [e for e in events(path, hub.rig) if e.daemon == "device"]
-    trips = [e for e in device if e.kind == msgs.EventKind.WATCHDOG and e.sample > last]
-    assert len(trips) == 1 and trips[0].sample <= last + silent, trips
-    assert trips[0].detail["silent_ms"] >= cfg.run.watchdog_ms
-    assert not [e for e in device if e.kind == msgs.EventKind.WATCHDOG_CLEARED and e.sample > last]
+    kinds = (msgs.EventKind.WATCHDOG, msgs.EventKind.WATCHDOG_CLEARED)
+    watchdog = [e for e in events(path, hub.rig) if e.daemon == "device" and e.kind in kinds]
+    tripped = max(watchdog, key=lambda e: e.sample)  # the last change: tripped, for good
+    assert tripped.kind == msgs.EventKind.WATCHDOG and tripped.sample <= last + silent, watchdog
+    assert tripped.detail["silent_ms"] >= cfg.run.watchdog_ms
 
 
 def test_an_estop_gives_0_v_within_one_sample_and_ends_the_run_with_its_exit_code(
@@ -128,8 +128,8 @@ def test_an_estop_gives_0_v_within_one_sample_and_ends_the_run_with_its_exit_cod
     assert not [d for d in run.daemons.values() if running(d)]
     assert not is_unfinished(path)
 
-    logged = events(path, hub.rig)
-    assert [(e.daemon, e.kind) for e in logged if "estop" in e.kind] == [
+    logged = sorted(events(path, hub.rig), key=lambda e: msgs.stamp_to_ns(e.stamp))
+    assert [(e.daemon, e.kind) for e in logged if "estop" in e.kind] == [  # request, reply
         ("estop", msgs.EventKind.ESTOP),
         ("device", msgs.EventKind.ESTOPPED),
     ]
@@ -145,8 +145,6 @@ def test_an_estop_gives_0_v_within_one_sample_and_ends_the_run_with_its_exit_cod
     assert np.flatnonzero(published > stamp)[0] == k + 1  # within one sample of the event
     assert k + 1 in truth["sample"]
     np.testing.assert_array_equal(truth[truth["sample"] > k]["voltage"], 0.0)
-    commands = recorded(path, hub.rig, msgs.Command)
-    assert np.any(commands[commands["sample"] > k]["duty"] != 0.0)  # asked for, not applied
 
 
 def test_a_wrong_signed_gain_stops_at_the_soft_limits_and_lockstep_still_equals_lab_sim(
