@@ -33,9 +33,9 @@ from typer.testing import CliRunner
 from lab import config
 from lab.bus import BusConfig, Fifo, joiner
 from lab.cli import app
+from lab.core import JOINTS, rig
 from lab.core import controllers as ctl
 from lab.core import messages as msgs
-from lab.core import rig
 from lab.core.loop import simulate
 from lab.recording import is_unfinished
 from lab.runplan import plan
@@ -170,7 +170,7 @@ def test_a_wrong_signed_gain_stops_at_the_soft_limits_and_lockstep_still_equals_
     limits = [e for e in events(path, hub.rig) if e.kind == msgs.EventKind.LIMIT]
     assert [e.detail["joint"] for e in limits] == ["arm", "boom"], limits  # once each
     for e in limits:
-        j = ("boom", "arm").index(e.detail["joint"])
+        j = JOINTS.index(e.detail["joint"])
         assert e.detail["limit_rad"] == bounds[j, 1] <= e.detail["angle_rad"]
         assert e.detail["duty"] > 0  # asked: further up
     truth = recorded(path, hub.rig, msgs.RigTruth)
