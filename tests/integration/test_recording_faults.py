@@ -164,25 +164,35 @@ def test_malformed_payloads_are_counted_by_topic_and_publisher_shown_and_recorde
     session = sessions(joiner(hub))
     child = children.run(
         up_argv(
-            hub.rig, hub.listen[0], "--mode", "realtime", "--duration", "8", "--record", str(path)
+            hub.rig, hub.listen[0], "--mode", "realtime", "--duration", "30", "--record", str(path)
         )
     )
     wait_state(session, hub.rig, child, 500, RUN_TIMEOUT_S)
     me = str(session.info.zid())
     command_key, state_key = msgs.key(msgs.Command, hub.rig), msgs.key(msgs.RigState, hub.rig)
+    lab_status = [sys.executable, "-m", "lab", "status", "--rig", hub.rig, "--json"]
+
+    def seen(shown: dict) -> bool:
+        device, controller = shown.get("device", {}), shown.get("controller", {})
+        return device.get(command_key, {}).get(me, 0) >= 1 and (
+            controller.get(state_key, {}).get(me, 0) >= 1
+        )
+
+    shown: dict = {}
     with (
         Publisher(session, command_key, Flow.LOOP, "application/cdr") as commands,
         Publisher(session, state_key, Flow.LOOP, "application/cdr") as states,
     ):
-        for _ in range(5):
-            commands.put(b"\x00\x01junk")
-            states.put(b"not a state")
-        lab_status = [sys.executable, "-m", "lab", "status", "--rig", hub.rig, "--json"]
-        status = children.run([*lab_status, "--connect", hub.listen[0]])
-        assert status.proc.wait(timeout=60) == 0, status.stderr_tail()
-    shown = json.loads(status.expect("{", 10.0))["malformed"]
-    assert shown["device"][command_key][me] >= 1, shown
-    assert shown["controller"][state_key][me] >= 1, shown
+        # a newer state or command may replace junk before the loop takes it, and lab status
+        # sees the counts' periodic event only within its window: try again until both show
+        while not seen(shown) and child.proc.poll() is None:
+            for _ in range(5):
+                commands.put(b"\x00\x01junk")
+                states.put(b"not a state")
+            status = children.run([*lab_status, "--connect", hub.listen[0]])
+            assert status.proc.wait(timeout=60) == 0, status.stderr_tail()
+            shown = json.loads(status.expect("{", 10.0))["malformed"]
+    assert seen(shown), shown
     assert child.proc.wait(timeout=RUN_TIMEOUT_S) == 0, child.stderr_tail()
     recorded = analysis.info(path)["malformed"]
     assert set(recorded["device"]) == {command_key} and recorded["device"][command_key][me] >= 1
