@@ -37,7 +37,8 @@ from scipy.optimize import least_squares
 from lab.core import JOINTS, rig
 from lab.core.bounded import Bounded
 from lab.core.mmp import MmpParams
-from lab.core.rig import FIELDS_REDUCED, RigParams
+from lab.core.reduced import FIELDS_REDUCED
+from lab.core.rig import RigParams
 from lab.errors import LabError
 
 Model = Literal["full", "reduced"]

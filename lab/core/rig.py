@@ -23,10 +23,10 @@ RigParams refuses a substep beyond the stability of the stiffest remaining mode 
 dead-volume chamber behind open check and shuttle valves: 100 us chatters at the stops with
 1.2 GPa oil, 50 us does not).
 
-``reduced``: per joint tau vdot + v = K(u') u' on the piston speed v (m/s), solved exactly
-over the held sample, with u' the shifted deadzone of the PWM voltage and K = K+ or K-;
-stroke integrated exactly, theta from the geometry (so theta_dot = v / r(theta)), hard stops
-at the stroke ends. State x: q[2], qd[2], V[2], stroke[2] m, piston speed[2] m/s, 4 unused.
+``reduced``: per joint the first-order MMP of ``lab.core.reduced`` on the piston speed v
+(m/s), solved exactly over the held sample; stroke integrated exactly, theta from the geometry
+(theta_dot = v / r(theta)), hard stops at the stroke ends. State x: q[2], qd[2], V[2],
+stroke[2] m, piston speed[2] m/s, 4 unused.
 
 Both: the PWM stage (clip, duty resolution, supply, cut-off deadband) runs once per ``step``
 and its voltage is held over the whole dt (zero-order hold) and stored in x.
@@ -60,6 +60,16 @@ from lab.core.mmp import (
     piston_force,
     stribeck_level,
 )
+from lab.core.reduced import (
+    NRED,
+    R_CREEP,
+    R_GAIN_EXTEND,
+    R_GAIN_RETRACT,
+    R_SHIFT,
+    R_TAU,
+    ReducedParams,
+    pack_reduced,
+)
 from lab.core.sensors import (
     NSENS,
     S_RAD_PER_COUNT,
@@ -76,9 +86,7 @@ P_SUBSTEP = 1  # full model substep, s
 OFF_DYN = 2
 OFF_GEOM = OFF_DYN + NDYN  # boom mount; the arm mount follows at OFF_GEOM + NGEOM
 OFF_MMP = OFF_GEOM + 2 * NGEOM
-OFF_RED = OFF_MMP + NMMP
-R_GAIN_EXTEND, R_GAIN_RETRACT, R_TAU, R_SHIFT, R_CREEP = range(5)
-NRED = 5  # reduced-model values per joint; the arm's block follows the boom's
+OFF_RED = OFF_MMP + NMMP  # the boom's reduced-model block; the arm's follows at + NRED
 OFF_SENS = OFF_RED + 2 * NRED
 NP = OFF_SENS + NSENS
 MODEL_FULL, MODEL_REDUCED = 0.0, 1.0
@@ -92,53 +100,6 @@ NX = 14
 NTRUTH = 16
 """Length of the truth vector: [boom, arm] of each field of ``messages.RigTruth`` after the
 sample, in that order; SI units."""
-
-
-FIELDS_REDUCED = (
-    "gain_extend_m_s_v",
-    "gain_retract_m_s_v",
-    "time_constant_s",
-    "shift_deadzone_v",
-    "creep_m_s",
-)
-"""The fields of ReducedParams in the order of R_GAIN_EXTEND .. R_CREEP."""
-Pair = float | tuple[float, float]
-"""A reduced-model value: one number for both joints, or [boom, arm]."""
-
-
-@dataclass(frozen=True, slots=True)
-class ReducedParams:
-    """First-order duty-to-piston-speed model of each MMP (MODEL.md "Reduced-order default").
-
-    Each value is one number for both joints or a (boom, arm) pair (``lab identify`` fits one
-    per joint); it is stored as the pair.
-    """
-
-    gain_extend_m_s_v: Pair  # K+, piston speed per volt extending, m/s/V
-    gain_retract_m_s_v: Pair  # K-, piston speed per volt retracting, m/s/V
-    time_constant_s: Pair  # tau, s
-    shift_deadzone_v: Pair  # u' = sign(u) max(0, |u| - shift), V
-    creep_m_s: Pair  # piston speed at u' = 0 (negative retracts), m/s
-
-    def __post_init__(self) -> None:
-        for name in FIELDS_REDUCED:
-            value = getattr(self, name)
-            object.__setattr__(
-                self,
-                name,
-                (float(value), float(value)) if isinstance(value, int | float) else value,
-            )
-        for name in ("gain_extend_m_s_v", "gain_retract_m_s_v", "time_constant_s"):
-            if not all(v > 0 for v in getattr(self, name)):
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        if not all(v >= 0 for v in self.shift_deadzone_v):
-            raise ValueError(f"shift_deadzone_v must be >= 0, got {self.shift_deadzone_v}")
-        if not all(abs(v) <= 1e-3 for v in self.creep_m_s):
-            raise ValueError(f"|creep_m_s| must be <= 1e-3 m/s, got {self.creep_m_s}")
-
-    def joint(self, j: int) -> tuple[float, ...]:
-        """The NRED values of joint j (0 boom, 1 arm), in the kernels' R_* order."""
-        return tuple(getattr(self, name)[j] for name in FIELDS_REDUCED)  # type: ignore[index]
 
 
 @dataclass(frozen=True, slots=True)
@@ -193,8 +154,7 @@ def pack(params: RigParams) -> np.ndarray:
             pack_mount(params.boom),
             pack_mount(params.arm),
             pack_mmp(params.mmp),
-            params.reduced.joint(0),
-            params.reduced.joint(1),
+            pack_reduced(params.reduced),
             pack_sensors(params.encoder, params.pwm),
         ]
     )
