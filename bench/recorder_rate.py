@@ -13,7 +13,8 @@ A rate is sustained when no topic misses a sample and the source kept within 5 %
 (the lossless topics block the source when a recorder falls behind). Prints the highest
 sustained rate of each and their ratio, and each recorder's CPU share of one core at 1 kHz.
 
-    python bench/recorder_rate.py [--rates 1000,2000,5000,8000,10000] [--seconds 3] [--json]
+    python bench/recorder_rate.py [--rates 1000,2000,5000,10000,15000,20000,30000]
+                                  [--seconds 3] [--json]
 """
 
 from __future__ import annotations
@@ -175,7 +176,9 @@ def plain_recorder(port: int, rig: str, path: Path, n: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rates", default="1000,2000,5000,8000,10000", help="samples/s, ascending")
+    parser.add_argument(
+        "--rates", default="1000,2000,5000,10000,15000,20000,30000", help="samples/s, ascending"
+    )
     parser.add_argument("--seconds", type=float, default=3.0, help="s of each rate")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--plain", nargs=4, help=argparse.SUPPRESS)

@@ -4,7 +4,8 @@ Runs each script below with ``--json`` (one after another: they would disturb ea
 and replaces the part of BENCHMARKS.md between the two ``run_all`` markers with the machine,
 the date, the versions and one table of every figure beside the baseline measured with it.
 The rest of BENCHMARKS.md (history, what was tried) is left as it is. ``--tiny`` runs each
-script on a tiny size (what CI does: it checks the scripts run, not the figures).
+script on a tiny size (what CI does: it checks the scripts run, not the figures); ``--only``
+runs some of them and keeps the other scripts' rows as they were.
 
     python bench/run_all.py [--tiny] [--out BENCHMARKS.md] [--only loop_realtime,...]
 """
@@ -72,8 +73,10 @@ def run(name: str, args: list[str]) -> tuple[list[dict[str, str]], float]:
     return json.loads(done.stdout.strip().splitlines()[-1])["rows"], time.monotonic() - t0
 
 
-def section(results: dict[str, tuple[list[dict[str, str]], float]], tiny: bool) -> str:
-    """The generated part of BENCHMARKS.md."""
+def section(
+    results: dict[str, tuple[list[dict[str, str]], float]], tiny: bool, kept: list[str]
+) -> str:
+    """The generated part of BENCHMARKS.md; ``kept``: table lines of the scripts not run now."""
     today = datetime.date.today().isoformat()
     size = " (tiny sizes: the figures mean nothing)" if tiny else ""
     lines = [
@@ -87,11 +90,24 @@ def section(results: dict[str, tuple[list[dict[str, str]], float]], tiny: bool) 
         "| script | figure | lab | baseline | ratio |",
         "|---|---|---|---|---|",
     ]
+    fresh = {}
     for name, (rows, seconds) in results.items():
+        fresh[name] = []
         for r in rows:
             cells = [f"`{name}` ({seconds:.0f} s)", r["what"], r["lab"], r["baseline"], r["ratio"]]
-            lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+            fresh[name].append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    for name in SCRIPTS:  # in the suite's order, whether run now or kept from before
+        lines += fresh.get(name) or [line for line in kept if line.startswith(f"| `{name}`")]
     return "\n".join([*lines, END])
+
+
+def table_lines(out: Path) -> list[str]:
+    """The table lines now between the markers of ``out`` (none if it has no such part)."""
+    text = out.read_text() if out.exists() else ""
+    if BEGIN not in text or END not in text:
+        return []
+    part = text.split(BEGIN, 1)[1].split(END, 1)[0]
+    return [line for line in part.splitlines() if line.startswith("| `")]
 
 
 def write(out: Path, text: str) -> None:
@@ -119,7 +135,7 @@ def main() -> None:
     for name in names:
         print(f"run_all: bench/{name}.py ...", file=sys.stderr, flush=True)
         results[name] = run(name, SCRIPTS[name][1 if args.tiny else 0])
-    write(args.out, section(results, args.tiny))
+    write(args.out, section(results, args.tiny, table_lines(args.out)))
     print(f"run_all: wrote {args.out}", file=sys.stderr)
 
 
