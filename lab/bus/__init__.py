@@ -1,10 +1,12 @@
 """The message bus: the one package of lab that imports zenoh.
 
-``config`` (BusConfig, endpoints, ``joiner``) imports no zenoh, so that configuration and
-``lab sim`` never load it; ``session`` opens sessions (zenoh configuration, access control,
-errors); ``subscribers`` puts and takes samples; ``presence`` tracks liveliness; ``schemas``
-serves and fetches topic schemas. Names are imported from their module on first use, so
-``import lab.bus.config`` does not load zenoh while ``from lab.bus import Fifo`` works.
+``config`` (BusConfig, endpoints, ``joiner``, ``watcher``) and ``credentials`` import no
+zenoh, so that configuration and ``lab sim`` never load it; ``session`` opens sessions (zenoh
+configuration, authentication, access control, errors); ``subscribers`` puts and takes
+samples; ``presence`` tracks liveliness; ``schemas`` serves and fetches topic schemas;
+``relay`` copies a rig's bus one way onto the hub's public session for viewers. Names are
+imported from their module on first use, so ``import lab.bus.config`` does not load zenoh
+while ``from lab.bus import Fifo`` works.
 """
 
 from __future__ import annotations
@@ -13,8 +15,17 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from lab.bus.config import BusConfig, check_endpoint, check_name, joiner, override
+    from lab.bus.config import (
+        BusConfig,
+        check_endpoint,
+        check_name,
+        joiner,
+        override,
+        viewer_endpoints,
+        watcher,
+    )
     from lab.bus.presence import Presence, alive, declare_alive
+    from lab.bus.relay import Relay
     from lab.bus.schemas import fetch_schemas, serve_schemas
     from lab.bus.session import intersects, key_expr, open_session, zenoh_config
     from lab.bus.subscribers import Fifo, Flow, Latest, Publisher, Received, Tap
@@ -27,6 +38,7 @@ __all__ = [
     "Presence",
     "Publisher",
     "Received",
+    "Relay",
     "Tap",
     "alive",
     "check_endpoint",
@@ -39,10 +51,19 @@ __all__ = [
     "open_session",
     "override",
     "serve_schemas",
+    "viewer_endpoints",
+    "watcher",
     "zenoh_config",
 ]
 
-_MODULES = ("config", "session", "subscribers", "presence", "schemas")  # zenoh-free one first
+_MODULES = (
+    "config",
+    "session",
+    "subscribers",
+    "presence",
+    "schemas",
+    "relay",
+)  # zenoh-free one first
 
 
 def __getattr__(name: str) -> Any:

@@ -1,10 +1,12 @@
 """Where a process meets the others of its rig: BusConfig and its endpoints (no zenoh here).
 
 Rendezvous: ``[bus] listen`` (default ``tcp/127.0.0.1:7448``) is the hub endpoint. The
-first process of a rig on a machine (``lab up``, or a lone ``lab daemon``) listens there;
-the processes it starts open ``joiner(cfg)``: the same hosts on free ports, connected to
+first process of a rig on a machine (``lab up``) listens there; the processes it starts,
+and operators' commands, open ``joiner(cfg)``: the same hosts on free ports, connected to
 the hub. A second hub on the port fails with a BusError rather than silently joining
 another run's loop. 7448, not zenoh's 7447, so that a zenohd on the machine does not clash.
+Viewers, who hold no credentials, open ``watcher(cfg)``: connected to the hub's viewer
+endpoints (``[bus] viewers``, by default the hub's port + 1: 7449).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import dataclasses
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Literal
 
 from lab.errors import BusError
 
@@ -52,12 +55,13 @@ def check_endpoint(endpoint: str, *, listening: bool) -> None:
 
 @dataclass(frozen=True, slots=True)
 class BusConfig:
-    """Where a process meets the others of its rig, and who may write to it."""
+    """Where a process meets the others of its rig, and how it proves it belongs to it."""
 
     rig: str  # namespace: every key is lab/<rig>/...
     listen: tuple[str, ...]  # zenoh endpoints to listen on; the first process's is the hub
     connect: tuple[str, ...]  # endpoints of peers to connect to (retried until they appear)
-    trusted_interfaces: tuple[str, ...]  # NIC names whose peers may write; others only observe
+    credentials: str  # file of the rig's user:password; "": the rig's own (lab.bus.credentials)
+    viewers: Literal["auto"] | tuple[str, ...]  # the hub's endpoints for viewers; auto: port + 1
 
     def __post_init__(self) -> None:
         check_name(self.rig, "rig name")
@@ -65,9 +69,9 @@ class BusConfig:
             check_endpoint(endpoint, listening=True)
         for endpoint in self.connect:
             check_endpoint(endpoint, listening=False)
-        for name in self.trusted_interfaces:
-            if not name or name != name.strip():
-                raise ValueError(f"trusted_interfaces: {name!r} is not an interface name")
+        if self.viewers != "auto":
+            for endpoint in self.viewers:
+                check_endpoint(endpoint, listening=True)
 
 
 def override(
@@ -87,21 +91,58 @@ def override(
 def joiner(cfg: BusConfig) -> BusConfig:
     """The bus of a process joining the hub at ``cfg.listen`` from this machine.
 
-    It listens on loopback only (any free port) and reaches a hub that listens on every
-    interface (``0.0.0.0``) through loopback: links over ``lo`` are trusted, so the daemons of
-    a run write to each other even when the hub is open to the network, and peers elsewhere
-    reach them only through the hub, which routes (``lab up`` opens it as a router).
+    It listens on the hub's hosts (any free port), where the rig's other peers reach it, and
+    reaches a hub that listens on every interface (``0.0.0.0``) through loopback. Every link
+    is authenticated, whatever its interface (``lab.bus.session``).
     """
-    listen, connect = {}, {}  # ordered sets
+    listen = {}  # an ordered set
     for endpoint in cfg.listen:
-        m = _ENDPOINT.fullmatch(endpoint)
-        host = _HOST_PORT.fullmatch(m["address"]) if m and m["proto"] in _IP_PROTOCOLS else None
-        if m and host:
-            address = _LOOPBACK.get(host["host"], host["host"])
-            listen[f"{m['proto']}/{'[::1]' if address.startswith('[') else '127.0.0.1'}:0"] = None
-            connect[f"{m['proto']}/{address}:{host['port']}"] = None
-        else:
-            connect[endpoint] = None
+        split = _ip_endpoint(endpoint)
+        if split is not None:
+            proto, host, _ = split
+            listen[f"{proto}/{host}:0"] = None
+    connect = _reach(cfg.listen)
     return dataclasses.replace(
         cfg, listen=tuple(listen), connect=tuple(dict.fromkeys((*cfg.connect, *connect)))
     )
+
+
+def viewer_endpoints(cfg: BusConfig) -> tuple[str, ...]:
+    """Where the hub of ``cfg`` listens for viewers: ``[bus] viewers``, or (auto) each IP
+    endpoint of ``[bus] listen`` on the next port (a free port for a free port)."""
+    if cfg.viewers != "auto":
+        return cfg.viewers
+    out = []
+    for endpoint in cfg.listen:
+        split = _ip_endpoint(endpoint)
+        if split is not None:
+            proto, host, port = split
+            if port == 65535:
+                raise BusError(f"viewers: no port after {endpoint}; set [bus] viewers")
+            out.append(f"{proto}/{host}:{port + 1 if port else 0}")
+    return tuple(out)
+
+
+def watcher(cfg: BusConfig) -> BusConfig:
+    """The bus of a viewer on this machine: no listener, connected to the hub's viewer endpoints."""
+    return dataclasses.replace(cfg, listen=(), connect=_reach(viewer_endpoints(cfg)))
+
+
+def _ip_endpoint(endpoint: str) -> tuple[str, str, int] | None:
+    """(protocol, host, port) of an IP endpoint, or None for any other (checked) endpoint."""
+    m = _ENDPOINT.fullmatch(endpoint)
+    host = _HOST_PORT.fullmatch(m["address"]) if m and m["proto"] in _IP_PROTOCOLS else None
+    return (m["proto"], host["host"], int(host["port"])) if m and host else None
+
+
+def _reach(endpoints: Iterable[str]) -> tuple[str, ...]:
+    """How this machine connects to ``endpoints``: an any-address host through loopback."""
+    out = {}
+    for endpoint in endpoints:
+        split = _ip_endpoint(endpoint)
+        if split is None:
+            out[endpoint] = None
+        else:
+            proto, host, port = split
+            out[f"{proto}/{_LOOPBACK.get(host, host)}:{port}"] = None
+    return tuple(out)

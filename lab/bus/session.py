@@ -2,14 +2,22 @@
 
 Every process is a zenoh peer: no router, multicast scouting off, gossip on, so peers
 that connect to one endpoint learn each other and form a direct mesh (the hub of ``lab up``
-is a router, viewers are clients of it).
+is a router; of two peers, the one with the greater id connects: ``GOSSIP``).
 
-Access control (zenoh ACL, default deny, fail-closed): a session accepts everything from
-links on ``[bus] trusted_interfaces`` (default ``["lo"]``). A peer on any other interface
-may only subscribe, watch liveliness and query ``lab/*/schema/**``; its puts, deletes,
-queries, queryables and tokens are dropped (silently, as zenoh does), so a remote viewer
-can never move the rig, nor feed it data. A ``read_only`` session (a viewer) accepts all
-incoming data but sends nothing except subscriptions and liveliness and schema queries.
+Authentication: a rig's sessions hold its credentials (``lab.bus.credentials``) and use
+zenoh's user/password authentication, so every session refuses a link from anyone who does
+not prove the rig's password, whatever the interface or address. The access control (zenoh
+ACL, default deny) grants every message to the subject ``usernames: [the rig's user]``.
+zenoh's check is one way: the side that accepts a link learns the other's user name, the
+side that opened it learns none. So a session that connects to others (every joiner) also
+grants the links it opened, which reach only its configured hub and the peers that hub's
+authenticated mesh told it of; the hub opens no link and grants the rig's user alone. Every
+link is thus checked by user name at the end that accepted it, never by its interface.
+
+Viewers hold no credentials, so they cannot link to the rig's sessions at all: they are
+clients of the hub's ``public`` session, on ``[bus] viewers``, which ``lab.bus.relay``
+feeds one way. A ``public`` session accepts only subscriptions, liveliness watches and
+schema queries from its links; a ``read_only`` session (a viewer) sends nothing else.
 """
 
 from __future__ import annotations
@@ -24,7 +32,9 @@ from typing import Any, Self
 
 import zenoh
 
+from lab.bus import credentials
 from lab.bus.config import BusConfig, override
+from lab.bus.credentials import Credentials
 from lab.bus.schemas import SCHEMA_PREFIX
 from lab.core.messages import NAMESPACE
 from lab.errors import BusError
@@ -37,6 +47,11 @@ RUNTIME = (
 """zenoh's runtime pools for every lab process unless ``$ZENOH_RUNTIME`` says otherwise: one
 app and one tx worker, the rest handed over to app. Fewer threads wake on the loop's CPU;
 BENCHMARKS.md has the runs that chose it."""
+GOSSIP = {"peer": {"to_router": "always", "to_peer": "greater-zid"}}
+"""Of two peers that learn of each other, only the one with the greater zenoh id connects: when
+both did at once, zenoh could close both links (measured with authentication: 6 of 12 meshes
+of three peers lacked a link, none of 12 like this), so each peer must listen where the
+others reach it (``bus.joiner``)."""
 _RUST_LOCATION = re.compile(r" at /\S+\.rs:\d+\.?")
 _BIND_ERROR = re.compile(r"bound to (?P<endpoint>\S+): \[.*?: (?P<reason>[^\[\]]*?) \(os error")
 _ALL_MESSAGES = (
@@ -81,8 +96,24 @@ def _allow(rule_id: str, flow: str, messages: Iterable[str], keys: list[str]) ->
     }
 
 
-def _access_control(trusted: tuple[str, ...], read_only: bool) -> dict[str, Any]:
-    """Allow rules over a default deny: all flows one way, only observing the other way."""
+def _rig_policy(user: str, opens_links: bool) -> dict[str, Any]:
+    """Everything for the rig's user, and for the links this session opened if it opens any."""
+    rules = [_allow(f"all {flow}", flow, _ALL_MESSAGES, ["**"]) for flow in ("ingress", "egress")]
+    subjects: list[dict[str, Any]] = [{"id": "rig", "usernames": [user]}]
+    if opens_links:  # zenoh names no user on the links a session opened: see the docstring
+        subjects.append({"id": "opened"})
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": [{"rules": [r["id"] for r in rules], "subjects": [s["id"] for s in subjects]}],
+    }
+
+
+def _view_policy(read_only: bool) -> dict[str, Any]:
+    """All flows one way, only observing the other: a viewer's (read_only) or the hub's public
+    side's, whose links may subscribe, watch liveliness and query schemas, nothing else."""
     open_flow, observe_flow = ("ingress", "egress") if read_only else ("egress", "ingress")
     schemas = f"{NAMESPACE}/*/{SCHEMA_PREFIX}**"  # every rig's schemas
     rules = [
@@ -90,33 +121,51 @@ def _access_control(trusted: tuple[str, ...], read_only: bool) -> dict[str, Any]
         _allow("observe", observe_flow, _OBSERVE, ["**"]),
         _allow("schemas", observe_flow, ["query"], [schemas]),
     ]
-    subjects: list[dict[str, Any]] = [{"id": "anyone"}]
-    policies = [{"rules": ["all", "observe", "schemas"], "subjects": ["anyone"]}]
-    if trusted and not read_only:  # zenoh rejects an empty interface list
-        rules.append(_allow("trusted", "ingress", _ALL_MESSAGES, ["**"]))
-        subjects.append({"id": "trusted", "interfaces": list(trusted)})
-        policies.append({"rules": ["trusted"], "subjects": ["trusted"]})
     return {
         "enabled": True,
         "default_permission": "deny",
         "rules": rules,
-        "subjects": subjects,
-        "policies": policies,
+        "subjects": [{"id": "anyone"}],
+        "policies": [{"rules": ["all", "observe", "schemas"], "subjects": ["anyone"]}],
     }
 
 
 def zenoh_config(
-    cfg: BusConfig, *, read_only: bool = False, router: bool = False
+    cfg: BusConfig,
+    credentials: Credentials | None,
+    *,
+    read_only: bool = False,
+    public: bool = False,
+    router: bool = False,
 ) -> dict[str, Any]:
-    """The zenoh configuration (as JSON data) that ``open_session`` uses for ``cfg``."""
-    return {
-        "mode": "router" if router else "client" if read_only else "peer",
+    """The zenoh configuration (as JSON data) that ``open_session`` uses for ``cfg``.
+
+    ``credentials`` are required unless the session is ``read_only`` or ``public``, which
+    authenticate nothing and are never given any; a ``public`` session connects nowhere.
+    """
+    conf: dict[str, Any] = {
+        "mode": "router" if router or public else "client" if read_only else "peer",
         "listen": {"endpoints": list(cfg.listen)},
-        "connect": {"endpoints": list(cfg.connect)},
-        "scouting": {"multicast": {"enabled": False}},
+        "connect": {"endpoints": [] if public else list(cfg.connect)},  # public: viewers come
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"autoconnect_strategy": GOSSIP}},
         "timestamping": {"enabled": True},
-        "access_control": _access_control(cfg.trusted_interfaces, read_only),
     }
+    if read_only or public:
+        conf["access_control"] = _view_policy(read_only)
+        return conf
+    if credentials is None:
+        raise ValueError("an authenticated session needs credentials")
+    conf["transport"] = {
+        "auth": {
+            "usrpwd": {
+                "user": credentials.user,
+                "password": credentials.password,
+                "dictionary_file": str(credentials.path),
+            }
+        }
+    }
+    conf["access_control"] = _rig_policy(credentials.user, opens_links=bool(cfg.connect))
+    return conf
 
 
 def open_session(
@@ -125,20 +174,25 @@ def open_session(
     connect: Iterable[str] | None = None,
     *,
     read_only: bool = False,
+    public: bool = False,
     router: bool = False,
     wait_s: float = 0.0,
 ) -> zenoh.Session:
     """Open a session (use it as a context manager); errors are one-line BusErrors.
 
-    ``listen`` replaces ``cfg.listen``, ``connect`` adds to ``cfg.connect``; ``router`` makes
-    the hub, which forwards between the sessions linked to it (peers do not forward);
-    ``read_only`` makes a viewer that cannot write to the bus, opened as a zenoh client of the
-    hub (a peer viewer that listens on loopback only, or not at all, receives nothing routed
-    from a remote hub; a client does). A peer's unreachable ``connect`` endpoints are retried
-    in the background; a client retries for up to ``wait_s`` seconds, then fails.
+    ``listen`` replaces ``cfg.listen``, ``connect`` adds to ``cfg.connect``. By default the
+    session authenticates with the rig's credentials (made on first use: ConfigError if they
+    cannot be read). ``router`` makes the hub, which forwards between the sessions linked to it
+    (peers do not forward); ``public`` the hub's side for viewers (a router without
+    credentials that accepts only observation); ``read_only`` a viewer that cannot write,
+    opened as a zenoh client (a peer viewer that listens on loopback only, or not at all,
+    receives nothing routed from a remote hub; a client does). A peer's unreachable
+    ``connect`` endpoints are retried in the background; a client retries for up to
+    ``wait_s`` seconds, then fails.
     """
     cfg = override(cfg, listen, connect)
-    conf = json.dumps(zenoh_config(cfg, read_only=read_only, router=router))
+    creds = None if read_only or public else credentials.load(cfg.credentials, cfg.rig)
+    conf = json.dumps(zenoh_config(cfg, creds, read_only=read_only, public=public, router=router))
     os.environ.setdefault("ZENOH_RUNTIME", RUNTIME)  # read when the first session opens
     deadline = time.monotonic() + wait_s
     while True:
@@ -153,7 +207,8 @@ def open_session(
         time.sleep(CLIENT_RETRY_S)
     if read_only and text.startswith("Unable to connect"):
         raise BusError(
-            f"no lab hub at {', '.join(cfg.connect)} (is a run going? see --connect)"
+            f"no lab hub for viewers at {', '.join(cfg.connect)} "
+            "(is a run going? viewers join [bus] viewers, the hub's port + 1: see --connect)"
         ) from None
     m = _BIND_ERROR.search(text)
     if m is None:

@@ -1,6 +1,6 @@
 """The `lab` command line (typer), one module per verb group.
 
-``run`` (sim, up, daemon), ``view`` (echo, status, switch, estop, view), ``recordings``
+``run`` (sim, up, daemon), ``view`` (echo, status, switch, stop, estop, view), ``recordings``
 (info, report, compare, recover, replay), ``model`` (identify, tune); ``options`` holds the
 option types they share and ``tables`` the metrics table. Every error a user can cause ends
 in one line on stderr naming the problem and exit code 2; a run that fails ends with exit
@@ -82,6 +82,7 @@ for command in (
     view.echo,
     view.status,
     view.switch,
+    view.stop,
     view.estop,
     view.view,
     recordings.info,

@@ -1,5 +1,5 @@
-"""Viewing a running rig from anywhere: `lab echo`, `lab status`, `lab view`; operating it:
-`lab switch`, `lab estop`."""
+"""Viewing a running rig from anywhere, with no credentials: `lab echo`, `lab status`, `lab view`;
+operating it, with the rig's: `lab switch`, `lab stop`, `lab estop`."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from lab.cli.options import ConnectOpt, ControllerName, JsonOpt, RigOpt
+from lab.cli.options import ConfigOpt, ConnectOpt, ControllerName, JsonOpt, RigOpt
 
 VIEW_PORT = 8765  # Foxglove's default WebSocket port
 
@@ -24,6 +24,7 @@ def echo(
     ],
     connect: ConnectOpt = None,
     rig: RigOpt = None,
+    config: ConfigOpt = None,
     csv_out: Annotated[
         bool, typer.Option("--csv", help="CSV rows under a header (one topic only).")
     ] = False,
@@ -35,14 +36,20 @@ def echo(
     """Print decoded samples of KEY as they arrive (read-only viewer; Ctrl-C ends it)."""
     from lab.runtime import viewer
 
-    viewer.echo(viewer.joining_bus(rig, connect or ()), key, as_csv=csv_out, count=count)
+    cfg = viewer.joining_bus(rig, connect or (), config, viewer=True)
+    viewer.echo(cfg, key, as_csv=csv_out, count=count)
 
 
-def status(rig: RigOpt = None, connect: ConnectOpt = None, json_out: JsonOpt = False) -> None:
+def status(
+    rig: RigOpt = None,
+    connect: ConnectOpt = None,
+    config: ConfigOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
     """Which daemons of the rig are alive, and the rate of each topic over about a second."""
     from lab.runtime import viewer
 
-    report = viewer.status(viewer.joining_bus(rig, connect or ()))
+    report = viewer.status(viewer.joining_bus(rig, connect or (), config, viewer=True))
     if json_out:
         sys.stdout.write(json.dumps(report) + "\n")
         return
@@ -74,11 +81,19 @@ def switch(
     controller: Annotated[ControllerName, typer.Argument(help="The controller to switch to.")],
     rig: RigOpt = None,
     connect: ConnectOpt = None,
+    config: ConfigOpt = None,
 ) -> None:
     """Switch the running controller (bumpless) and wait for its confirmation (exit 1 if none)."""
     from lab.runtime import viewer
 
-    typer.echo(viewer.switch(viewer.joining_bus(rig, connect or ()), controller.value))
+    typer.echo(viewer.switch(viewer.joining_bus(rig, connect or (), config), controller.value))
+
+
+def stop(rig: RigOpt = None, connect: ConnectOpt = None, config: ConfigOpt = None) -> None:
+    """End the running rig's run and wait for the device to confirm (exit 1 if it does not)."""
+    from lab.runtime import viewer
+
+    typer.echo(viewer.stop(viewer.joining_bus(rig, connect or (), config)))
 
 
 def view(
@@ -90,19 +105,20 @@ def view(
         int, typer.Option("--port", min=0, max=65535, help="WebSocket port (0: any free one).")
     ] = VIEW_PORT,
     rig: RigOpt = None,
+    config: ConfigOpt = None,
 ) -> None:
     """Serve every topic of the rig to Foxglove over its WebSocket protocol (read-only viewer)."""
     from lab.runtime import bridge, viewer
 
-    counts = bridge.serve(viewer.joining_bus(rig, connect or ()), host, port)
+    counts = bridge.serve(viewer.joining_bus(rig, connect or (), config, viewer=True), host, port)
     for key, c in counts.items():
         held = f", {c.unserved} without a schema" if c.unserved else ""
         typer.echo(f"{key}: {c.forwarded} forwarded, {c.dropped} lost on the way{held}")
 
 
-def estop(rig: RigOpt = None, connect: ConnectOpt = None) -> None:
+def estop(rig: RigOpt = None, connect: ConnectOpt = None, config: ConfigOpt = None) -> None:
     """E-stop the running rig: both joints to 0 V within one sample, for the rest of the run
     (`lab up` then ends it, exit code 3); waits for the device's confirmation (exit 1 if none)."""
     from lab.runtime import viewer
 
-    typer.echo(viewer.estop(viewer.joining_bus(rig, connect or ())))
+    typer.echo(viewer.estop(viewer.joining_bus(rig, connect or (), config)))

@@ -175,7 +175,10 @@ class Daemon:
             self.check_stop()
             if time.monotonic() > deadline:
                 missing = ", ".join(sorted(self._presence.wait_alive(self.run.expect, 0)))
-                raise BusError(f"{self.name}: no sign of {missing} after {READY_TIMEOUT_S:.0f} s")
+                raise BusError(
+                    f"{self.name}: no sign of {missing} after {READY_TIMEOUT_S:.0f} s "
+                    "(on another host? it needs the rig's credentials: [bus] credentials)"
+                )
         self.emit(msgs.EventKind.READY, **self.placed)
 
     @property

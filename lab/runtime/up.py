@@ -1,6 +1,7 @@
 """`lab up`: start the daemons of a run as processes, drive the run, stop them, summarise.
 
-The process running `lab up` is the hub of the bus: the daemons it starts join it. It spawns
+The process running `lab up` is the hub of the bus: the daemons it starts join it, and it
+relays the bus one way to viewers on ``[bus] viewers`` (``lab.bus.relay``). It spawns
 each daemon as a fresh interpreter (``python -m lab daemon NAME``: exec, never a fork of a
 process with zenoh open), waits until every daemon of the run is ready, emits ``start``,
 follows the measured state (progress, tracking error), and after the device's ``finished``
@@ -37,7 +38,7 @@ from lab.errors import ConfigError, LabError
 from lab.recorder import GO, RecordOptions
 from lab.runplan import RunOptions, RunPlan, summary
 from lab.runtime import placement
-from lab.runtime.daemon import COMMAND_LINE_ENV, READY_TIMEOUT_S
+from lab.runtime.daemon import COMMAND_LINE_ENV, READY_TIMEOUT_S, SCHEMAS
 
 POLL_S = 0.05  # how often lab up takes the states that came, while the run goes
 COMPILING_HINT_S = 3.0  # waiting this long for ready means kernels compile: say so
@@ -131,7 +132,11 @@ def _up(
     spares: dict[str, subprocess.Popen[bytes]] = {}  # standbys, by the daemon they replace
     cpus = placement.allowed()  # before lab up places itself: its children place within these
     outcome.placement["up"] = placement.place("up", plan.config.run, cpus)
-    with bus.open_session(hub, router=True) as session:
+    with (
+        bus.open_session(hub, router=True) as session,
+        bus.open_session(hub, bus.viewer_endpoints(hub), public=True) as public,
+        bus.Relay(session, public, hub.rig, SCHEMAS),
+    ):
         events = bus.Fifo(session, msgs.key(msgs.Event, hub.rig))
         states = bus.Tap(session, msgs.key(msgs.RigState, hub.rig))
         start_pub = bus.Publisher(

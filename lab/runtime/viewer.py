@@ -1,11 +1,12 @@
-"""Remote views of a running lab: `lab echo`, `lab status`, and the operator's `lab switch`
-and `lab estop`.
+"""Views of a running lab (`lab echo`, `lab status`) and operators' commands (`lab switch`,
+`lab stop`, `lab estop`).
 
-Each joins a hub elsewhere: the configured ``[bus] listen`` endpoint (through
-``bus.joiner``) plus any ``--connect``. ``echo`` and ``status`` open read-only sessions
-(they can never write to the bus); ``switch`` and ``estop`` write one event, so they work
-only from a trusted interface (``[bus] trusted_interfaces``): elsewhere zenoh drops the put
-silently and no confirmation comes.
+Viewers hold no credentials: they open read-only sessions on the hub's viewer endpoints
+(``bus.watcher``: ``[bus] viewers``) plus any ``--connect``, fed one way by the hub's relay,
+so they can never write to the bus. Operators' commands write one event each: they join the
+hub itself (``bus.joiner``: ``[bus] listen``) plus any ``--connect``, authenticated with the
+rig's credentials (``[bus] credentials``); a host without them is refused every link, and no
+confirmation comes.
 
 Values are printed as on the wire: SI units (angles in rad), arrays as ``[boom, arm]``.
 """
@@ -21,6 +22,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
 from typing import Any, TextIO
 
 from lab import bus
@@ -33,8 +35,8 @@ POLL_S = 0.2  # how often echo wakes while no sample arrives (Ctrl-C is handled 
 SETTLE_S = 0.5  # status: at most this long for the daemons' links before the rate window
 WINDOW_S = 1.0  # status: how long the topics' rates are measured over
 ALIVE_TIMEOUT_S = 0.5  # status: the liveliness query's timeout
-FIND_S = 3.0  # switch, estop: how long to look for the daemon asked (its links form in ms)
-CONFIRM_S = 5.0  # switch, estop: how long the daemon asked has to confirm
+FIND_S = 3.0  # switch, stop, estop: how long to look for the daemon asked (its links form in ms)
+CONFIRM_S = 5.0  # switch, stop, estop: how long the daemon asked has to confirm
 ACTIVE_WAIT_S = 0.2  # switch: how long to wait for a command showing the active controller
 
 
@@ -48,15 +50,19 @@ class NotConfirmed(LabError):
     exit_code = 1
 
 
-def joining_bus(rig: str | None, connect: Iterable[str]) -> bus.BusConfig:
-    """The configured bus, joining its hub and ``connect``; ``rig`` replaces ``[bus] rig``."""
-    base = load_section("bus", bus.BusConfig)
+def joining_bus(
+    rig: str | None, connect: Iterable[str], config: Path | None = None, *, viewer: bool = False
+) -> bus.BusConfig:
+    """The configured bus (``config`` merged over the defaults) joining its hub and ``connect``:
+    as an operator, or as a ``viewer`` on the hub's viewer endpoints; ``rig`` replaces
+    ``[bus] rig``."""
+    base = load_section("bus", bus.BusConfig, config)
     if rig is not None:
         try:
             base = dataclasses.replace(base, rig=rig)
         except ValueError as exc:
             raise ConfigError(f"--rig: {exc}") from None
-    return bus.override(bus.joiner(base), connect=connect)
+    return bus.override(bus.watcher(base) if viewer else bus.joiner(base), connect=connect)
 
 
 def resolve_key(text: str, rig: str) -> tuple[str, tuple[type[msgs.Message], ...]]:
@@ -247,7 +253,8 @@ def _reaching(cfg: bus.BusConfig, daemon: str) -> Iterator[tuple[Any, bus.Fifo, 
     ):
         if presence.wait_alive([daemon], FIND_S):
             raise NotConfirmed(
-                f"no {daemon} of rig {cfg.rig!r} is alive (is a run going? see --rig, --connect)"
+                f"no {daemon} of rig {cfg.rig!r} is alive (is a run going? see --rig, "
+                "--connect; another host needs the rig's credentials: [bus] credentials)"
             )
         publisher.wait_matched(FIND_S)
         yield session, events, publisher
@@ -309,10 +316,7 @@ def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = CONFIRM_S) ->
         publisher.put(msgs.encode(event))
         confirmed = _reply(events, timeout_s, confirms)
     if confirmed is None:
-        raise NotConfirmed(
-            f"no controller confirmed the switch to {name} within {timeout_s:g} s "
-            "(only a trusted interface may switch: [bus] trusted_interfaces)"
-        )
+        raise NotConfirmed(f"no controller confirmed the switch to {name} within {timeout_s:g} s")
     return confirmed
 
 
@@ -331,8 +335,25 @@ def estop(cfg: bus.BusConfig, timeout_s: float = CONFIRM_S) -> str:
         publisher.put(msgs.encode(msgs.Event.of("estop", msgs.EventKind.ESTOP, 0, time.time_ns())))
         confirmed = _reply(events, timeout_s, confirms)
     if confirmed is None:
-        raise NotConfirmed(
-            f"no device confirmed the e-stop within {timeout_s:g} s "
-            "(only a trusted interface may stop the rig: [bus] trusted_interfaces)"
-        )
+        raise NotConfirmed(f"no device confirmed the e-stop within {timeout_s:g} s")
+    return confirmed
+
+
+def stop(cfg: bus.BusConfig, timeout_s: float = CONFIRM_S) -> str:
+    """End the run of ``cfg.rig``: emit a ``stop`` event and wait up to ``timeout_s`` for the
+    device to end its loop (its ``finished`` event, or ``stopped`` before the start); return
+    the line that confirms it. NotConfirmed if no device is alive or none ends in time."""
+
+    def confirms(reply: msgs.Event) -> str | None:
+        if reply.daemon == "device" and reply.kind == msgs.EventKind.FINISHED:
+            return f"the device stopped at sample {reply.sample}"
+        if reply.daemon == "device" and reply.kind == msgs.EventKind.STOPPED:
+            return "the device stopped before the run started"
+        return None
+
+    with _reaching(cfg, "device") as (_, events, publisher):
+        publisher.put(msgs.encode(msgs.Event.of("stop", msgs.EventKind.STOP, 0, time.time_ns())))
+        confirmed = _reply(events, timeout_s, confirms)
+    if confirmed is None:
+        raise NotConfirmed(f"the device did not confirm the stop within {timeout_s:g} s")
     return confirmed

@@ -2,7 +2,8 @@
 
 Every test gets its own rig name and hub port, so tests never hear each other. Child
 processes run in their own session (process group) and are killed by that id at
-teardown, grandchildren included, whatever the test did.
+teardown, grandchildren included, whatever the test did. The rigs' credentials, made on
+first use, are kept in a folder of the test session (``XDG_CONFIG_HOME``), children's too.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import sys
 import threading
 import uuid
 from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 from typing import IO
 
 import pytest
@@ -25,6 +27,15 @@ import zenoh
 
 from lab.bus import BusConfig, open_session
 from lab.config import load_section
+
+
+@pytest.fixture(scope="session", autouse=True)
+def credentials_home(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """``XDG_CONFIG_HOME`` of this test session and its children, where rigs' credentials go."""
+    home = tmp_path_factory.mktemp("config")
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("XDG_CONFIG_HOME", str(home))
+        yield home
 
 
 def _free_port(host: str = "127.0.0.1") -> int:

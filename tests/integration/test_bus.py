@@ -1,4 +1,5 @@
-"""lab.bus over real zenoh sessions on loopback: delivery, liveliness, schemas, errors, ACL.
+"""lab.bus over real zenoh sessions on loopback: delivery, liveliness, schemas, errors,
+authentication, the access policy and the viewers' relay.
 
 Waits are on events with timeouts, never sleeps. Absence (a denied write) is checked
 behind a fence: once a later, allowed message on the same link has been answered, the
@@ -8,11 +9,14 @@ denied one would have arrived had it passed.
 from __future__ import annotations
 
 import dataclasses
+import json
 import socket
 import time
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pytest
+import zenoh
 
 from lab.bus import (
     BusConfig,
@@ -21,13 +25,17 @@ from lab.bus import (
     Latest,
     Presence,
     Publisher,
+    Relay,
     alive,
+    credentials,
     declare_alive,
     fetch_schemas,
     joiner,
     open_session,
     override,
     serve_schemas,
+    viewer_endpoints,
+    watcher,
 )
 from lab.config import build
 from lab.core.messages import Schema, rig_key
@@ -46,7 +54,7 @@ import sys
 from lab.bus import BusConfig, Flow, Publisher, joiner, open_session
 from lab.core.messages import rig_key
 rig, hub, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
-cfg = joiner(BusConfig(rig=rig, listen=(hub,), connect=(), trusted_interfaces=("lo",)))
+cfg = joiner(BusConfig(rig=rig, listen=(hub,), connect=(), credentials="", viewers="auto"))
 state = rig_key(rig, "rig/state")
 with open_session(cfg) as session, Publisher(session, state, Flow.LOOP, "application/cdr") as pub:
     if not pub.wait_matched(10.0):
@@ -61,7 +69,7 @@ CHILD_ALIVE = """
 import sys
 from lab.bus import BusConfig, declare_alive, joiner, open_session
 rig, hub = sys.argv[1], sys.argv[2]
-cfg = joiner(BusConfig(rig=rig, listen=(hub,), connect=(), trusted_interfaces=("lo",)))
+cfg = joiner(BusConfig(rig=rig, listen=(hub,), connect=(), credentials="", viewers="auto"))
 with open_session(cfg) as session, declare_alive(session, rig, "device"):
     print("alive", flush=True)
     sys.stdin.read()
@@ -249,15 +257,18 @@ def test_port_in_use_is_a_one_line_bus_error(hub: BusConfig) -> None:
 
 
 def test_bad_endpoint_in_config_file_is_a_config_error() -> None:
-    table = {"rig": "r", "listen": ["tcp/localhost"], "connect": [], "trusted_interfaces": ["lo"]}
+    table = {"rig": "r", "listen": ["tcp/localhost"], "connect": [], "credentials": ""}
+    table["viewers"] = "auto"
     with pytest.raises(ConfigError, match=r"^bus: endpoint 'tcp/localhost': expected host:port"):
         build(BusConfig, table, "bus")
     with pytest.raises(ConfigError, match="rig name"):
         build(BusConfig, {**table, "listen": [], "rig": "a/*"}, "bus")
+    with pytest.raises(ConfigError, match=r"^bus: endpoint 'tcp/h': expected host:port"):
+        build(BusConfig, {**table, "listen": [], "viewers": ["tcp/h"]}, "bus")
 
 
 def test_listen_overrides_connect_extends_and_joiner_reuses_the_hub_hosts() -> None:
-    cfg = BusConfig("r", ("tcp/127.0.0.1:7448", "tcp/[::1]:7448"), ("tcp/h:1",), ("lo",))
+    cfg = BusConfig("r", ("tcp/127.0.0.1:7448", "tcp/[::1]:7448"), ("tcp/h:1",), "", "auto")
     assert override(cfg, ["tcp/10.0.0.1:9"], ["tcp/h:1", "tcp/g:2"]) == dataclasses.replace(
         cfg, listen=("tcp/10.0.0.1:9",), connect=("tcp/h:1", "tcp/g:2")
     )
@@ -267,51 +278,138 @@ def test_listen_overrides_connect_extends_and_joiner_reuses_the_hub_hosts() -> N
         listen=("tcp/127.0.0.1:0", "tcp/[::1]:0"),
         connect=("tcp/h:1", "tcp/127.0.0.1:7448", "tcp/[::1]:7448"),
     )
-    open_hub = BusConfig("r", ("tcp/0.0.0.0:7448",), (), ("lo",))  # a hub open to the network
+    open_hub = BusConfig("r", ("tcp/0.0.0.0:7448",), (), "", "auto")  # a hub open to the network
     assert joiner(open_hub) == dataclasses.replace(
-        open_hub, listen=("tcp/127.0.0.1:0",), connect=("tcp/127.0.0.1:7448",)
+        open_hub, listen=("tcp/0.0.0.0:0",), connect=("tcp/127.0.0.1:7448",)
     )
 
 
-def test_peer_on_untrusted_interface_reads_but_cannot_write(
-    hub: BusConfig, sessions: OpenBus
+def test_viewers_join_the_next_port_or_the_configured_endpoints() -> None:
+    cfg = BusConfig("r", ("tcp/0.0.0.0:7448", "tcp/[::1]:9000"), ("tcp/h:1",), "", "auto")
+    assert viewer_endpoints(cfg) == ("tcp/0.0.0.0:7449", "tcp/[::1]:9001")
+    assert watcher(cfg) == dataclasses.replace(
+        cfg, listen=(), connect=("tcp/127.0.0.1:7449", "tcp/[::1]:9001")
+    )  # not [bus] connect: those are authenticated peers
+    chosen = dataclasses.replace(cfg, viewers=("tcp/10.0.0.1:80",))
+    assert viewer_endpoints(chosen) == ("tcp/10.0.0.1:80",)
+    with pytest.raises(BusError, match=r"no port after tcp/127\.0\.0\.1:65535"):
+        viewer_endpoints(dataclasses.replace(cfg, listen=("tcp/127.0.0.1:65535",)))
+
+
+def _client(cfg: BusConfig, usrpwd: dict[str, str] | None) -> zenoh.Session:
+    """A plain zenoh client of ``cfg.connect``, no access policy, with these credentials."""
+    conf: dict[str, object] = {
+        "mode": "client",
+        "connect": {"endpoints": list(cfg.connect)},
+        "scouting": {"multicast": {"enabled": False}},
+    }
+    if usrpwd is not None:
+        conf["transport"] = {"auth": {"usrpwd": usrpwd}}
+    return zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
+
+
+def test_only_the_rigs_credentials_link_to_its_sessions(
+    hub: BusConfig, sessions: OpenBus, tmp_path: Path
 ) -> None:
-    # trusted_interfaces=() trusts no interface, so even a loopback peer is a remote viewer.
-    server = sessions(dataclasses.replace(hub, trusted_interfaces=()))
-    viewer = sessions(joiner(hub))  # an ordinary session: the server alone must stop it
-    schema = Schema("lab_msgs/msg/RigState", "ros2msg", b"uint64 k\n", "cdr")
+    server = sessions(hub)
+    rig = credentials.load(hub.credentials, hub.rig)  # made by the server, on first use
+    assert rig.path.stat().st_mode & 0o777 == 0o600
+    cfg = joiner(hub)
+    for usrpwd in (None, {"user": rig.user, "password": "guess"}, {"user": "x", "password": "y"}):
+        with pytest.raises(zenoh.ZError, match="Unable to connect"):  # refused at the handshake
+            _client(cfg, usrpwd).close()
     with (
-        Fifo(server, rig_key(hub.rig, "controller/**")) as server_inbox,
-        Fifo(viewer, rig_key(hub.rig, "rig/**")) as viewer_inbox,
-        Publisher(server, rig_key(hub.rig, "rig/state"), Flow.LOOP, CDR) as state_pub,
-        Publisher(viewer, rig_key(hub.rig, "controller/command"), Flow.LOOP, CDR) as command_pub,
-        serve_schemas(server, hub.rig, {"rig/state": schema}),
+        Fifo(server, rig_key(hub.rig, "**")) as inbox,
+        _client(cfg, {"user": rig.user, "password": rig.password}) as member,
     ):
-        assert state_pub.wait_matched(WAIT) and command_pub.wait_matched(WAIT)
-        state_pub.put(b"state", seq=1)
-        received = viewer_inbox.get(WAIT)
-        assert received is not None and received.payload == b"state"  # reading works
-        command_pub.put(b"move!", seq=1)  # denied at the server's ingress
-        token = declare_alive(viewer, hub.rig, "controller")  # denied too
-        assert fetch_schemas(viewer, hub.rig, WAIT) == {"rig/state": schema}  # the fence
-        assert server_inbox.get(0) is None
-        assert alive(server, hub.rig, WAIT) == frozenset()
-        token.undeclare()
+        member.put(rig_key(hub.rig, "controller/command"), b"move")
+        received = inbox.get(WAIT)
+        assert received is not None and received.payload == b"move"
+    other = tmp_path / "other"  # another rig's credentials, configured for this one
+    other.write_text(f"{rig.user}:another-password\n")
+    other.chmod(0o600)
+    stranger = sessions(dataclasses.replace(cfg, credentials=str(other)))  # a peer: retries
+    with (
+        Presence(server, hub.rig) as presence,
+        declare_alive(stranger, hub.rig, "controller"),
+        _client(cfg, {"user": rig.user, "password": rig.password}) as member,
+        declare_alive(member, hub.rig, "recorder"),  # linked after the stranger tried
+    ):
+        assert presence.wait_alive({"recorder"}, WAIT) == frozenset()
+        assert presence.alive == {"recorder"}
+        assert stranger.info.peers_zid() == [] and stranger.info.routers_zid() == []
 
 
-def test_read_only_session_cannot_write_even_from_loopback(
-    hub: BusConfig, sessions: OpenBus
-) -> None:
-    server = sessions(hub)  # trusts lo
-    viewer = sessions(joiner(hub), read_only=True)
+def test_credentials_are_made_once_private_and_checked(tmp_path: Path) -> None:
+    made = credentials.load("", "rig-a")  # under XDG_CONFIG_HOME: the test session's folder
+    assert made == credentials.load("", "rig-a") and made.user == "lab-rig-a"
+    assert made.path == credentials.default_path("rig-a") and "password" not in repr(made)
+    assert made.path.stat().st_mode & 0o777 == 0o600
+    assert made.path.parent.stat().st_mode & 0o777 == 0o700
+    copy = tmp_path / "copy"
+    copy.write_text(made.path.read_text())
+    copy.chmod(0o644)
+    with pytest.raises(ConfigError, match=f"^credentials file {copy} is open to others"):
+        credentials.load(str(copy), "rig-b")
+    copy.chmod(0o600)
+    assert credentials.load(str(copy), "rig-b") == dataclasses.replace(made, path=copy)
+    for text in ("nouser\n", ":pw\n", "a:\n", "a:b\nc:d\n", ""):
+        copy.write_text(text)
+        with pytest.raises(ConfigError, match="expected one line user:password"):
+            credentials.load(str(copy), "rig-b")
+    with pytest.raises(ConfigError, match=r"^credentials file not found: .*missing"):
+        credentials.load(str(tmp_path / "missing"), "rig-b")
+
+
+def test_the_relay_gives_viewers_the_bus_one_way(hub: BusConfig, sessions: OpenBus) -> None:
+    server, daemon = sessions(hub, router=True), sessions(joiner(hub))
+    public = sessions(hub, listen=viewer_endpoints(hub), public=True)
+    schema = Schema("lab_msgs/msg/RigState", "ros2msg", b"uint64 k\n", "cdr")
+    viewer = sessions(watcher(hub), read_only=True, wait_s=WAIT)
+    with (
+        Relay(server, public, hub.rig, {"rig/state": schema}),
+        Fifo(server, rig_key(hub.rig, "controller/**")) as server_inbox,
+        Fifo(public, rig_key(hub.rig, "controller/**")) as public_inbox,
+        Fifo(viewer, rig_key(hub.rig, "rig/**")) as viewer_inbox,
+        Publisher(daemon, rig_key(hub.rig, "rig/state"), Flow.LOOP, CDR) as state_pub,
+        declare_alive(daemon, hub.rig, "device"),
+        Presence(viewer, hub.rig) as presence,
+        Presence(server, hub.rig) as server_presence,
+    ):
+        assert presence.wait_alive({"device"}, WAIT) == frozenset()  # the token, mirrored
+        assert state_pub.wait_matched(WAIT)
+        received = None
+        while received is None:  # the relay subscribes once it sees the viewer's subscription
+            state_pub.put(b"state", seq=7)
+            received = viewer_inbox.get(0.1)
+        assert (received.payload, received.seq, received.key) == (
+            b"state",
+            7,
+            rig_key(hub.rig, "rig/state"),
+        )
+        assert received.sent_ns is not None  # the daemon's timestamp, relayed
+        with _client(watcher(hub), None) as stranger:  # no access policy of its own
+            stranger.put(rig_key(hub.rig, "controller/command"), b"move!")
+            token = stranger.liveliness().declare_token(rig_key(hub.rig, "alive/controller"))
+            assert fetch_schemas(stranger, hub.rig, WAIT) == {"rig/state": schema}  # the fence
+            assert public_inbox.get(0) is None and server_inbox.get(0) is None
+            assert presence.alive == {"device"} and server_presence.alive == {"device"}
+            token.undeclare()
+    with Presence(viewer, hub.rig) as presence:
+        assert presence.wait_gone({"device"}, WAIT) == frozenset()  # the relay closed
+
+
+def test_read_only_session_cannot_write(hub: BusConfig, sessions: OpenBus) -> None:
+    public = sessions(hub, listen=viewer_endpoints(hub), public=True)
+    viewer = sessions(watcher(hub), read_only=True, wait_s=WAIT)
     schema = Schema("lab_msgs/msg/Command", "ros2msg", b"float64[2] duty\n", "cdr")
     with (
-        Fifo(server, rig_key(hub.rig, "controller/**")) as server_inbox,
+        Fifo(public, rig_key(hub.rig, "controller/**")) as public_inbox,
         Fifo(viewer, rig_key(hub.rig, "rig/**")) as viewer_inbox,
-        Publisher(server, rig_key(hub.rig, "rig/state"), Flow.LOOP, CDR) as state_pub,
+        Publisher(public, rig_key(hub.rig, "rig/state"), Flow.LOOP, CDR) as state_pub,
         Publisher(viewer, rig_key(hub.rig, "controller/command"), Flow.LOOP, CDR) as command_pub,
-        serve_schemas(server, hub.rig, {"controller/command": schema}),
-        Presence(server, hub.rig) as presence,
+        serve_schemas(public, hub.rig, {"controller/command": schema}),
+        Presence(public, hub.rig) as presence,
     ):
         assert state_pub.wait_matched(WAIT)
         state_pub.put(b"state")
@@ -320,8 +418,8 @@ def test_read_only_session_cannot_write_even_from_loopback(
         command_pub.put(b"move!")  # denied at the viewer's egress
         with declare_alive(viewer, hub.rig, "controller"):
             assert fetch_schemas(viewer, hub.rig, WAIT) == {"controller/command": schema}
-            assert server_inbox.get(0) is None
-            assert presence.alive == frozenset() and alive(server, hub.rig, WAIT) == frozenset()
+            assert public_inbox.get(0) is None
+            assert presence.alive == frozenset() and alive(public, hub.rig, WAIT) == frozenset()
 
 
 def test_child_process_publishes_to_this_one(

@@ -1,4 +1,4 @@
-"""`lab echo`, `lab status` and `lab switch` against real `lab up` runs on loopback.
+"""`lab echo`, `lab status`, `lab switch` and `lab stop` against real `lab up` runs on loopback.
 
 Each test starts its own run on its own hub port and rig name (conftest's ``hub``), waits on
 output, liveliness or samples (never sleeps), and kills every process it started by PID.
@@ -18,7 +18,7 @@ import pytest
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from lab.bus import BusConfig, Fifo, Flow, Presence, Publisher, joiner
+from lab.bus import BusConfig, Fifo, Flow, Presence, Publisher, viewer_endpoints, watcher
 from lab.cli import app
 from lab.core import messages as msgs
 from lab.core.messages import rig_key
@@ -29,6 +29,7 @@ if TYPE_CHECKING:  # fixtures' types; tests/ is not a package
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
 
 LAB = (sys.executable, "-m", "lab")
+OPERATORS = ("switch", "stop")  # commands that authenticate with the rig's credentials
 STARTUP_S = 90.0  # s: generous; daemons may compile numba kernels on a cold cache
 EXIT_S = 60.0  # s: a short run's end and its daemons' shutdown
 FPID, FN = 1, 2  # the Command.controller ids
@@ -57,15 +58,17 @@ def lab_up(children: Children, hub: BusConfig, *args: str) -> Child:
 
 
 def lab(children: Children, hub: BusConfig, command: str, *args: str) -> Child:
-    """A viewer command of this test's rig, connected to its hub."""
-    return children.run([*LAB, command, *args, "--rig", hub.rig, "--connect", hub.listen[0]])
+    """A command of this test's rig connected to its hub: an operator's to the hub itself, a
+    viewer's to the hub's viewer endpoint."""
+    endpoint = hub.listen[0] if command in OPERATORS else viewer_endpoints(hub)[0]
+    return children.run([*LAB, command, *args, "--rig", hub.rig, "--connect", endpoint])
 
 
 def wait_running(
     sessions: OpenBus, hub: BusConfig, names: tuple[str, ...], sample: int = 0
 ) -> None:
     """Wait until ``names`` are alive and the rig has published state ``sample``."""
-    session = sessions(joiner(hub), read_only=True, wait_s=STARTUP_S)
+    session = sessions(watcher(hub), read_only=True, wait_s=STARTUP_S)
     with Presence(session, hub.rig) as presence:
         assert not presence.wait_alive(names, STARTUP_S), "daemons not alive"
     with Fifo(session, msgs.key(msgs.RigState, hub.rig)) as states:
@@ -93,7 +96,7 @@ def test_echo_with_a_bad_key_fails_with_one_line(children: Children, hub: BusCon
 def test_echo_notes_undecodable_samples_and_ends_on_ctrl_c(
     children: Children, hub: BusConfig, sessions: OpenBus
 ) -> None:
-    session = sessions(hub)  # this test is the hub, and puts what no daemon would
+    session = sessions(hub, listen=viewer_endpoints(hub), public=True)  # puts what no daemon would
     echo = lab(children, hub, "echo", "**")
     for suffix, payload in (("rig/state", b"\x00\x01\x00\x00short"), ("no/such", b"{}")):
         with Publisher(session, rig_key(hub.rig, suffix), Flow.EVENT, "application/cdr") as pub:
@@ -107,9 +110,9 @@ def test_echo_notes_undecodable_samples_and_ends_on_ctrl_c(
     assert echo.proc.stderr is not None and echo.proc.stderr.read() == ""
 
 
-def test_switch_without_a_run_fails_with_one_line(children: Children, hub: BusConfig) -> None:
-    err = one_line_error(lab(children, hub, "switch", "fn"), 1)
-    assert "no controller" in err
+def test_operators_without_a_run_fail_with_one_line(children: Children, hub: BusConfig) -> None:
+    assert "no controller" in one_line_error(lab(children, hub, "switch", "fn"), 1)
+    assert "no device" in one_line_error(lab(children, hub, "stop"), 1)
 
 
 def test_remote_echo_sees_rig_state_while_a_realtime_run_goes(
@@ -203,7 +206,7 @@ def test_a_running_lab_answers_schema_queries(
 
     run = lab_up(children, hub, "--duration", "5", "--no-record")
     wait_running(sessions, hub, ("device", "controller", "trajectory"))
-    viewer = sessions(joiner(hub), read_only=True)
+    viewer = sessions(watcher(hub), read_only=True)
     with Presence(viewer, hub.rig) as presence:  # a query reaches only the peers linked already
         assert not presence.wait_alive(("device", "controller", "trajectory"), STARTUP_S)
     found = fetch_schemas(viewer, hub.rig, 5.0)
@@ -211,3 +214,17 @@ def test_a_running_lab_answers_schema_queries(
     for cls in msgs.TYPES:
         assert found[cls.SUFFIX] == msgs.schema(cls)  # name, encoding and text
     assert run.proc.wait(timeout=EXIT_S) == 0
+
+
+def test_stop_ends_a_realtime_run_early(
+    children: Children, hub: BusConfig, sessions: OpenBus
+) -> None:
+    up = lab_up(children, hub, "--duration", "60", "--no-record")
+    wait_running(sessions, hub, ("device", "controller", "trajectory"), sample=100)
+    stop = lab(children, hub, "stop")
+    confirmed = stop.expect("the device stopped at sample", STARTUP_S)
+    assert stop.proc.wait(timeout=EXIT_S) == 0
+    summary = json.loads(up.expect('"controller"', EXIT_S))
+    assert up.proc.wait(timeout=EXIT_S) == 0, summary.get("faults")
+    stopped_at = int(confirmed.rsplit(" ", 1)[1])
+    assert 100 <= stopped_at < summary["samples"] == 60001

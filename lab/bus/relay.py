@@ -1,0 +1,114 @@
+"""The hub's one-way relay: a rig's bus copied onto the public session that viewers join.
+
+Viewers hold no credentials, and a zenoh session with user/password authentication refuses
+every link without them, so viewers cannot link to the rig's sessions. The hub (``lab up``)
+opens a second, ``public`` session beside its own and relays onto it:
+
+- every sample of ``lab/<rig>/**``, with its encoding, attachment (the sample index) and
+  timestamp, only while some viewer subscribes to a key of the rig (no viewer, no cost);
+- the liveliness tokens ``lab/<rig>/alive/*``, declared and dropped as the daemons' are;
+- the topics' schemas, answered on ``lab/<rig>/schema/**``.
+
+Nothing goes the other way: the relay puts on the public session only, and that session's
+access policy drops every put, query reply, queryable and token its links send.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Mapping
+from types import TracebackType
+from typing import Self
+
+import zenoh
+
+from lab.bus.presence import ALIVE_PREFIX
+from lab.bus.schemas import serve_schemas
+from lab.core.messages import Schema, rig_key
+
+
+class Relay:
+    """Relays ``rig`` from ``bus`` onto ``public`` until closed (a context manager)."""
+
+    def __init__(
+        self,
+        bus: zenoh.Session,
+        public: zenoh.Session,
+        rig: str,
+        schemas: Mapping[str, Schema],
+    ) -> None:
+        self._bus, self._public = bus, public
+        self._everything = rig_key(rig, "**")
+        self._lock = threading.Lock()
+        self._samples: zenoh.Subscriber | None = None
+        self._tokens: dict[str, zenoh.LivelinessToken] = {}
+        self._closed = False
+        self._schemas = serve_schemas(public, rig, schemas)
+        self._alive = bus.liveliness().declare_subscriber(
+            rig_key(rig, ALIVE_PREFIX + "*"), self._on_token, history=True
+        )
+        # A publisher on the rig's wildcard, never put on: its matching status says whether
+        # a viewer subscribes to anything of the rig.
+        self._watch = public.declare_publisher(self._everything)
+        self._listener = self._watch.declare_matching_listener(self._on_matching)
+        self._on_matching(self._watch.matching_status)
+
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            if status.matching and self._samples is None:
+                self._samples = self._bus.declare_subscriber(
+                    self._everything, zenoh.handlers.Callback(self._forward, indirect=False)
+                )
+            elif not status.matching and self._samples is not None:
+                self._samples.undeclare()
+                self._samples = None
+
+    def _forward(self, sample: zenoh.Sample) -> None:
+        self._public.put(
+            sample.key_expr,
+            sample.payload,
+            encoding=sample.encoding,
+            attachment=sample.attachment,
+            timestamp=sample.timestamp,
+            congestion_control=zenoh.CongestionControl.DROP,  # a slow viewer never stalls the hub
+        )
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        with self._lock:
+            if self._closed:
+                return
+            if sample.kind == zenoh.SampleKind.PUT and key not in self._tokens:
+                self._tokens[key] = self._public.liveliness().declare_token(key)
+            elif sample.kind == zenoh.SampleKind.DELETE and key in self._tokens:
+                self._tokens.pop(key).undeclare()
+
+    def close(self) -> None:
+        """Stop relaying (idempotent); the sessions stay open."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            samples, tokens = self._samples, list(self._tokens.values())
+            self._samples, self._tokens = None, {}
+        self._listener.undeclare()
+        self._alive.undeclare()
+        if samples is not None:
+            samples.undeclare()
+        for token in tokens:
+            token.undeclare()
+        self._watch.undeclare()
+        self._schemas.undeclare()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
