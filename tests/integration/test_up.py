@@ -379,14 +379,19 @@ def test_lockstep_up_equals_lab_sim_bit_for_bit(
     lockstep: Callable[[str, str], UpRun], controller: str, trajectory: str
 ) -> None:
     run = lockstep(controller, trajectory)
-    p = plan(controller, trajectory, None, DURATION_S)
+    assert_equals_lab_sim(run.path, run.rig, controller, trajectory, DURATION_S, run.out)
+
+
+def assert_equals_lab_sim(
+    path: Path, rig: str, controller: str, trajectory: str, duration_s: float, out: dict[str, Any]
+) -> None:
+    """The recording at ``path`` and the summary ``out`` of a lockstep run are `lab sim`'s."""
+    p = plan(controller, trajectory, None, duration_s)
     sim = simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
-    recorded = read_recording(run.path)
-    state = msgs.decode_many(msgs.RigState, recorded.payloads[msgs.key(msgs.RigState, run.rig)])
-    command = msgs.decode_many(msgs.Command, recorded.payloads[msgs.key(msgs.Command, run.rig)])
-    reference = msgs.decode_many(
-        msgs.Reference, recorded.payloads[msgs.key(msgs.Reference, run.rig)]
-    )
+    recorded = read_recording(path)
+    state = msgs.decode_many(msgs.RigState, recorded.payloads[msgs.key(msgs.RigState, rig)])
+    command = msgs.decode_many(msgs.Command, recorded.payloads[msgs.key(msgs.Command, rig)])
+    reference = msgs.decode_many(msgs.Reference, recorded.payloads[msgs.key(msgs.Reference, rig)])
     n = len(p.reference)
     assert len(state) == len(command) == len(reference) == n
     np.testing.assert_array_equal(command["sample"], np.arange(n))
@@ -397,9 +402,9 @@ def test_lockstep_up_equals_lab_sim_bit_for_bit(
     )  # exact: assert_array_equal has no tolerance
     np.testing.assert_array_equal(command["duty"], sim.duty)
     sim_out = summary(p, "sim", tracking(sim.error_deg, p.dt), 1.0)
-    assert sim_out.keys() == SIM_KEYS <= run.out.keys()
-    assert run.out["metrics"] == sim_out["metrics"]  # JSON floats round-trip exactly
-    assert run.out["samples"] == sim_out["samples"]
+    assert sim_out.keys() == SIM_KEYS <= out.keys()
+    assert out["metrics"] == sim_out["metrics"]  # JSON floats round-trip exactly
+    assert out["samples"] == sim_out["samples"]
 
 
 @pytest.mark.parametrize("trajectory", TRAJECTORIES)
