@@ -1,5 +1,6 @@
 """What the bench scripts share: the rows each prints with ``--json`` (which
-``bench/run_all.py`` tabulates), and the environment of the lab processes they start.
+``bench/run_all.py`` tabulates), and the environment of the lab processes they start (the
+credentials of their throwaway rigs in a temp folder, not the user's).
 
 A row is one figure: what was measured, the lab's figure, the baseline measured beside it in
 the same run, and their ratio (all strings, formatted by the script that measured them).
@@ -7,9 +8,12 @@ the same run, and their ratio (all strings, formatted by the script that measure
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +31,20 @@ def emit(rows: list[dict[str, str]], **data: Any) -> None:
 
 
 def lab_env(**extra: str) -> dict[str, str]:
-    """This environment with the checkout first on PYTHONPATH (``python -m lab`` runs it)."""
+    """This environment with the checkout first on PYTHONPATH (``python -m lab`` runs it),
+    after ``private_credentials``."""
+    private_credentials()
     path = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
     return {**os.environ, "PYTHONPATH": path, **extra}
+
+
+_CONFIG_HOME: list[str] = []  # the folder of private_credentials, once made
+
+
+def private_credentials() -> None:
+    """Keep the credentials of the rigs this process makes (bench rigs are named by pid) in a
+    temp folder removed at its exit: XDG_CONFIG_HOME for it and the lab processes it starts."""
+    if not _CONFIG_HOME:
+        _CONFIG_HOME.append(tempfile.mkdtemp(prefix="lab-bench-config-"))
+        atexit.register(shutil.rmtree, _CONFIG_HOME[0], True)
+        os.environ["XDG_CONFIG_HOME"] = _CONFIG_HOME[0]

@@ -11,9 +11,11 @@ beside the ping-pong's round trip and their ratios (lab / bare), the tick's late
 lab process's CPU share of one core over the run (/proc utime+stime of ``lab up`` and its
 ``lab daemon NAME`` children, sampled every ``--sample-s``, taken at the run's start and end).
 ``--cold``: an empty NUMBA_CACHE_DIR for each lab run (the first run after an install).
+``--viewer``: a ``lab echo '**'`` watches every topic through the hub's relay for the run
+(what a viewer costs the hub, ``lab up``).
 
     python bench/loop_realtime.py [--duration 40] [--baseline-s 10] [--repeats 1] [--cold]
-                                  [--loop-cpus auto|none|1] [--config FILE] [--json]
+                                  [--loop-cpus auto|none|1] [--config FILE] [--viewer] [--json]
 """
 
 from __future__ import annotations
@@ -66,7 +68,8 @@ def lab_run(args: argparse.Namespace, tmp: Path, cold: bool) -> dict:
     """One `lab up` run: its JSON, each process's CPU share and CPUs, sampled from /proc."""
     cmd = [sys.executable, "-m", "lab", "up", "--controller", args.controller]
     cmd += ["--trajectory", "circle", "--mode", "realtime", "--duration", str(args.duration)]
-    cmd += ["--rig", args.rig, "--listen", f"tcp/127.0.0.1:{free_port()}", "--json"]
+    port = free_port()
+    cmd += ["--rig", args.rig, "--listen", f"tcp/127.0.0.1:{port}", "--json"]
     cmd += ["--record", str(tmp / "run.mcap")] + (["--config", args.config] if args.config else [])
     env = lab_env()
     if cold:
@@ -76,6 +79,13 @@ def lab_run(args: argparse.Namespace, tmp: Path, cold: bool) -> dict:
     cpus: dict[str, list[int]] = {}
     with open(tmp / "err.txt", "w+") as err:  # the daemons' output goes there too: unbounded
         proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=err)
+        viewer = None
+        if args.viewer:  # joins the relay once the hub is up (the hub's port + 1)
+            echo = [sys.executable, "-m", "lab", "echo", "**", "--rig", args.rig]
+            echo += ["--connect", f"tcp/127.0.0.1:{port + 1}"]
+            viewer = subprocess.Popen(
+                echo, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=err
+            )
         try:  # stdout is one JSON line at the end: the pipe never fills while we sample
             while proc.poll() is None:
                 known = [p for p in names if p != proc.pid]
@@ -90,9 +100,11 @@ def lab_run(args: argparse.Namespace, tmp: Path, cold: bool) -> dict:
                 time.sleep(args.sample_s)
             text = proc.stdout.read().decode()
         finally:
-            if proc.poll() is None:
-                proc.kill()
-            proc.wait()
+            for child in (proc, viewer):
+                if child is not None and child.poll() is None:
+                    child.kill()
+                if child is not None:
+                    child.wait()
         err.seek(0)
         tail = err.read()[-2000:]
     if proc.returncode != 0 or not text.strip():
@@ -190,6 +202,7 @@ def main() -> None:
     parser.add_argument("--loop-cpus", default="auto", help="baselines' CPUs: auto|none|1,0")
     parser.add_argument("--controller", default="fpid", help="the issue's figure: fpid")
     parser.add_argument("--config", default=None, help="TOML passed to lab up")
+    parser.add_argument("--viewer", action="store_true", help="lab echo '**' during the run")
     parser.add_argument("--rig", default=f"bench-rt-{os.getpid()}")
     parser.add_argument("--sample-s", type=float, default=0.25, help="/proc sampling period")
     parser.add_argument("--json", action="store_true", help="print one JSON object")

@@ -12,7 +12,13 @@ latency is this round trip plus what the lab adds, so its ratio to this one is t
 Prints round trips, p50/p99/max (us), the fraction over 0.8 ms, round trips/s and each
 process's CPU share of one core over the measured run (its CPU time, all threads).
 
+``--auth`` measures what authentication costs per sample instead: the sessions as lab opens
+them (``lab.bus.session.zenoh_config``, peers, gossip, timestamps), with user/password
+authentication and the rig's access policy against the same without both, interleaved
+``--repeats`` times, and prints each one's round trip and the ratio of their medians.
+
     python bench/pingpong.py [--seconds 5] [--rate 1000] [--loop-cpus 1] [--json]
+    python bench/pingpong.py --auth [--repeats 3] [--seconds 5] [--loop-cpus 1]
 
 ``measure(seconds, rate, loop_cpus)`` returns the same figures as a dict.
 """
@@ -22,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import secrets
 import socket
 import struct
 import subprocess
@@ -44,13 +51,25 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def _session(port: int, listen: bool):
+def _session(port: int, listen: bool, credentials: str | None = None, auth: bool = False):
+    """A bare zenoh peer, or (``credentials`` given) one as lab opens it, authenticated or not."""
     import zenoh
 
-    endpoints = {"listen" if listen else "connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]}}
-    conf = {"mode": "peer", "scouting": {"multicast": {"enabled": False}}, **endpoints}
-    if not listen:  # a peer's default listener is tcp/[::]:0, every interface
-        conf["listen"] = {"endpoints": ["tcp/127.0.0.1:0"]}
+    endpoint = f"tcp/127.0.0.1:{port}"
+    if credentials is None:
+        endpoints = {"listen" if listen else "connect": {"endpoints": [endpoint]}}
+        conf = {"mode": "peer", "scouting": {"multicast": {"enabled": False}}, **endpoints}
+        if not listen:  # a peer's default listener is tcp/[::]:0, every interface
+            conf["listen"] = {"endpoints": ["tcp/127.0.0.1:0"]}
+    else:
+        from lab.bus import BusConfig, zenoh_config
+        from lab.bus.credentials import load
+
+        listen_at = (endpoint,) if listen else ("tcp/127.0.0.1:0",)
+        cfg = BusConfig("bench", listen_at, () if listen else (endpoint,), credentials, "auto")
+        conf = zenoh_config(cfg, load(credentials, "bench"))
+        if not auth:
+            del conf["transport"], conf["access_control"]
     return zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
 
 
@@ -70,10 +89,10 @@ def _wait_matching(pub) -> None:
         time.sleep(0.005)
 
 
-def _controller(port: int) -> dict:
+def _controller(port: int, credentials: str | None, auth: bool) -> dict:
     import zenoh
 
-    with _session(port, listen=True) as session:
+    with _session(port, True, credentials, auth) as session:
         pub = _publisher(session, KEY_PONG)
         _wait_matching(pub)  # the device reads pongs before we take pings
         sub = session.declare_subscriber(KEY_PING, zenoh.handlers.RingChannel(1))
@@ -91,11 +110,11 @@ def _controller(port: int) -> dict:
     return {"cpu_share": (cpu - cpu0) / (wall - wall0) if cpu0 is not None else None}
 
 
-def _device(port: int, seconds: float, rate: float) -> dict:
+def _device(port: int, seconds: float, rate: float, credentials: str | None, auth: bool) -> dict:
     import zenoh
 
     period = round(1e9 / rate) if rate > 0 else 0
-    with _session(port, listen=False) as session:
+    with _session(port, False, credentials, auth) as session:
         sub = session.declare_subscriber(KEY_PONG, zenoh.handlers.RingChannel(1))
         pub = _publisher(session, KEY_PING)
         _wait_matching(pub)
@@ -127,14 +146,23 @@ def _device(port: int, seconds: float, rate: float) -> dict:
     return {"rtt_ns": rtts, "wall_ns": wall - wall0, "cpu_share": (cpu - cpu0) / (wall - wall0)}
 
 
-def measure(seconds: float, rate: float = 1000.0, loop_cpus: list[int] | None = None) -> dict:
-    """Run the ping-pong for ``seconds`` (after a warm-up) and return its figures."""
+def measure(
+    seconds: float,
+    rate: float = 1000.0,
+    loop_cpus: list[int] | None = None,
+    credentials: str | None = None,
+    auth: bool = False,
+) -> dict:
+    """Run the ping-pong for ``seconds`` (after a warm-up) and return its figures; with a
+    ``credentials`` file, between sessions as lab opens them (``auth``: authenticated)."""
     import numpy as np
 
     port = free_port()
     argv = [sys.executable, str(Path(__file__).resolve()), "--port", str(port)]
     if loop_cpus:
         argv += ["--loop-cpus", ",".join(map(str, loop_cpus))]
+    if credentials is not None:
+        argv += ["--credentials", credentials, *(["--authenticated"] if auth else [])]
     roles = {"controller": [], "device": ["--seconds", str(seconds), "--rate", str(rate)]}
     procs = {}
     try:
@@ -170,6 +198,27 @@ def measure(seconds: float, rate: float = 1000.0, loop_cpus: list[int] | None = 
     }
 
 
+def compare_auth(seconds: float, rate: float, loop_cpus: list[int] | None, repeats: int) -> dict:
+    """Lab's sessions without and with authentication, interleaved ``repeats`` times."""
+    import statistics
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as home:
+        path = Path(home) / "credentials"
+        path.write_text(f"bench:{secrets.token_urlsafe(32)}\n")
+        path.chmod(0o600)
+        runs: dict[str, list[dict]] = {"open": [], "authenticated": []}
+        for _ in range(repeats):
+            for name in runs:
+                runs[name].append(measure(seconds, rate, loop_cpus, str(path), name != "open"))
+    median = {
+        name: {k: statistics.median(r[k] for r in rs) for k in ("p50_us", "p99_us")}
+        for name, rs in runs.items()
+    }
+    ratio = {k: median["authenticated"][k] / median["open"][k] for k in ("p50_us", "p99_us")}
+    return {"runs": runs, "median": median, "ratio": ratio}
+
+
 def cpu_list(text: str | None) -> list[int] | None:
     """``"0,1"`` -> [0, 1]; empty or None -> None (no pinning)."""
     cpus = [int(c) for c in (text or "").split(",") if c.strip()]
@@ -182,19 +231,37 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=1000.0, help="pings/s; 0: back to back")
     parser.add_argument("--loop-cpus", default=None, help="pin both processes here, e.g. 1")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--auth", action="store_true", help="authenticated against open, A/B")
+    parser.add_argument("--repeats", type=int, default=3, help="--auth: runs of each")
     parser.add_argument("--role", choices=("device", "controller"), help=argparse.SUPPRESS)
     parser.add_argument("--port", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--credentials", help=argparse.SUPPRESS)
+    parser.add_argument("--authenticated", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     cpus = cpu_list(args.loop_cpus)
     if args.role is not None:  # a child: pin before zenoh starts its threads
         if cpus:
             os.sched_setaffinity(0, cpus)
+        keys = (args.credentials, args.authenticated)
         out = (
-            _controller(args.port)
+            _controller(args.port, *keys)
             if args.role == "controller"
-            else _device(args.port, args.seconds, args.rate)
+            else _device(args.port, args.seconds, args.rate, *keys)
         )
         sys.stdout.write(json.dumps(out) + "\n")
+        return
+    if args.auth:
+        ab = compare_auth(args.seconds, args.rate, cpus, args.repeats)
+        if args.json:
+            sys.stdout.write(json.dumps(ab) + "\n")
+            return
+        for name, runs in ab["runs"].items():
+            trips = ", ".join(f"{r['p50_us']:.0f}/{r['p99_us']:.0f}" for r in runs)
+            print(f"{name:>13}: round trip p50/p99 us {trips}")
+        print(
+            f"authenticated / open, medians: p50 {ab['ratio']['p50_us']:.2f}x, "
+            f"p99 {ab['ratio']['p99_us']:.2f}x"
+        )
         return
     r = measure(args.seconds, args.rate, cpus)
     if args.json:

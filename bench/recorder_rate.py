@@ -138,11 +138,15 @@ def plain_recorder(port: int, rig: str, path: Path, n: int) -> dict:
     import zenoh
     from mcap.writer import Writer
 
+    from lab.bus.credentials import load
+
+    rigs = load("", rig)  # the device's, made by the parent: the rig's sessions refuse others
     conf = {
         "mode": "peer",
         "scouting": {"multicast": {"enabled": False}},
         "connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
         "listen": {"endpoints": ["tcp/127.0.0.1:0"]},
+        "transport": {"auth": {"usrpwd": {"user": rigs.user, "password": rigs.password}}},
     }
     last = {msgs.key(c, rig): -1 for c in FLOWS}
     counts = dict.fromkeys(last, 0)

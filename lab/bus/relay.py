@@ -5,7 +5,9 @@ every link without them, so viewers cannot link to the rig's sessions. The hub (
 opens a second, ``public`` session beside its own and relays onto it:
 
 - every sample of ``lab/<rig>/**``, with its encoding, attachment (the sample index) and
-  timestamp, only while some viewer subscribes to a key of the rig (no viewer, no cost);
+  timestamp, only while some viewer subscribes to a key of the rig (no viewer, no cost):
+  queued inside zenoh and put by one thread, at most ``QUEUE`` behind (then the oldest are
+  dropped, as a viewer's samples may be: they never hold up the hub);
 - the liveliness tokens ``lab/<rig>/alive/*``, declared and dropped as the daemons' are;
 - the topics' schemas, answered on ``lab/<rig>/schema/**``.
 
@@ -26,6 +28,8 @@ from lab.bus.presence import ALIVE_PREFIX
 from lab.bus.schemas import serve_schemas
 from lab.core.messages import Schema, rig_key
 
+QUEUE = 1 << 14  # samples the relay may fall behind before zenoh drops the oldest
+
 
 class Relay:
     """Relays ``rig`` from ``bus`` onto ``public`` until closed (a context manager)."""
@@ -41,6 +45,7 @@ class Relay:
         self._everything = rig_key(rig, "**")
         self._lock = threading.Lock()
         self._samples: zenoh.Subscriber | None = None
+        self._thread: threading.Thread | None = None
         self._tokens: dict[str, zenoh.LivelinessToken] = {}
         self._closed = False
         self._schemas = serve_schemas(public, rig, schemas)
@@ -59,21 +64,41 @@ class Relay:
                 return
             if status.matching and self._samples is None:
                 self._samples = self._bus.declare_subscriber(
-                    self._everything, zenoh.handlers.Callback(self._forward, indirect=False)
+                    self._everything, zenoh.handlers.RingChannel(QUEUE)
                 )
+                self._thread = threading.Thread(
+                    target=self._forward, args=(self._samples,), name="relay", daemon=True
+                )
+                self._thread.start()
             elif not status.matching and self._samples is not None:
-                self._samples.undeclare()
-                self._samples = None
+                self._stop_forwarding()
 
-    def _forward(self, sample: zenoh.Sample) -> None:
-        self._public.put(
-            sample.key_expr,
-            sample.payload,
-            encoding=sample.encoding,
-            attachment=sample.attachment,
-            timestamp=sample.timestamp,
-            congestion_control=zenoh.CongestionControl.DROP,  # a slow viewer never stalls the hub
-        )
+    def _stop_forwarding(self) -> None:
+        """Undeclare the subscriber, which ends the thread's iteration, and wait for it."""
+        assert self._samples is not None and self._thread is not None
+        self._samples.undeclare()
+        self._thread.join()
+        self._samples = self._thread = None
+
+    def _forward(self, samples: zenoh.Subscriber) -> None:
+        """Put every sample of ``samples`` on the public session, until it is undeclared."""
+        publishers: dict[str, zenoh.Publisher] = {}
+        for sample in samples:
+            key = str(sample.key_expr)
+            pub = publishers.get(key)
+            if pub is None:
+                pub = publishers[key] = self._public.declare_publisher(
+                    key,
+                    congestion_control=zenoh.CongestionControl.DROP,  # never stalls the hub
+                )
+            pub.put(
+                sample.payload,
+                encoding=sample.encoding,
+                attachment=sample.attachment,
+                timestamp=sample.timestamp,
+            )
+        for pub in publishers.values():
+            pub.undeclare()
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -91,12 +116,11 @@ class Relay:
             if self._closed:
                 return
             self._closed = True
-            samples, tokens = self._samples, list(self._tokens.values())
-            self._samples, self._tokens = None, {}
+            if self._samples is not None:
+                self._stop_forwarding()
+            tokens, self._tokens = list(self._tokens.values()), {}
         self._listener.undeclare()
         self._alive.undeclare()
-        if samples is not None:
-            samples.undeclare()
         for token in tokens:
             token.undeclare()
         self._watch.undeclare()

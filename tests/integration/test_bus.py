@@ -36,6 +36,7 @@ from lab.bus import (
     serve_schemas,
     viewer_endpoints,
     watcher,
+    zenoh_config,
 )
 from lab.config import build
 from lab.core.messages import Schema, rig_key
@@ -338,6 +339,38 @@ def test_only_the_rigs_credentials_link_to_its_sessions(
         assert presence.wait_alive({"recorder"}, WAIT) == frozenset()
         assert presence.alive == {"recorder"}
         assert stranger.info.peers_zid() == [] and stranger.info.routers_zid() == []
+
+
+def test_only_the_accepting_side_of_a_link_learns_the_user_name(
+    hub: BusConfig, sessions: OpenBus
+) -> None:
+    """Why a session that connects also grants the links it opened: zenoh names no user on
+    them, so a policy of the rig's user alone lets nothing through them, either way."""
+    server = sessions(hub)  # accepts only: its policy names the rig's user alone
+    rig = credentials.load(hub.credentials, hub.rig)
+    conf = zenoh_config(joiner(hub), rig)
+    conf["access_control"]["subjects"] = [{"id": "rig", "usernames": [rig.user]}]
+    conf["access_control"]["policies"][0]["subjects"] = ["rig"]
+    strict = zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
+    member = sessions(joiner(hub))  # as lab opens it: grants the link it opened
+    state, command = rig_key(hub.rig, "rig/state"), rig_key(hub.rig, "controller/command")
+    with (
+        strict,
+        Fifo(server, command) as server_inbox,
+        Fifo(strict, state) as strict_inbox,
+        Fifo(member, state) as member_inbox,
+        Publisher(member, command, Flow.LOOP, CDR) as member_pub,
+        Publisher(server, state, Flow.LOOP, CDR) as server_pub,
+    ):
+        assert member_pub.wait_matched(WAIT) and server_pub.wait_matched(WAIT)
+        strict.put(command, b"strict")
+        member_pub.put(b"member")
+        received = server_inbox.get(WAIT)
+        assert received is not None and received.payload == b"member"
+        server_pub.put(b"state")
+        received = member_inbox.get(WAIT)
+        assert received is not None and received.payload == b"state"
+        assert server_inbox.get(0) is None and strict_inbox.get(0) is None
 
 
 def test_credentials_are_made_once_private_and_checked(tmp_path: Path) -> None:
