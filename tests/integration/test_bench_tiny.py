@@ -1,4 +1,4 @@
-"""bench/pingpong.py runs on a tiny size: two zenoh processes on loopback exchange round trips.
+"""bench/pingpong.py and bench/loop_realtime.py run on a tiny size, on loopback.
 
 No timing is asserted (the machine is shared): only that the script ran and measured.
 """
@@ -31,10 +31,24 @@ def test_pingpong_measures_round_trips(children: Children, rate: str) -> None:
     assert set(out["cpu_share"]) == {"device", "controller"}
 
 
-def test_loop_realtime_measures_lab_and_its_baselines(children: Children) -> None:
+def test_pingpong_compares_authenticated_sessions_with_open_ones(children: Children) -> None:
+    script = str(ROOT / "bench" / "pingpong.py")
+    argv = [sys.executable, script, "--auth", "--repeats", "1", "--seconds", "0.5", "--json"]
+    child = children.run(argv)
+    assert child.proc.wait(timeout=120) == 0, child.stderr_tail()
+    out = json.loads(child.expect("{", 10.0))
+    assert [len(runs) for runs in out["runs"].values()] == [1, 1]
+    assert all(run["round_trips"] > 0 for runs in out["runs"].values() for run in runs)
+    assert out["ratio"]["p50_us"] > 0
+
+
+@pytest.mark.parametrize("viewer", [[], ["--viewer"]])
+def test_loop_realtime_measures_lab_and_its_baselines(
+    children: Children, viewer: list[str]
+) -> None:
     script = str(ROOT / "bench" / "loop_realtime.py")
     child = children.run(
-        [sys.executable, script, "--duration", "1", "--baseline-s", "0.5", "--json"]
+        [sys.executable, script, "--duration", "1", "--baseline-s", "0.5", "--json", *viewer]
     )
     assert child.proc.wait(timeout=140) == 0, child.stderr_tail()
     summary = json.loads(child.expect("{", 10.0))["summary"]
