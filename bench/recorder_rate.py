@@ -80,7 +80,8 @@ def one_rate(rate: float, seconds: float, plain: bool, tmp: Path) -> dict:
     joined = dataclasses.replace(source, listen=(), connect=(f"tcp/127.0.0.1:{port}",))
     out = tmp / f"{'plain' if plain else 'lab'}-{rate:g}.mcap"
     if plain:
-        argv = [sys.executable, __file__, "--plain", str(port), rig, str(out), str(n)]
+        keys = source.bus(plan.config).credentials  # the device's: the rig's sessions refuse others
+        argv = [sys.executable, __file__, "--plain", str(port), rig, str(out), str(n), keys]
     else:
         argv = [sys.executable, "-m", "lab", "daemon", "recorder", *joined.argv()]
         argv += ["--expect", "device,recorder", "--record", str(out)]
@@ -132,7 +133,7 @@ def one_rate(rate: float, seconds: float, plain: bool, tmp: Path) -> dict:
     }
 
 
-def plain_recorder(port: int, rig: str, path: Path, n: int) -> dict:
+def plain_recorder(port: int, rig: str, path: Path, n: int, keys: str) -> dict:
     """The baseline: a zenoh callback per sample into the plain mcap Writer, until the lossless
     topics reached sample ``n - 1`` (and one second more for the lossy ones)."""
     import zenoh
@@ -140,7 +141,7 @@ def plain_recorder(port: int, rig: str, path: Path, n: int) -> dict:
 
     from lab.bus.credentials import load
 
-    rigs = load("", rig)  # the device's, made by the parent: the rig's sessions refuse others
+    rigs = load(keys, rig)
     conf = {
         "mode": "peer",
         "scouting": {"multicast": {"enabled": False}},
@@ -185,11 +186,12 @@ def main() -> None:
     )
     parser.add_argument("--seconds", type=float, default=3.0, help="s of each rate")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--plain", nargs=4, help=argparse.SUPPRESS)
+    parser.add_argument("--plain", nargs=5, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.plain:
-        port, rig, path, n = args.plain
-        sys.stdout.write(json.dumps(plain_recorder(int(port), rig, Path(path), int(n))) + "\n")
+        port, rig, path, n, keys = args.plain
+        done = plain_recorder(int(port), rig, Path(path), int(n), keys)
+        sys.stdout.write(json.dumps(done) + "\n")
         return
     rates = [float(r) for r in args.rates.split(",")]
     results: dict[str, list[dict]] = {"lab": [], "plain": []}

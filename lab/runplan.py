@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any, Literal, get_args
 
 from lab import config
-from lab.bus.config import BusConfig
+from lab.bus.config import BusConfig, with_rig
 from lab.bus.config import override as bus_override
 from lab.core import rig, trajectory
 from lab.core.controllers import Kind
@@ -149,6 +149,6 @@ class RunOptions:
 
 def _with_rig(cfg: BusConfig, rig: str) -> BusConfig:
     try:
-        return dataclasses.replace(cfg, rig=rig)
+        return with_rig(cfg, rig)
     except ValueError as exc:
         raise ConfigError(f"--rig: {exc}") from None

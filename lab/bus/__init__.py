@@ -4,7 +4,7 @@
 zenoh, so that configuration and ``lab sim`` never load it; ``session`` opens sessions (zenoh
 configuration, authentication, access control, errors); ``subscribers`` puts and takes
 samples; ``presence`` tracks liveliness; ``schemas`` serves and fetches topic schemas;
-``relay`` copies a rig's bus one way onto the hub's public session for viewers. Names are
+``relay`` opens the hub and copies its bus one way onto a public session for viewers. Names are
 imported from their module on first use, so ``import lab.bus.config`` does not load zenoh
 while ``from lab.bus import Fifo`` works.
 """
@@ -23,9 +23,10 @@ if TYPE_CHECKING:
         override,
         viewer_endpoints,
         watcher,
+        with_rig,
     )
     from lab.bus.presence import Presence, alive, declare_alive
-    from lab.bus.relay import Relay
+    from lab.bus.relay import Hub, Relay
     from lab.bus.schemas import fetch_schemas, serve_schemas
     from lab.bus.session import intersects, key_expr, open_session, zenoh_config
     from lab.bus.subscribers import Fifo, Flow, Latest, Publisher, Received, Tap
@@ -34,6 +35,7 @@ __all__ = [
     "BusConfig",
     "Fifo",
     "Flow",
+    "Hub",
     "Latest",
     "Presence",
     "Publisher",
@@ -53,6 +55,7 @@ __all__ = [
     "serve_schemas",
     "viewer_endpoints",
     "watcher",
+    "with_rig",
     "zenoh_config",
 ]
 

@@ -6,7 +6,9 @@ and operators' commands, open ``joiner(cfg)``: the same hosts on free ports, con
 the hub. A second hub on the port fails with a BusError rather than silently joining
 another run's loop. 7448, not zenoh's 7447, so that a zenohd on the machine does not clash.
 Viewers, who hold no credentials, open ``watcher(cfg)``: connected to the hub's viewer
-endpoints (``[bus] viewers``, by default the hub's port + 1: 7449).
+endpoints (``[bus] viewers``, by default the hub's port + 1: 7449). ``with_rig`` renames the
+rig (``--rig``) on the same bus: the credentials stay those of the configured rig, so that
+rigs sharing a hub (runs under test names, a replay beside a run) share them.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Literal
 
+from lab.bus.credentials import default_path
 from lab.errors import BusError
 
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
@@ -72,6 +75,13 @@ class BusConfig:
         if self.viewers != "auto":
             for endpoint in self.viewers:
                 check_endpoint(endpoint, listening=True)
+
+
+def with_rig(cfg: BusConfig, rig: str) -> BusConfig:
+    """``cfg`` under the rig name ``rig``, with the configured rig's credentials; ValueError
+    if ``rig`` is not a name."""
+    keys = cfg.credentials or str(default_path(cfg.rig))
+    return dataclasses.replace(cfg, rig=rig, credentials=keys)
 
 
 def override(

@@ -5,7 +5,8 @@ zenoh's user/password dictionary, so the same file is the ``dictionary_file`` ev
 session checks links against. ``[bus] credentials = ""`` (the default) means the rig's own
 file, ``$XDG_CONFIG_HOME/lab/credentials/<rig>`` (``~/.config`` without it), made on first
 use; another host of the rig uses a copy of it, at the same place or named by
-``[bus] credentials = FILE``. No zenoh here.
+``[bus] credentials = FILE``. A rig renamed by ``--rig`` keeps the configured rig's
+(``bus.config.with_rig``). No zenoh here.
 """
 
 from __future__ import annotations
@@ -38,17 +39,15 @@ def default_path(rig: str) -> Path:
 
 
 def load(configured: str, rig: str) -> Credentials:
-    """The credentials of ``rig``: from ``configured`` (a path), or the rig's file, made if absent.
+    """The credentials of ``rig``: from ``configured`` (a path), or the rig's own file. A rig's
+    own file (``default_path``, also when configured by that path) is made if absent.
 
-    ConfigError (one line) if the file is missing (when configured), unreadable, readable by
+    ConfigError (one line) if another file is missing, or the file is unreadable, readable by
     others, or not one ``user:password`` line.
     """
-    if configured:
-        path = Path(configured).expanduser()
-    else:
-        path = default_path(rig)
-        if not path.exists():
-            _make(path, f"lab-{rig}")
+    path = Path(configured).expanduser() if configured else default_path(rig)
+    if not path.exists() and path == default_path(path.name):  # a rig's own file: make it
+        _make(path, f"lab-{path.name}")
     try:
         mode = path.stat().st_mode
         text = path.read_text()

@@ -1,15 +1,16 @@
-"""The hub's one-way relay: a rig's bus copied onto the public session that viewers join.
+"""The hub and its one-way relay: the bus copied onto the public session that viewers join.
 
 Viewers hold no credentials, and a zenoh session with user/password authentication refuses
-every link without them, so viewers cannot link to the rig's sessions. The hub (``lab up``)
-opens a second, ``public`` session beside its own and relays onto it:
+every link without them, so viewers cannot link to the rigs' sessions. The hub (``lab up``,
+``lab replay``) opens a second, ``public`` session beside its router and relays onto it,
+for every rig on the hub:
 
-- every sample of ``lab/<rig>/**``, with its encoding, attachment (the sample index) and
-  timestamp, only while some viewer subscribes to a key of the rig (no viewer, no cost):
-  queued inside zenoh and put by one thread, at most ``QUEUE`` behind (then the oldest are
-  dropped, as a viewer's samples may be: they never hold up the hub);
+- every sample of ``lab/**``, with its encoding, attachment (the sample index) and
+  timestamp, only while some viewer subscribes to a key of it (no viewer, no cost): queued
+  inside zenoh and put by one thread, at most ``QUEUE`` behind (then the oldest are dropped,
+  as a viewer's samples may be: they never hold up the hub);
 - the liveliness tokens ``lab/<rig>/alive/*``, declared and dropped as the daemons' are;
-- the topics' schemas, answered on ``lab/<rig>/schema/**``.
+- the topics' schemas, answered on ``lab/<rig>/schema/**`` for each rig with a token.
 
 Nothing goes the other way: the relay puts on the public session only, and that session's
 access policy drops every put, query reply, queryable and token its links send.
@@ -24,36 +25,70 @@ from typing import Self
 
 import zenoh
 
+from lab.bus.config import BusConfig, viewer_endpoints
 from lab.bus.presence import ALIVE_PREFIX
 from lab.bus.schemas import serve_schemas
-from lab.core.messages import Schema, rig_key
+from lab.bus.session import open_session
+from lab.core.messages import NAMESPACE, Schema
 
 QUEUE = 1 << 14  # samples the relay may fall behind before zenoh drops the oldest
 
 
+class Hub:
+    """The hub of ``cfg``: a router on ``[bus] listen`` and its relay to viewers on
+    ``[bus] viewers``, serving ``schemas``. Opened at once (BusErrors as ``open_session``);
+    ``with Hub(...) as session`` gives the router's session and closes all three after."""
+
+    def __init__(self, cfg: BusConfig, schemas: Mapping[str, Schema]) -> None:
+        self.session = open_session(cfg, router=True)
+        try:
+            self._public = open_session(cfg, viewer_endpoints(cfg), public=True)
+            try:
+                self._relay = Relay(self.session, self._public, schemas)
+            except BaseException:
+                self._public.close()
+                raise
+        except BaseException:
+            self.session.close()
+            raise
+
+    def close(self) -> None:
+        self._relay.close()
+        self._public.close()
+        self.session.close()
+
+    def __enter__(self) -> zenoh.Session:
+        return self.session
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
 class Relay:
-    """Relays ``rig`` from ``bus`` onto ``public`` until closed (a context manager)."""
+    """Relays ``bus`` onto ``public`` until closed (a context manager), every rig of it, with
+    ``schemas`` for each rig that has a token."""
 
     def __init__(
-        self,
-        bus: zenoh.Session,
-        public: zenoh.Session,
-        rig: str,
-        schemas: Mapping[str, Schema],
+        self, bus: zenoh.Session, public: zenoh.Session, schemas: Mapping[str, Schema]
     ) -> None:
-        self._bus, self._public = bus, public
-        self._everything = rig_key(rig, "**")
+        self._bus, self._public, self._schemas = bus, public, schemas
+        self._everything = f"{NAMESPACE}/**"
         self._lock = threading.Lock()
         self._samples: zenoh.Subscriber | None = None
         self._thread: threading.Thread | None = None
         self._tokens: dict[str, zenoh.LivelinessToken] = {}
+        self._served: dict[str, zenoh.Queryable] = {}  # by rig
         self._closed = False
-        self._schemas = serve_schemas(public, rig, schemas)
         self._alive = bus.liveliness().declare_subscriber(
-            rig_key(rig, ALIVE_PREFIX + "*"), self._on_token, history=True
+            f"{NAMESPACE}/*/{ALIVE_PREFIX}*", self._on_token, history=True
         )
-        # A publisher on the rig's wildcard, never put on: its matching status says whether
-        # a viewer subscribes to anything of the rig.
+        # A publisher on the namespace's wildcard, never put on: its matching status says
+        # whether a viewer subscribes to anything.
         self._watch = public.declare_publisher(self._everything)
         self._listener = self._watch.declare_matching_listener(self._on_matching)
         self._on_matching(self._watch.matching_status)
@@ -106,6 +141,9 @@ class Relay:
             if self._closed:
                 return
             if sample.kind == zenoh.SampleKind.PUT and key not in self._tokens:
+                rig = key.split("/")[1]
+                if rig not in self._served:  # before the token: alive means it answers
+                    self._served[rig] = serve_schemas(self._public, rig, self._schemas)
                 self._tokens[key] = self._public.liveliness().declare_token(key)
             elif sample.kind == zenoh.SampleKind.DELETE and key in self._tokens:
                 self._tokens.pop(key).undeclare()
@@ -119,12 +157,11 @@ class Relay:
             if self._samples is not None:
                 self._stop_forwarding()
             tokens, self._tokens = list(self._tokens.values()), {}
+            served, self._served = list(self._served.values()), {}
         self._listener.undeclare()
         self._alive.undeclare()
-        for token in tokens:
-            token.undeclare()
-        self._watch.undeclare()
-        self._schemas.undeclare()
+        for entity in (*tokens, *served, self._watch):
+            entity.undeclare()
 
     def __enter__(self) -> Self:
         return self

@@ -15,7 +15,6 @@ it joins that one instead.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import signal
 import threading
@@ -62,9 +61,10 @@ def recorded_rig(recording: Recording) -> str:
 
 
 def _open(cfg: bus.BusConfig) -> Any:
-    """The hub on ``cfg.listen``; if that port is taken, a peer joining the hub there."""
+    """The hub on ``cfg.listen`` (with its relay to viewers); if that port is taken, a peer
+    joining the hub there."""
     try:
-        return bus.open_session(cfg, router=True)
+        return bus.Hub(cfg, SCHEMAS)
     except BusError as hub_error:
         if "in use" not in str(hub_error):
             raise
@@ -84,7 +84,7 @@ def replay(
     recording = Recording(path)
     target = rig or f"{NAME}-{recorded_rig(recording)}"
     try:
-        cfg = dataclasses.replace(cfg, rig=target)
+        cfg = bus.with_rig(cfg, target)  # on the configured bus, with its credentials
     except ValueError as exc:
         raise ConfigError(f"--rig: {exc}") from None
     topics = {t: c.type for t, c in recording.channels.items() if c.type is not None}

@@ -132,11 +132,7 @@ def _up(
     spares: dict[str, subprocess.Popen[bytes]] = {}  # standbys, by the daemon they replace
     cpus = placement.allowed()  # before lab up places itself: its children place within these
     outcome.placement["up"] = placement.place("up", plan.config.run, cpus)
-    with (
-        bus.open_session(hub, router=True) as session,
-        bus.open_session(hub, bus.viewer_endpoints(hub), public=True) as public,
-        bus.Relay(session, public, hub.rig, SCHEMAS),
-    ):
+    with bus.Hub(hub, SCHEMAS) as session:
         events = bus.Fifo(session, msgs.key(msgs.Event, hub.rig))
         states = bus.Tap(session, msgs.key(msgs.RigState, hub.rig))
         start_pub = bus.Publisher(
@@ -256,7 +252,7 @@ def _release(spare: subprocess.Popen[bytes]) -> None:
 def _spawn_view(hub: bus.BusConfig, port: int) -> subprocess.Popen[bytes]:
     """`lab view` of the run's rig, a client of this hub, on 127.0.0.1:``port``."""
     args = [sys.executable, "-m", "lab", "view", "--rig", hub.rig, "--port", str(port)]
-    for endpoint in bus.joiner(hub).connect:
+    for endpoint in bus.watcher(hub).connect:  # a viewer: the relay, no credentials
         args += ["--connect", endpoint]
     return subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=sys.stderr)
 

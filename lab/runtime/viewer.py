@@ -59,7 +59,7 @@ def joining_bus(
     base = load_section("bus", bus.BusConfig, config)
     if rig is not None:
         try:
-            base = dataclasses.replace(base, rig=rig)
+            base = bus.with_rig(base, rig)
         except ValueError as exc:
             raise ConfigError(f"--rig: {exc}") from None
     return bus.override(bus.watcher(base) if viewer else bus.joiner(base), connect=connect)

@@ -25,7 +25,7 @@ from typing import IO
 import pytest
 import zenoh
 
-from lab.bus import BusConfig, open_session
+from lab.bus import BusConfig, open_session, with_rig
 from lab.config import load_section
 
 
@@ -39,14 +39,26 @@ def credentials_home(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]
 
 
 def _free_port(host: str = "127.0.0.1") -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
+    """A port the OS picks on ``host`` whose next port was free too: a hub's viewers listen
+    there (``[bus] viewers = "auto"``), and any port may be in use by an outgoing link."""
+    while True:
+        with (
+            socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s,
+            socket.socket(socket.AF_INET, socket.SOCK_STREAM) as after,
+        ):
+            s.bind((host, 0))
+            port = int(s.getsockname()[1])
+            try:
+                after.bind((host, port + 1))
+            except OSError:
+                continue
+            return port
 
 
 @pytest.fixture(scope="session")
 def free_port() -> Callable[[str], int]:
-    """``free_port(host)``: a TCP port that was free on ``host`` a moment ago (the OS picks it)."""
+    """``free_port(host)``: a TCP port, and the one after it, that were free on ``host`` a moment
+    ago (the OS picks it)."""
     return _free_port
 
 
@@ -58,9 +70,10 @@ def rig() -> str:
 
 @pytest.fixture
 def hub(rig: str) -> BusConfig:
-    """The default [bus] config with this test's rig name and a free loopback hub port."""
-    base = load_section("bus", BusConfig)
-    return dataclasses.replace(base, rig=rig, listen=(f"tcp/127.0.0.1:{_free_port()}",))
+    """The default [bus] config with this test's rig name (as ``--rig`` gives it: the
+    configured rig's credentials) and a free loopback hub port."""
+    base = with_rig(load_section("bus", BusConfig), rig)
+    return dataclasses.replace(base, listen=(f"tcp/127.0.0.1:{_free_port()}",))
 
 
 OpenBus = Callable[..., zenoh.Session]

@@ -36,6 +36,7 @@ from lab.bus import (
     serve_schemas,
     viewer_endpoints,
     watcher,
+    with_rig,
     zenoh_config,
 )
 from lab.config import build
@@ -54,8 +55,8 @@ CHILD_PUBLISHER = """
 import sys
 from lab.bus import BusConfig, Flow, Publisher, joiner, open_session
 from lab.core.messages import rig_key
-rig, hub, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
-cfg = joiner(BusConfig(rig=rig, listen=(hub,), connect=(), credentials="", viewers="auto"))
+rig, hub, keys, n = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
+cfg = joiner(BusConfig(rig=rig, listen=(hub,), connect=(), credentials=keys, viewers="auto"))
 state = rig_key(rig, "rig/state")
 with open_session(cfg) as session, Publisher(session, state, Flow.LOOP, "application/cdr") as pub:
     if not pub.wait_matched(10.0):
@@ -69,8 +70,8 @@ with open_session(cfg) as session, Publisher(session, state, Flow.LOOP, "applica
 CHILD_ALIVE = """
 import sys
 from lab.bus import BusConfig, declare_alive, joiner, open_session
-rig, hub = sys.argv[1], sys.argv[2]
-cfg = joiner(BusConfig(rig=rig, listen=(hub,), connect=(), credentials="", viewers="auto"))
+rig, hub, keys = sys.argv[1], sys.argv[2], sys.argv[3]
+cfg = joiner(BusConfig(rig=rig, listen=(hub,), connect=(), credentials=keys, viewers="auto"))
 with open_session(cfg) as session, declare_alive(session, rig, "device"):
     print("alive", flush=True)
     sys.stdin.read()
@@ -297,6 +298,16 @@ def test_viewers_join_the_next_port_or_the_configured_endpoints() -> None:
         viewer_endpoints(dataclasses.replace(cfg, listen=("tcp/127.0.0.1:65535",)))
 
 
+def test_a_renamed_rig_keeps_the_configured_rigs_credentials() -> None:
+    cfg = BusConfig("excavator", ("tcp/127.0.0.1:7448",), (), "", "auto")
+    renamed = with_rig(cfg, "t1")
+    assert renamed.rig == "t1" and renamed.credentials == str(credentials.default_path(cfg.rig))
+    chosen = dataclasses.replace(cfg, credentials="/etc/rig.credentials")
+    assert with_rig(chosen, "t1") == dataclasses.replace(chosen, rig="t1")
+    with pytest.raises(ValueError, match="rig name"):
+        with_rig(cfg, "a/b")
+
+
 def _client(cfg: BusConfig, usrpwd: dict[str, str] | None) -> zenoh.Session:
     """A plain zenoh client of ``cfg.connect``, no access policy, with these credentials."""
     conf: dict[str, object] = {
@@ -400,7 +411,7 @@ def test_the_relay_gives_viewers_the_bus_one_way(hub: BusConfig, sessions: OpenB
     schema = Schema("lab_msgs/msg/RigState", "ros2msg", b"uint64 k\n", "cdr")
     viewer = sessions(watcher(hub), read_only=True, wait_s=WAIT)
     with (
-        Relay(server, public, hub.rig, {"rig/state": schema}),
+        Relay(server, public, {"rig/state": schema}),
         Fifo(server, rig_key(hub.rig, "controller/**")) as server_inbox,
         Fifo(public, rig_key(hub.rig, "controller/**")) as public_inbox,
         Fifo(viewer, rig_key(hub.rig, "rig/**")) as viewer_inbox,
@@ -461,7 +472,7 @@ def test_child_process_publishes_to_this_one(
     session = sessions(hub)
     n = 3000
     with Fifo(session, rig_key(hub.rig, "**")) as fifo:
-        child = children.python(CHILD_PUBLISHER, hub.rig, hub.listen[0], str(n))
+        child = children.python(CHILD_PUBLISHER, hub.rig, hub.listen[0], hub.credentials, str(n))
         got = [fifo.get(WAIT) for _ in range(n)]
         child.expect("sent", WAIT)
         assert child.finish(WAIT) == 0
@@ -472,7 +483,7 @@ def test_child_process_publishes_to_this_one(
 def test_killed_child_token_vanishes(hub: BusConfig, sessions: OpenBus, children: Children) -> None:
     session = sessions(hub)
     with Presence(session, hub.rig) as presence:
-        child = children.python(CHILD_ALIVE, hub.rig, hub.listen[0])
+        child = children.python(CHILD_ALIVE, hub.rig, hub.listen[0], hub.credentials)
         child.expect("alive", WAIT)
         assert presence.wait_alive({"device"}, WAIT) == frozenset()
         child.kill()

@@ -22,7 +22,7 @@ from test_up import RUN_TIMEOUT_S, daemons_of, json_out, running, up_argv, wait_
 
 import lab
 from lab import analysis
-from lab.bus import BusConfig, Flow, Publisher, joiner
+from lab.bus import BusConfig, Flow, Publisher, joiner, viewer_endpoints
 from lab.core import messages as msgs
 from lab.recording import TruncatedRecordingWarning, is_unfinished
 from lab.recording.segments import segment_paths
@@ -189,7 +189,7 @@ def test_malformed_payloads_are_counted_by_topic_and_publisher_shown_and_recorde
             for _ in range(5):
                 commands.put(b"\x00\x01junk")
                 states.put(b"not a state")
-            status = children.run([*lab_status, "--connect", hub.listen[0]])
+            status = children.run([*lab_status, "--connect", viewer_endpoints(hub)[0]])
             assert status.proc.wait(timeout=60) == 0, status.stderr_tail()
             shown = json.loads(status.expect("{", 10.0))["malformed"]
     assert seen(shown), shown

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import pytest
 
-from lab.bus import Presence, joiner
+from lab.bus import Presence, watcher
 from lab.core import messages as msgs
 from lab.recording import Recording
 
@@ -135,7 +135,7 @@ def test_replay_refuses_a_rig_with_live_daemons(
             hub.listen[0],
         ]
     )  # killed at teardown
-    session = sessions(joiner(hub), read_only=True, wait_s=RUN_S)
+    session = sessions(watcher(hub), read_only=True, wait_s=RUN_S)
     with Presence(session, hub.rig) as presence:
         assert not presence.wait_alive(["device"], RUN_S)
     play = children.run(

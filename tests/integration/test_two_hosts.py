@@ -24,7 +24,8 @@ from typing import TYPE_CHECKING
 import pytest
 from test_up import assert_equals_lab_sim, read_recording
 
-from lab.bus import credentials
+from lab.bus import BusConfig, credentials
+from lab.config import load_section
 from lab.core import messages as msgs
 
 if TYPE_CHECKING:
@@ -96,11 +97,12 @@ print(json.dumps(report), flush=True)
 """
 
 WITNESS = r"""
-import json, sys, threading
-from lab.bus import BusConfig, Fifo, joiner, open_session
+import dataclasses, json, sys, threading
+from lab.bus import BusConfig, Fifo, joiner, open_session, with_rig
+from lab.config import load_section
 from lab.core import messages as msgs
 rig, hub = sys.argv[1], sys.argv[2]
-cfg = joiner(BusConfig(rig, (hub,), (), "", "auto"))
+cfg = joiner(dataclasses.replace(with_rig(load_section("bus", BusConfig), rig), listen=(hub,)))
 seen = set()
 with open_session(cfg) as session, Fifo(session, msgs.key(msgs.Event, rig)) as events:
     alive = session.liveliness().declare_subscriber(
@@ -178,8 +180,9 @@ def in_ns(children: Children, ns: str, home: Path, *argv: str) -> Child:
 
 def other_host_config(tmp_path: Path, rig: str, hosts: Hosts) -> Path:
     """B's config: its daemons listen on its own interfaces and join A's hub with a copy of
-    the rig's credentials (made here, as A's first run would)."""
-    made = credentials.load("", rig)
+    the rig's credentials (those of the configured rig, which `--rig` keeps; made here, as
+    A's first run would)."""
+    made = credentials.load("", load_section("bus", BusConfig).rig)
     copy = tmp_path / "b-credentials"
     shutil.copyfile(made.path, copy)
     copy.chmod(0o600)

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 import pytest
 from mcap_ros2._dynamic import generate_dynamic
 
+from lab.bus import viewer_endpoints
 from lab.core import messages as msgs
 
 if TYPE_CHECKING:  # fixtures' types; tests/ is not a package
@@ -42,7 +43,8 @@ def test_a_foxglove_client_sees_the_rig_live_and_a_stalled_one_holds_nothing_up(
     children: Children, hub: BusConfig, free_port: Callable[[str], int]
 ) -> None:
     port = free_port("127.0.0.1")
-    while hub.listen[0].endswith(f":{port}"):  # both were free a moment ago: they must differ too
+    taken = {hub.listen[0], *viewer_endpoints(hub)}  # free a moment ago: they must differ too
+    while any(e.endswith(f":{port}") for e in taken):
         port = free_port("127.0.0.1")
     up = children.run(
         [
