@@ -243,11 +243,14 @@ def test_across_two_hosts_a_lockstep_run_equals_lab_sim_and_strangers_move_nothi
                      str(VIEWERS), hosts.stranger_side, hosts.alias)  # fmt: skip
     witness.expect("watching", STARTUP_S)
     stranger.expect("injecting", STARTUP_S)  # linked to the relay, refused by the hub
+    daemons = []
     for name in ("controller", "trajectory", "recorder"):
         extra = ["--record", str(record)] if name == "recorder" else []
-        in_ns(children, hosts.other, tmp_path / "b", "-m", "lab", "daemon", name,
-              "--config", b_config, *plan, *extra)  # fmt: skip
+        daemons.append(in_ns(children, hosts.other, tmp_path / "b", "-m", "lab", "daemon", name,
+                             "--config", b_config, *plan, *extra))  # fmt: skip
     assert up.proc.wait(timeout=STARTUP_S + EXIT_S) == 0, up.stderr_tail()
+    for daemon in daemons:  # the recorder has closed its file once it exited
+        assert daemon.proc.wait(timeout=EXIT_S) == 0, daemon.stderr_tail()
     out = json.loads(up.expect('"controller"', EXIT_S))
     assert stranger.finish(EXIT_S) == 0
     seen = json.loads(stranger.expect('"refused"', EXIT_S))
