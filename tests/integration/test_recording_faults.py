@@ -86,7 +86,9 @@ def test_a_killed_recorder_restarts_into_the_next_segment_and_load_joins_them(
     assert not any(is_unfinished(p) for p in parts)  # the first recovered by the second
     assert (tmp_path / "run-000.mcap.truncated").exists()
     first, second = (lab.load(p) for p in parts)
-    assert first["sample"].max() >= seen.sample > second["sample"].min()  # the kill: between
+    # the first segment ends at the dead recorder's last flush (up to a second before the kill);
+    # the standby's ring starts the second no later than that and before the kill
+    assert second["sample"].min() <= min(first["sample"].max() + 1, seen.sample)
     joined = lab.load(path)
     samples = len(first) + len(second)
     assert len(joined) == int(duration_s * 1000) + 1 and samples >= len(joined)
