@@ -10,16 +10,15 @@ device's ``estopped`` (``lab estop``) it emits ``stop`` and ends the same way, w
 ``ESTOP_EXIT``. Ctrl-C or SIGTERM emits ``stop``; children that do not exit in time are
 terminated, then killed, by PID.
 
-A daemon that dies fails the run, which stops; with ``[record] restart = ["recorder"]`` (or
-``--restart recorder``) a dead recorder is replaced by its standby (started beside it:
-:mod:`lab.recorder`), which writes the next segment, and a new standby is started.
+A daemon that dies fails the run, which stops: a child by its exit code, a daemon of the run
+started elsewhere (``--only``) by its liveliness (:mod:`lab.runtime.supervise`). With
+``[record] restart = ["recorder"]`` (or ``--restart recorder``) a dead recorder is replaced
+by its standby (started beside it: :mod:`lab.recorder`), which writes the next segment, and
+a new standby is started.
 """
 
 from __future__ import annotations
 
-import contextlib
-import os
-import shlex
 import signal
 import subprocess
 import sys
@@ -35,10 +34,10 @@ from lab.core import durations
 from lab.core import messages as msgs
 from lab.core.metrics import tracking
 from lab.errors import ConfigError, LabError
-from lab.recorder import GO, RecordOptions
+from lab.recorder import RecordOptions
 from lab.runplan import RunOptions, RunPlan, summary
-from lab.runtime import placement
-from lab.runtime.daemon import COMMAND_LINE_ENV, READY_TIMEOUT_S, SCHEMAS
+from lab.runtime import placement, supervise
+from lab.runtime.daemon import READY_TIMEOUT_S, SCHEMAS
 
 POLL_S = 0.05  # how often lab up takes the states that came, while the run goes
 COMPILING_HINT_S = 3.0  # waiting this long for ready means kernels compile: say so
@@ -72,6 +71,7 @@ class _Outcome:
     recorded: dict[str, Any] | None = None
     estop: dict[str, Any] | None = None  # the device's first estopped event: sample, by
     faults: list[str] = field(default_factory=list)
+    said: set[str] = field(default_factory=set)  # daemons that sent their last event
     restarts: list[dict[str, Any]] = field(default_factory=list)  # daemons replaced, and why
 
 
@@ -132,7 +132,10 @@ def _up(
     spares: dict[str, subprocess.Popen[bytes]] = {}  # standbys, by the daemon they replace
     cpus = placement.allowed()  # before lab up places itself: its children place within these
     outcome.placement["up"] = placement.place("up", plan.config.run, cpus)
-    with bus.Hub(hub, SCHEMAS) as session:
+    with (
+        bus.Hub(hub, SCHEMAS) as session,
+        supervise.Elsewhere(session, hub.rig, set(expect) - set(local)) as elsewhere,
+    ):
         events = bus.Fifo(session, msgs.key(msgs.Event, hub.rig))
         states = bus.Tap(session, msgs.key(msgs.RigState, hub.rig))
         start_pub = bus.Publisher(
@@ -142,10 +145,10 @@ def _up(
         view_code = None
         try:
             for name in local:
-                children[name] = _spawn(name, opts, expect, record)
+                children[name] = supervise.spawn(name, opts, expect, record)
             if standby:
-                spares["recorder"] = _spawn("recorder", opts, expect, record, standby=True)
-            _wait_ready(events, outcome, expect, children, progress)
+                spares["recorder"] = supervise.spawn("recorder", opts, expect, record, standby=True)
+            _wait_ready(events, outcome, expect, children, elsewhere, progress)
             t0 = time.perf_counter()
             start_pub.put(msgs.encode(_event(msgs.EventKind.START)))
             stopping = False
@@ -153,8 +156,9 @@ def _up(
                 while not _done(outcome, record, children):
                     _take_states(states, angles, bar)
                     _take_events(events, outcome)
-                    _restart(children, spares, outcome, opts, expect, record)
-                    _check_children(children, outcome)
+                    supervise.restart(children, spares, outcome.restarts, opts, expect, record)
+                    supervise.check(children, outcome.faults)
+                    elsewhere.check(outcome.said, outcome.faults)
                     if outcome.estop is not None and not stopping:  # end the run, record it all
                         start_pub.put(msgs.encode(_event(msgs.EventKind.STOP)))
                         stopping = True
@@ -163,12 +167,12 @@ def _up(
         finally:  # the end, Ctrl-C or a failure: stop the run, then reap the children
             start_pub.put(msgs.encode(_event(msgs.EventKind.STOP)))
             for spare in spares.values():
-                _release(spare)
-            codes = _reap(children, EXIT_WAIT_S)
-            _reap(spares, EXIT_WAIT_S)
+                supervise.release(spare)
+            codes = supervise.reap(children, EXIT_WAIT_S)
+            supervise.reap(spares, EXIT_WAIT_S)
             if view is not None:
                 view.terminate()  # its cue to stop serving
-                view_code = _reap({"view": view}, EXIT_WAIT_S)["view"]
+                view_code = supervise.reap({"view": view}, EXIT_WAIT_S)["view"]
             events.close()
             states.close()
             start_pub.close()
@@ -203,52 +207,6 @@ def _event(kind: msgs.EventKind) -> msgs.Event:
     return msgs.Event.of("up", kind, 0, time.time_ns())
 
 
-def _spawn(
-    name: str,
-    opts: RunOptions,
-    expect: tuple[str, ...],
-    record: RecordOptions | None,
-    *,
-    standby: bool = False,
-) -> subprocess.Popen[bytes]:
-    args = [sys.executable, "-m", "lab", "daemon", name, *opts.argv(), "--expect", ",".join(expect)]
-    if name == "recorder" and record is not None:
-        args += record.argv() + (["--standby"] if standby else [])
-    env = {**os.environ, COMMAND_LINE_ENV: os.environ.get(COMMAND_LINE_ENV, shlex.join(sys.argv))}
-    stdin = subprocess.PIPE if standby else subprocess.DEVNULL
-    return subprocess.Popen(args, stdin=stdin, stdout=sys.stderr, env=env)
-
-
-def _restart(
-    children: dict[str, subprocess.Popen[bytes]],
-    spares: dict[str, subprocess.Popen[bytes]],
-    outcome: _Outcome,
-    opts: RunOptions,
-    expect: tuple[str, ...],
-    record: RecordOptions | None,
-) -> None:
-    """Replace each dead daemon that has a live standby by it, and start a new standby."""
-    for name, spare in list(spares.items()):
-        code = children[name].poll()
-        if code is None or code == 0 or spare.poll() is not None:
-            continue
-        try:
-            spare.stdin.write(GO)  # type: ignore[union-attr]  # a standby's stdin is a pipe
-            spare.stdin.flush()  # type: ignore[union-attr]
-        except OSError:  # the standby died too: the run fails on the dead daemon
-            continue
-        outcome.restarts.append({"daemon": name, "exit_code": code})
-        children[name] = spare
-        spares[name] = _spawn(name, opts, expect, record, standby=True)
-
-
-def _release(spare: subprocess.Popen[bytes]) -> None:
-    """Tell a standby it is not needed (end of its stdin)."""
-    if spare.stdin is not None:
-        with contextlib.suppress(OSError):  # it is gone already
-            spare.stdin.close()
-
-
 def _spawn_view(hub: bus.BusConfig, port: int) -> subprocess.Popen[bytes]:
     """`lab view` of the run's rig, a client of this hub, on 127.0.0.1:``port``."""
     args = [sys.executable, "-m", "lab", "view", "--rig", hub.rig, "--port", str(port)]
@@ -262,6 +220,7 @@ def _wait_ready(
     outcome: _Outcome,
     expect: tuple[str, ...],
     children: dict[str, Any],
+    elsewhere: supervise.Elsewhere,
     progress: bool,
 ) -> None:
     begun = time.monotonic()
@@ -274,7 +233,8 @@ def _wait_ready(
                 f"lab: compiling kernels, first run only (waiting for {waiting})", file=sys.stderr
             )
         _take_events(events, outcome, 0.1)
-        _check_children(children, outcome)
+        supervise.check(children, outcome.faults)
+        elsewhere.check(outcome.said, outcome.faults)
         if outcome.faults:
             raise RunFailed("; ".join(outcome.faults))
         if time.monotonic() > deadline:
@@ -289,6 +249,8 @@ def _take_events(events: bus.Fifo, outcome: _Outcome, timeout: float = 0) -> Non
             event = msgs.decode(msgs.Event, received.payload)
         except msgs.MessageError:
             continue
+        if event.kind in (msgs.EventKind.STOPPED, msgs.EventKind.EXITED, msgs.EventKind.FAULT):
+            outcome.said.add(event.daemon)
         if event.kind == msgs.EventKind.READY:
             outcome.ready.add(event.daemon)
             if "cpus" in event.detail:
@@ -329,15 +291,6 @@ def _is_state(payload: bytes) -> bool:
     return True
 
 
-def _check_children(children: dict[str, subprocess.Popen[bytes]], outcome: _Outcome) -> None:
-    for name, child in children.items():
-        code = child.poll()
-        if code not in (None, 0):
-            fault = f"{name} exited with {code}"
-            if fault not in outcome.faults:
-                outcome.faults.append(fault)
-
-
 def _done(
     outcome: _Outcome, record: RecordOptions | None, children: dict[str, subprocess.Popen[bytes]]
 ) -> bool:
@@ -347,23 +300,6 @@ def _done(
     return finished or (
         bool(children) and all(child.poll() is not None for child in children.values())
     )
-
-
-def _reap(children: dict[str, subprocess.Popen[bytes]], timeout: float) -> dict[str, int]:
-    """Wait for the children to exit; terminate, then kill, those that do not, by PID."""
-    deadline = time.monotonic() + timeout
-    for child in children.values():
-        try:
-            child.wait(max(deadline - time.monotonic(), 0.1))
-        except subprocess.TimeoutExpired:
-            child.terminate()
-    for child in children.values():
-        try:
-            child.wait(5.0)
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.wait()
-    return {name: child.returncode for name, child in children.items()}
 
 
 class _Progress:

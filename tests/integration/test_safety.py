@@ -8,8 +8,6 @@ group (killed at teardown).
 
 from __future__ import annotations
 
-import os
-import signal
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -62,15 +60,15 @@ def events(path: Path, rig_name: str) -> list[msgs.Event]:
     return [msgs.decode(msgs.Event, p) for p in payloads]
 
 
-def test_a_killed_controller_leaves_both_joints_at_0_v_once_the_watchdog_runs_out(
+def test_a_killed_controller_elsewhere_leaves_both_joints_at_0_v_and_fails_the_run(
     children: Children, sessions: OpenBus, hub: BusConfig, tmp_path: Path
 ) -> None:
     """The controller runs beside `lab up --only ...` (as on another host) and is SIGKILLed
-    mid-run; the device goes on to its last sample without it. (The recorder then waits for
-    the commands that never come, so Ctrl-C ends the run.)"""
+    mid-run: the device's watchdog zeroes the rig, and `lab up`, which sees its liveliness
+    token go without a last event, fails the run naming it, with the recording finished."""
     path = tmp_path / "run.mcap"
-    options = ("--mode", "realtime", "--duration", "6")
-    here = ("--only", "device,trajectory,recorder", "--record", str(path))
+    options = ("--mode", "realtime", "--duration", "60")
+    here = ("--only", "device,trajectory,recorder", "--record", str(path), "--json")
     session = sessions(joiner(hub))
     up = children.run(up_argv(hub.rig, hub.listen[0], *options, *here))
     daemon = (sys.executable, "-m", "lab", "daemon", "controller")
@@ -78,9 +76,10 @@ def test_a_killed_controller_leaves_both_joints_at_0_v_once_the_watchdog_runs_ou
     seen = wait_state(session, hub.rig, up, 300, RUN_TIMEOUT_S)
     run = LiveRun(up, seen, daemons_of(up.pid), Fifo(session, msgs.key(msgs.Event, hub.rig)))
     controller.kill()
-    assert run.device_finished(RUN_TIMEOUT_S)["samples"] == 6001
-    os.kill(up.pid, signal.SIGINT)
-    assert up.proc.wait(timeout=STOP_TIMEOUT_S) == 130
+    assert up.proc.wait(timeout=STOP_TIMEOUT_S) == 1
+    out = json_out(up)
+    assert [f for f in out["faults"] if f.startswith("controller is gone")], out["faults"]
+    assert out["loop"]["samples"] < 60001  # stopped, not run to the end
     assert not [d for d in run.daemons.values() if running(d)]
     assert not is_unfinished(path)
 
@@ -89,7 +88,7 @@ def test_a_killed_controller_leaves_both_joints_at_0_v_once_the_watchdog_runs_ou
     last = int(recorded(path, hub.rig, msgs.Command)["sample"].max())  # put, then the kill
     truth = recorded(path, hub.rig, msgs.RigTruth)
     after = truth[truth["sample"] >= last + silent + 2]
-    assert len(after) > 1000, f"the kill came at sample {last}, too late to show anything"
+    assert len(after) > 100, f"the run stopped at {truth['sample'].max()}, {last} the last command"
     np.testing.assert_array_equal(after["voltage"], 0.0)  # exactly 0 V on both joints
     assert np.any(truth[truth["sample"] <= last]["voltage"] != 0.0)  # it was moving before
     kinds = (msgs.EventKind.WATCHDOG, msgs.EventKind.WATCHDOG_CLEARED)

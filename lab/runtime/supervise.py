@@ -1,0 +1,126 @@
+"""What `lab up` supervises: the daemons it starts (children, by PID) and the daemons of its
+run that it did not start (elsewhere: on another host, or started by hand), by liveliness.
+
+A child that exits non-zero fails the run. A daemon elsewhere cannot be polled: it fails the
+run when its liveliness token goes without its ``stopped``, ``exited`` or ``fault`` event
+within ``GONE_GRACE_S`` (events and tokens travel apart, so a daemon that ends well may
+take that long to be heard). Killed, or cut off from the hub, it says nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shlex
+import subprocess
+import sys
+import time
+from collections.abc import Iterable
+from typing import Any
+
+from lab import bus
+from lab.recorder import GO, RecordOptions
+from lab.runplan import RunOptions
+from lab.runtime.daemon import COMMAND_LINE_ENV
+
+GONE_GRACE_S = 0.5  # s a daemon elsewhere may be gone before its last event arrives
+Children = dict[str, subprocess.Popen[bytes]]
+
+
+def spawn(
+    name: str,
+    opts: RunOptions,
+    expect: tuple[str, ...],
+    record: RecordOptions | None,
+    *,
+    standby: bool = False,
+) -> subprocess.Popen[bytes]:
+    """`lab daemon NAME` of the run as a fresh interpreter (never a fork of zenoh's process)."""
+    args = [sys.executable, "-m", "lab", "daemon", name, *opts.argv(), "--expect", ",".join(expect)]
+    if name == "recorder" and record is not None:
+        args += record.argv() + (["--standby"] if standby else [])
+    env = {**os.environ, COMMAND_LINE_ENV: os.environ.get(COMMAND_LINE_ENV, shlex.join(sys.argv))}
+    stdin = subprocess.PIPE if standby else subprocess.DEVNULL
+    return subprocess.Popen(args, stdin=stdin, stdout=sys.stderr, env=env)
+
+
+def restart(
+    children: Children,
+    spares: Children,
+    restarts: list[dict[str, object]],
+    opts: RunOptions,
+    expect: tuple[str, ...],
+    record: RecordOptions | None,
+) -> None:
+    """Replace each dead daemon that has a live standby by it, and start a new standby."""
+    for name, spare in list(spares.items()):
+        code = children[name].poll()
+        if code is None or code == 0 or spare.poll() is not None:
+            continue
+        try:
+            spare.stdin.write(GO)  # type: ignore[union-attr]  # a standby's stdin is a pipe
+            spare.stdin.flush()  # type: ignore[union-attr]
+        except OSError:  # the standby died too: the run fails on the dead daemon
+            continue
+        restarts.append({"daemon": name, "exit_code": code})
+        children[name] = spare
+        spares[name] = spawn(name, opts, expect, record, standby=True)
+
+
+def release(spare: subprocess.Popen[bytes]) -> None:
+    """Tell a standby it is not needed (end of its stdin)."""
+    if spare.stdin is not None:
+        with contextlib.suppress(OSError):  # it is gone already
+            spare.stdin.close()
+
+
+def check(children: Children, faults: list[str]) -> None:
+    """Note each child that exited non-zero in ``faults`` (once)."""
+    for name, child in children.items():
+        code = child.poll()
+        if code not in (None, 0):
+            fault = f"{name} exited with {code}"
+            if fault not in faults:
+                faults.append(fault)
+
+
+def reap(children: Children, timeout: float) -> dict[str, int]:
+    """Wait for the children to exit; terminate, then kill, those that do not, by PID."""
+    deadline = time.monotonic() + timeout
+    for child in children.values():
+        try:
+            child.wait(max(deadline - time.monotonic(), 0.1))
+        except subprocess.TimeoutExpired:
+            child.terminate()
+    for child in children.values():
+        try:
+            child.wait(5.0)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+    return {name: child.returncode for name, child in children.items()}
+
+
+class Elsewhere(bus.Presence):
+    """The liveliness of the run's daemons that this `lab up` did not start."""
+
+    def __init__(self, session: Any, rig: str, names: Iterable[str]) -> None:
+        super().__init__(session, rig)
+        self._names = frozenset(names)
+        self._seen: set[str] = set()
+        self._gone: dict[str, float] = {}  # since when (monotonic s), of those seen
+
+    def check(self, said: set[str], faults: list[str]) -> None:
+        """Note in ``faults`` (once) each daemon elsewhere, seen alive, that is gone longer
+        than GONE_GRACE_S without its last event (``said``: the daemons that sent one)."""
+        alive, now = self.alive, time.monotonic()
+        for name in sorted(self._names):
+            if name in alive:
+                self._seen.add(name)
+                self._gone.pop(name, None)
+            elif name in self._seen and name not in said:
+                if now - self._gone.setdefault(name, now) < GONE_GRACE_S:
+                    continue
+                fault = f"{name} is gone without a word (not started here: its host or link?)"
+                if fault not in faults:
+                    faults.append(fault)
