@@ -30,7 +30,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from lab import config, runplan
-from lab.core import identify, loop, tuning
+from lab.core import identify, loop, scoring, tuning
 from lab.core.controllers import Kind
 
 TRUTH = {
@@ -114,7 +114,7 @@ def tune(kind: str, evaluations: int, workers: int, duration: float | None, out:
     cfg = tuned_on.config
     one = time.perf_counter()
     base = {
-        p.trajectory: tuning.score(cfg.rig, cfg.controllers, tuned_on.kind, p.reference, p.dt)
+        p.trajectory: scoring.score(cfg.rig, cfg.controllers, tuned_on.kind, p.reference, p.dt)
         for p in (tuned_on, checked_on)
     }
     one = time.perf_counter() - one  # a gain set: a steps run, then a circle run if not worse
@@ -136,7 +136,7 @@ def tune(kind: str, evaluations: int, workers: int, duration: float | None, out:
         result = tuning.tune(problem, evaluations, 0, pool.map)
     wall = time.perf_counter() - t0
     after = {
-        p.trajectory: tuning.score(cfg.rig, result.config, tuned_on.kind, p.reference, p.dt)
+        p.trajectory: scoring.score(cfg.rig, result.config, tuned_on.kind, p.reference, p.dt)
         for p in (tuned_on, checked_on)
     }
     refused = [w for t in base if (w := tuning.verdict(cfg.rig, base[t], after[t]))]
@@ -173,7 +173,7 @@ def tune(kind: str, evaluations: int, workers: int, duration: float | None, out:
 def fn_reference(duration: float | None) -> None:
     for t in ("circle", "steps"):
         p = runplan.plan("fn", t, duration_s=duration)
-        s = tuning.score(p.config.rig, p.config.controllers, Kind.FN, p.reference, p.dt)
+        s = scoring.score(p.config.rig, p.config.controllers, Kind.FN, p.reference, p.dt)
         for key in ("max_abs_error_deg", "rms_error_deg", "iae_deg_s"):
             b, a = (getattr(m, key) for m in s.metrics.values())
             print(f"   fn (configured) {t:6s} {key:18s} {b:.3f} / {a:.3f}")

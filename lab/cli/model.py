@@ -208,7 +208,7 @@ def tune(
     json_out: JsonOpt = False,
 ) -> int:
     """Tune a controller's gains on the in-process loop, not worse on the other paper trajectory."""
-    from lab.core import tuning
+    from lab.core import scoring, tuning
     from lab.runplan import plan
 
     mdl = model.value if model else None
@@ -219,9 +219,9 @@ def tune(
     cfg, kind = tuned_on.config, tuned_on.kind
     names = tuning.gains(kind, cfg.controllers, _bounds(bound))
 
-    def scores(controllers: Any) -> dict[str, tuning.Score]:
+    def scores(controllers: Any) -> dict[str, scoring.Score]:
         return {
-            p.trajectory: tuning.score(cfg.rig, controllers, kind, p.reference, p.dt)
+            p.trajectory: scoring.score(cfg.rig, controllers, kind, p.reference, p.dt)
             for p in (tuned_on, checked_on)
         }
 

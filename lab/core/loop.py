@@ -71,6 +71,62 @@ def _run(
         rig.step(x, applied, dt, prig)
 
 
+class Run:
+    """A run advanced span by span: the rig and controller state carry over, so any split
+    into spans gives the samples of one :func:`simulate` call bit for bit."""
+
+    def __init__(
+        self,
+        rig_params: rig.RigParams,
+        controllers: ctl.ControllersConfig,
+        kind: ctl.Kind,
+        reference: Trajectory,
+        dt: float,
+    ) -> None:
+        """The rig at rest at the reference's first sample, nothing run yet."""
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0, got {dt}")
+        n = len(reference)
+        q0 = (float(reference.angle[0, 0]), float(reference.angle[0, 1]))
+        self._x = rig.initial_state(rig_params, q0)
+        self._prig = rig.pack(rig_params)
+        self._controller = ctl.make(kind, controllers)
+        self._ref = np.ascontiguousarray(reference.angle, dtype=np.float64)
+        self._bounds = rig.soft_bounds(rig_params)
+        self.done = 0  # samples run so far
+        self.result = SimResult(  # filled up to ``done``
+            dt,
+            kind,
+            reference,
+            np.zeros((n, 2), dtype=np.int64),
+            np.zeros((n, 2)),
+            np.zeros((n, 2)),
+            np.zeros((n, 2, ctl.NTERMS)),
+            np.zeros((n, rig.NTRUTH)),
+        )
+
+    def advance(self, until: int) -> None:
+        """Run the samples from ``done`` up to ``until`` (at most the reference's length)."""
+        k0, k1 = self.done, min(until, len(self._ref))
+        r = self.result
+        _run(
+            self._x,
+            self._prig,
+            int(r.kind),
+            self._controller.params,
+            self._controller.state,
+            self._ref[k0:k1],
+            r.dt,
+            self._bounds,
+            r.counts[k0:k1],
+            r.measured[k0:k1],
+            r.duty[k0:k1],
+            r.terms[k0:k1],
+            r.truth[k0:k1],
+        )
+        self.done = max(k0, k1)
+
+
 def simulate(
     rig_params: rig.RigParams,
     controllers: ctl.ControllersConfig,
@@ -79,32 +135,9 @@ def simulate(
     dt: float,
 ) -> SimResult:
     """Run the whole reference in one process; the rig starts at rest at its first sample."""
-    if not dt > 0:
-        raise ValueError(f"dt must be > 0, got {dt}")
-    n = len(reference)
-    x = rig.initial_state(rig_params, (float(reference.angle[0, 0]), float(reference.angle[0, 1])))
-    controller = ctl.make(kind, controllers)
-    counts = np.zeros((n, 2), dtype=np.int64)
-    measured = np.zeros((n, 2))
-    duty = np.zeros((n, 2))
-    terms = np.zeros((n, 2, ctl.NTERMS))
-    truth = np.zeros((n, rig.NTRUTH))
-    _run(
-        x,
-        rig.pack(rig_params),
-        int(kind),
-        controller.params,
-        controller.state,
-        np.ascontiguousarray(reference.angle, dtype=np.float64),
-        dt,
-        rig.soft_bounds(rig_params),
-        counts,
-        measured,
-        duty,
-        terms,
-        truth,
-    )
-    return SimResult(dt, kind, reference, counts, measured, duty, terms, truth)
+    run = Run(rig_params, controllers, kind, reference, dt)
+    run.advance(len(reference))
+    return run.result
 
 
 def warm_up(rig_params: rig.RigParams, controllers: ctl.ControllersConfig) -> None:

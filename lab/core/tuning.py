@@ -5,12 +5,15 @@ or IAE) on the tuning trajectory divided by the configured gains' own, so 2.0 is
 configured gains and both joints weigh alike. A gain set that holds the duty at +-1 on
 more of the run than allowed (:func:`allowed`) pays a penalty growing with the excess.
 
-The validation trajectory is a constraint of the search, not only a report: each gain set
-runs there first, and one that is worse than the configured gains on any of max |e|, RMS e
-and IAE of either joint, or that :func:`verdict` refuses there, scores ``INFEASIBLE`` plus
-its relative excess (:func:`excess`) without the tuning run. As the configured gains score
-2.0 and are feasible, the search returns gains below 2.0 only if they are not worse on the
-validation trajectory.
+The validation trajectory is a constraint of the search, not only a report: a gain set that
+is worse there than the configured gains on any of max |e|, RMS e and IAE of either joint,
+or that :func:`verdict` refuses there, scores ``INFEASIBLE`` plus its relative excess
+(:func:`excess`); its run there stops once it is certainly worse, and the share it did not
+run is added (:func:`evaluate`). As the configured gains score 2.0 and are feasible, the
+search returns gains below 2.0 only if they are not worse on the validation trajectory.
+With deferred updating a trial replaces its parent only if its objective is not higher, so
+each trial's runs stop once certainly above its parent's objective (:func:`evaluate`): the
+search, its population and its result stay those of exact evaluations.
 ``scipy.optimize.differential_evolution`` searches the bounds (in [0, 1] coordinates,
 logarithmic where the lower bound is > 0: :mod:`lab.core.bounded`), from a population that
 holds the configured gains, with a fixed seed and deferred updating, so a generation is
@@ -33,11 +36,12 @@ from typing import Any, Literal
 import numpy as np
 from scipy.optimize import differential_evolution
 
-from lab.core import JOINTS, loop
+from lab.core import JOINTS
 from lab.core import controllers as ctl
 from lab.core.bounded import Bounded
-from lab.core.metrics import LABELS, JointMetrics, tracking
+from lab.core.metrics import LABELS
 from lab.core.rig import RigParams, rad_per_count
+from lab.core.scoring import Score, Scorer
 from lab.core.trajectory import Trajectory
 from lab.core.units import DEG_PER_RAD
 from lab.errors import LabError
@@ -69,6 +73,7 @@ UNSTABLE_FACTOR = 3.0
 PENALTY = 10.0  # objective added per unit of saturated share beyond the limit
 INFEASIBLE = 3.0  # objective of gains worse than the configured ones on the validation trajectory
 CHECKED = ("max_abs_error_deg", "rms_error_deg", "iae_deg_s")  # not worse on validation
+SURE = 1e-9  # relative margin beyond which a bound so far holds for the whole run, rounded
 
 
 class TuneError(LabError, ValueError):
@@ -115,36 +120,6 @@ def apply(
     changes = {g.name: float(v) for g, v in zip(names, values)}
     table = dataclasses.replace(_table(kind, config), **changes)
     return dataclasses.replace(config, **{kind.name.lower(): table})
-
-
-@dataclass(frozen=True, slots=True)
-class Score:
-    """One gain set on one trajectory: metrics per joint, share of samples at |duty| = 1
-    per joint, and the RMS error (deg) over the run's last tenth per joint."""
-
-    metrics: dict[str, JointMetrics]
-    saturated: tuple[float, float]
-    tail_rms_deg: tuple[float, float]
-
-    @property
-    def finite(self) -> bool:
-        return all(math.isfinite(v) for m in self.metrics.values() for v in m.as_dict().values())
-
-
-def score(
-    rig: RigParams,
-    config: ctl.ControllersConfig,
-    kind: ctl.Kind,
-    reference: Trajectory,
-    dt: float,
-) -> Score:
-    """Run ``kind`` with ``config`` on ``reference`` in process and score it."""
-    result = loop.simulate(rig, config, kind, reference, dt)
-    e = result.error_deg
-    tail = e[-max(1, len(e) // 10) :]
-    sat = np.mean(np.abs(result.duty) >= 1.0 - 1e-9, axis=0)
-    rms = np.sqrt(np.mean(tail * tail, axis=0))
-    return Score(tracking(e, dt), (float(sat[0]), float(sat[1])), (float(rms[0]), float(rms[1])))
 
 
 @dataclass(frozen=True, slots=True)
@@ -216,8 +191,10 @@ def worse(baseline: Score, s: Score) -> list[str]:
     ]
 
 
-def evaluate(problem: Problem, u: np.ndarray) -> float:
-    """The objective of the gains at unit coordinates u; inf if the controller refuses them."""
+def evaluate(problem: Problem, u: np.ndarray, cap: float = math.inf) -> float:
+    """The objective of the gains at unit coordinates u (inf if the controller refuses them):
+    exact if it is at most ``cap``, else some value above ``cap`` (:func:`tune` gives each
+    trial its parent's objective: a trial above it loses, whatever its value)."""
     try:
         config = apply(
             problem.kind,
@@ -227,11 +204,38 @@ def evaluate(problem: Problem, u: np.ndarray) -> float:
         )
     except ValueError:
         return math.inf
-    checked = score(problem.rig, config, problem.kind, problem.validation, problem.dt)
-    beyond = excess(problem.rig, problem.validation_baseline, checked)
-    if beyond > 0.0:
-        return INFEASIBLE + beyond
-    return cost(problem, score(problem.rig, config, problem.kind, problem.reference, problem.dt))
+    tuned = Scorer(problem.rig, config, problem.kind, problem.reference, problem.dt)
+    checked = Scorer(problem.rig, config, problem.kind, problem.validation, problem.dt)
+    base = problem.validation_baseline
+    value = None  # the cost on the tuning trajectory once its run ends or passes the cap
+    while not checked.finished:
+        lower = excess(problem.rig, base, checked.advance())
+        if not checked.finished and lower > SURE:  # certainly worse: stop, count the rest
+            return INFEASIBLE + lower + (1.0 - checked.share)
+        # Below INFEASIBLE, a trial above the cap on the tuning trajectory loses, feasible
+        # or not: that run goes on in step, and whichever settles the trial ends both.
+        if cap < INFEASIBLE and value is None:
+            value = _tuning(problem, tuned, cap, checked.share)
+            if value is not None and value > cap:
+                return value
+    if lower > 0.0:
+        return INFEASIBLE + lower
+    return _tuning(problem, tuned, cap, 1.0) if value is None else value
+
+
+def _tuning(problem: Problem, tuned: Scorer, cap: float, until: float) -> float | None:
+    """Run ``tuned`` on up to the share ``until``: its cost if it ended, or a bound of it above
+    ``cap``; None if neither yet."""
+    while tuned.share < until:
+        c = cost(problem, tuned.advance())
+        if tuned.finished or _above(c, cap):
+            return c
+    return None
+
+
+def _above(value: float, cap: float) -> bool:
+    """Whether value is above cap by more than any rounding of the runs' sums."""
+    return value > cap + SURE * max(1.0, abs(cap))
 
 
 @dataclass(frozen=True, slots=True)
@@ -251,7 +255,7 @@ class Tuned:
         return self.cost < 2.0
 
 
-Mapper = Callable[[Callable[[Any], float], Iterable[Any]], Iterator[float]]
+Mapper = Callable[..., Iterator[float]]  # map(function, *iterables), or a process pool's
 
 
 def population(evaluations: int, dims: int) -> tuple[int, int]:
@@ -268,7 +272,7 @@ def tune(
     progress: Callable[[int, int, float], None] | None = None,
 ) -> Tuned:
     """Differential evolution over ``problem.gains`` within about ``evaluations`` gain sets
-    (each a run on the validation trajectory, then, if not worse there, on the tuning one).
+    (each a run on both trajectories, stopped where :class:`Bound` allows).
 
     ``mapper`` evaluates a generation (``map``, or a process pool's); ``progress`` is called
     after each generation with (generation, generations, best cost so far).
@@ -276,11 +280,19 @@ def tune(
     table = _table(problem.kind, problem.config)
     x0 = [g.to_unit(float(getattr(table, g.name))) for g in problem.gains]
     multiplier, generations = population(evaluations, len(problem.gains))
+    caps: list[float] = []  # each member's objective: its trial's cap (none at first)
     done = 0
+
+    def batch(func: Callable[[Any], float], xs: Iterable[np.ndarray]) -> list[float]:
+        """A generation's trials, trial i against member i (deferred updating): ``func``
+        (``evaluate`` without a cap) with member i's objective as trial i's cap."""
+        xs = list(xs)
+        return list(mapper(partial(evaluate, problem), xs, caps or [math.inf] * len(xs)))
 
     def callback(intermediate_result: Any) -> None:
         nonlocal done
         done += 1
+        caps[:] = [float(e) for e in intermediate_result.population_energies]
         if progress is not None:
             progress(done, generations, float(intermediate_result.fun))
 
@@ -293,7 +305,7 @@ def tune(
         maxiter=generations,
         polish=False,
         updating="deferred",
-        workers=mapper,
+        workers=batch,
         callback=callback,
     )
     if result.fun < 2.0:

@@ -7,7 +7,7 @@ import pytest
 
 from lab.core import controllers as ctl
 from lab.core import rig
-from lab.core.loop import simulate
+from lab.core.loop import Run, simulate
 from lab.runplan import plan
 
 
@@ -33,3 +33,15 @@ def test_rig_starts_at_rest_at_the_first_reference() -> None:
     r = simulate(p.config.rig, p.config.controllers, ctl.Kind.PID, p.reference, p.dt)
     np.testing.assert_allclose(r.truth[0, 0:2], p.reference.angle[0])
     np.testing.assert_array_equal(r.truth[0, 2:4], 0.0)
+
+
+@pytest.mark.parametrize("kind", list(ctl.Kind), ids=lambda k: k.name.lower())
+def test_a_run_in_spans_equals_one_call(kind: ctl.Kind) -> None:
+    p = plan(kind.name.lower(), "steps", "full", duration_s=0.5)
+    whole = simulate(p.config.rig, p.config.controllers, kind, p.reference, p.dt)
+    run = Run(p.config.rig, p.config.controllers, kind, p.reference, p.dt)
+    for until in (1, 1, 137, 138, 400, 10**9):
+        run.advance(until)
+        assert run.done == min(until, len(p.reference))
+    for field in ("counts", "measured", "duty", "terms", "truth"):
+        np.testing.assert_array_equal(getattr(run.result, field), getattr(whole, field))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 from pathlib import Path
 
@@ -12,7 +13,7 @@ from typer.testing import CliRunner
 
 from lab import config, runplan
 from lab.cli import app
-from lab.core import JOINTS, tuning
+from lab.core import JOINTS, loop, scoring, tuning
 from lab.core.controllers import Kind
 
 runner = CliRunner()
@@ -24,7 +25,7 @@ def problem(kind: str, seconds: float = 4.0, steps_s: float = 20.0) -> tuning.Pr
     v = runplan.plan(kind, "steps", model="reduced", duration_s=steps_s)
     cfg = p.config
     base, checked = (
-        tuning.score(cfg.rig, cfg.controllers, p.kind, r.reference, p.dt) for r in (p, v)
+        scoring.score(cfg.rig, cfg.controllers, p.kind, r.reference, p.dt) for r in (p, v)
     )
     names = tuning.gains(p.kind, cfg.controllers)
     return tuning.Problem(
@@ -49,7 +50,7 @@ def test_tuned_gains_beat_the_configured_ones_and_repeat(kind: str) -> None:
     again = tuning.tune(prob, 16, seed=1)
     assert first.values == again.values and first.cost == again.cost
     assert first.improved  # below 2.0: the configured gains, which the first population holds
-    after = tuning.score(prob.rig, first.config, prob.kind, prob.reference, prob.dt)
+    after = scoring.score(prob.rig, first.config, prob.kind, prob.reference, prob.dt)
     for joint, m in after.metrics.items():
         assert m.max_abs_error_deg < prob.baseline.metrics[joint].max_abs_error_deg
     assert [s[0] for s in seen] == list(range(1, first.generations + 1))
@@ -60,7 +61,7 @@ def test_the_chosen_gains_are_not_worse_on_the_validation_trajectory() -> None:
     prob = problem("pid")
     tuned = tuning.tune(prob, 12, seed=3)
     assert tuned.improved
-    checked = tuning.score(prob.rig, tuned.config, prob.kind, prob.validation, prob.dt)
+    checked = scoring.score(prob.rig, tuned.config, prob.kind, prob.validation, prob.dt)
     base = prob.validation_baseline
     for joint in JOINTS:
         for key in tuning.CHECKED:
@@ -69,12 +70,68 @@ def test_the_chosen_gains_are_not_worse_on_the_validation_trajectory() -> None:
     # Gains that track the circle better still but overshoot the step are not chosen.
     aggressive = {"kp_v_per_deg": 17.45, "ti_s": 0.0758, "td_s": 0.0862}
     harsh = tuning.apply(prob.kind, prob.config, list(prob.gains), aggressive.values())
-    on_circle = tuning.score(prob.rig, harsh, prob.kind, prob.reference, prob.dt)
+    on_circle = scoring.score(prob.rig, harsh, prob.kind, prob.reference, prob.dt)
     assert tuning.cost(prob, on_circle) < tuned.cost
-    on_steps = tuning.score(prob.rig, harsh, prob.kind, prob.validation, prob.dt)
+    on_steps = scoring.score(prob.rig, harsh, prob.kind, prob.validation, prob.dt)
     assert tuning.worse(base, on_steps) and tuning.excess(prob.rig, base, on_steps) > 0
     u = [g.to_unit(aggressive[g.name]) for g in prob.gains]
     assert tuning.evaluate(prob, np.array(u)) > tuning.INFEASIBLE
+
+
+def test_an_evaluation_is_exact_up_to_the_cap_and_above_it_beyond() -> None:
+    """What keeps the capped search that of exact evaluations."""
+    prob = problem("pid", steps_s=40.0)  # two steps
+    sets = [
+        {g.name: getattr(prob.config.pid, g.name) for g in prob.gains},  # 2.0
+        {"kp_v_per_deg": 17.45, "ti_s": 0.0758, "td_s": 0.0862},  # worse on the steps
+        {"kp_v_per_deg": 0.3, "ti_s": 5.0, "td_s": 0.0},  # worse on both
+        {"kp_v_per_deg": 4.0, "ti_s": 0.5, "td_s": 0.005},
+        {"kp_v_per_deg": 20.0, "ti_s": 0.02, "td_s": 0.1},
+    ]
+    for gains in sets:
+        u = np.array([g.to_unit(gains[g.name]) for g in prob.gains])
+        exact = tuning.evaluate(prob, u)
+        for cap in (0.5, 1.5, 2.0, 2.5, 3.0, 3.5, exact):
+            value = tuning.evaluate(prob, u, cap)
+            assert value == exact if exact <= cap else value > cap, (gains, cap, exact, value)
+
+
+@pytest.mark.parametrize("kind", ["pid", "fpid"])
+def test_a_search_with_each_trial_capped_at_its_parent_is_the_exact_search(
+    kind: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    prob = problem(kind, steps_s=40.0)
+    ran = {"samples": 0}
+    advance = loop.Run.advance
+
+    def counted(run: loop.Run, until: int) -> None:
+        before = run.done
+        advance(run, until)
+        ran["samples"] += run.done - before
+
+    monkeypatch.setattr(loop.Run, "advance", counted)
+    capped = tuning.tune(prob, 24, seed=2)
+    capped_samples, ran["samples"] = ran["samples"], 0
+    exact = tuning.tune(prob, 24, seed=2, mapper=lambda f, xs, caps: map(f, xs))
+    assert capped == exact
+    assert capped_samples != ran["samples"]  # the caps changed how far runs went, not the search
+
+
+def test_a_run_scored_span_by_span_is_bounded_from_below_then_scored_whole() -> None:
+    p = runplan.plan("pid", "steps", model="reduced", duration_s=40.0)
+    cfg = p.config
+    whole = scoring.score(cfg.rig, cfg.controllers, p.kind, p.reference, p.dt)
+    scorer = scoring.Scorer(cfg.rig, cfg.controllers, p.kind, p.reference, p.dt)
+    seen = []
+    while not scorer.finished:
+        seen.append((scorer.advance(), scorer.share))
+    assert [share for _, share in seen[:2]] == [1000 / 40001, 2000 / 40001]
+    assert seen[-1] == (whole, 1.0)
+    for (earlier, _), (later, _) in itertools.pairwise(seen):  # the bounds only grow
+        for j in JOINTS:
+            for key in tuning.CHECKED:
+                assert getattr(earlier.metrics[j], key) <= getattr(later.metrics[j], key)
+                assert getattr(earlier.metrics[j], key) <= getattr(whole.metrics[j], key)
 
 
 def test_another_seed_searches_elsewhere() -> None:
@@ -85,17 +142,17 @@ def test_another_seed_searches_elsewhere() -> None:
 def test_saturating_and_unstable_gains_are_refused() -> None:
     p = runplan.plan("pid", "steps", model="reduced", duration_s=20.0)
     cfg = p.config
-    base = tuning.score(cfg.rig, cfg.controllers, p.kind, p.reference, p.dt)
+    base = scoring.score(cfg.rig, cfg.controllers, p.kind, p.reference, p.dt)
     assert tuning.verdict(cfg.rig, base, base) == ""
     bang = dataclasses.replace(
         cfg.controllers, pid=dataclasses.replace(cfg.controllers.pid, kp_v_per_deg=500.0)
     )
-    why = tuning.verdict(cfg.rig, base, tuning.score(cfg.rig, bang, p.kind, p.reference, p.dt))
+    why = tuning.verdict(cfg.rig, base, scoring.score(cfg.rig, bang, p.kind, p.reference, p.dt))
     assert "saturated" in why
     hunting = dataclasses.replace(
         cfg.controllers, pid=dataclasses.replace(cfg.controllers.pid, kp_v_per_deg=0.05, ti_s=0.005)
     )
-    why = tuning.verdict(cfg.rig, base, tuning.score(cfg.rig, hunting, p.kind, p.reference, p.dt))
+    why = tuning.verdict(cfg.rig, base, scoring.score(cfg.rig, hunting, p.kind, p.reference, p.dt))
     assert "unstable" in why or "saturated" in why
 
 
