@@ -21,14 +21,13 @@ from __future__ import annotations
 import threading
 from collections.abc import Mapping
 from types import TracebackType
-from typing import Self
 
 import zenoh
 
 from lab.bus.config import BusConfig, viewer_endpoints
 from lab.bus.presence import ALIVE_PREFIX
 from lab.bus.schemas import serve_schemas
-from lab.bus.session import open_session
+from lab.bus.session import Closing, open_session
 from lab.core.messages import NAMESPACE, Schema
 
 QUEUE = 1 << 14  # samples the relay may fall behind before zenoh drops the oldest
@@ -69,7 +68,7 @@ class Hub:
         self.close()
 
 
-class Relay:
+class Relay(Closing):
     """Relays ``bus`` onto ``public`` until closed (a context manager), every rig of it, with
     ``schemas`` for each rig that has a token."""
 
@@ -162,14 +161,3 @@ class Relay:
         self._alive.undeclare()
         for entity in (*tokens, *served, self._watch):
             entity.undeclare()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

@@ -220,17 +220,11 @@ def open_session(
     )
 
 
-class Declared:
-    """Owns one zenoh entity; ``close()`` (idempotent) or leaving ``with`` undeclares it."""
-
-    def __init__(self, entity: Any) -> None:
-        self._entity = entity
-        self._open = True
+class Closing:
+    """A context manager whose ``with`` ends by ``close()``."""
 
     def close(self) -> None:
-        if self._open:
-            self._open = False
-            self._entity.undeclare()
+        raise NotImplementedError
 
     def __enter__(self) -> Self:
         return self
@@ -242,3 +236,16 @@ class Declared:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+class Declared(Closing):
+    """Owns one zenoh entity; ``close()`` (idempotent) or leaving ``with`` undeclares it."""
+
+    def __init__(self, entity: Any) -> None:
+        self._entity = entity
+        self._open = True
+
+    def close(self) -> None:
+        if self._open:
+            self._open = False
+            self._entity.undeclare()
