@@ -331,12 +331,9 @@ def estop(cfg: bus.BusConfig, timeout_s: float = CONFIRM_S) -> str:
             return f"e-stop: both joints at 0 V from sample {reply.sample}"
         return None
 
-    with _reaching(cfg, "device") as (_, events, publisher):
-        publisher.put(msgs.encode(msgs.Event.of("estop", msgs.EventKind.ESTOP, 0, time.time_ns())))
-        confirmed = _reply(events, timeout_s, confirms)
-    if confirmed is None:
-        raise NotConfirmed(f"no device confirmed the e-stop within {timeout_s:g} s")
-    return confirmed
+    return _ask_device(
+        cfg, msgs.EventKind.ESTOP, confirms, timeout_s, "no device confirmed the e-stop"
+    )
 
 
 def stop(cfg: bus.BusConfig, timeout_s: float = CONFIRM_S) -> str:
@@ -351,9 +348,24 @@ def stop(cfg: bus.BusConfig, timeout_s: float = CONFIRM_S) -> str:
             return "the device stopped before the run started"
         return None
 
+    return _ask_device(
+        cfg, msgs.EventKind.STOP, confirms, timeout_s, "the device did not confirm the stop"
+    )
+
+
+def _ask_device(
+    cfg: bus.BusConfig,
+    kind: msgs.EventKind,
+    confirms: Callable[[msgs.Event], str | None],
+    timeout_s: float,
+    unconfirmed: str,
+) -> str:
+    """Emit an operator's event of ``kind`` (named after it) to the device of ``cfg.rig`` and
+    return the line ``confirms`` makes of its reply; NotConfirmed with ``unconfirmed`` if none
+    comes within ``timeout_s``."""
     with _reaching(cfg, "device") as (_, events, publisher):
-        publisher.put(msgs.encode(msgs.Event.of("stop", msgs.EventKind.STOP, 0, time.time_ns())))
+        publisher.put(msgs.encode(msgs.Event.of(kind.value, kind, 0, time.time_ns())))
         confirmed = _reply(events, timeout_s, confirms)
     if confirmed is None:
-        raise NotConfirmed(f"the device did not confirm the stop within {timeout_s:g} s")
+        raise NotConfirmed(f"{unconfirmed} within {timeout_s:g} s")
     return confirmed
