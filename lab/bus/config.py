@@ -57,6 +57,25 @@ def check_endpoint(endpoint: str, *, listening: bool) -> None:
 
 
 @dataclass(frozen=True, slots=True)
+class TlsConfig:
+    """``[bus.tls]``: the rig's certificate authority and the certificate with its key that
+    every session of the rig shows (PEM files; all three "" for no TLS). See lab.bus.tls."""
+
+    ca: str = ""  # the CA that signed the rig's certificate: links must show one it signed
+    certificate: str = ""  # the rig's certificate, one for all its hosts (like its password)
+    key: str = ""  # the certificate's private key
+
+    def __post_init__(self) -> None:
+        given = [name for name in ("ca", "certificate", "key") if getattr(self, name)]
+        if given and len(given) != 3:
+            raise ValueError(f"give ca, certificate and key together (got {', '.join(given)})")
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.ca)
+
+
+@dataclass(frozen=True, slots=True)
 class BusConfig:
     """Where a process meets the others of its rig, and how it proves it belongs to it."""
 
@@ -65,6 +84,7 @@ class BusConfig:
     connect: tuple[str, ...]  # endpoints of peers to connect to (retried until they appear)
     credentials: str  # file of the rig's user:password; "": the rig's own (lab.bus.credentials)
     viewers: Literal["auto"] | tuple[str, ...]  # the hub's endpoints for viewers; auto: port + 1
+    tls: TlsConfig = TlsConfig()  # TLS with the rig's certificates on tls/ endpoints (optional)
 
     def __post_init__(self) -> None:
         check_name(self.rig, "rig name")
@@ -119,7 +139,8 @@ def joiner(cfg: BusConfig) -> BusConfig:
 
 def viewer_endpoints(cfg: BusConfig) -> tuple[str, ...]:
     """Where the hub of ``cfg`` listens for viewers: ``[bus] viewers``, or (auto) each IP
-    endpoint of ``[bus] listen`` on the next port (a free port for a free port)."""
+    endpoint of ``[bus] listen`` on the next port (a free port for a free port), over TCP for
+    a TLS hub (viewers hold no secret and need none: what the relay gives is public)."""
     if cfg.viewers != "auto":
         return cfg.viewers
     out = []
@@ -129,7 +150,7 @@ def viewer_endpoints(cfg: BusConfig) -> tuple[str, ...]:
             proto, host, port = split
             if port == 65535:
                 raise BusError(f"viewers: no port after {endpoint}; set [bus] viewers")
-            out.append(f"{proto}/{host}:{port + 1 if port else 0}")
+            out.append(f"{'tcp' if proto == 'tls' else proto}/{host}:{port + 1 if port else 0}")
     return tuple(out)
 
 

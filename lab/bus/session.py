@@ -14,6 +14,11 @@ grants the links it opened, which reach only its configured hub and the peers th
 authenticated mesh told it of; the hub opens no link and grants the rig's user alone. Every
 link is thus checked by user name at the end that accepted it, never by its interface.
 
+TLS is optional: with ``[bus.tls]`` set (lab.bus.certificates makes the files) and ``tls/``
+endpoints, every link of the rig's sessions is mutual TLS with the rig's certificate, so a
+link must also show a certificate the rig's CA signed; user/password authentication and the
+policy stay as above. Viewers keep TCP (``bus.viewer_endpoints``).
+
 Viewers hold no credentials, so they cannot link to the rig's sessions at all: they are
 clients of the hub's ``public`` session, on ``[bus] viewers``, which ``lab.bus.relay``
 feeds one way. A ``public`` session accepts only subscriptions, liveliness watches and
@@ -27,17 +32,18 @@ import os
 import re
 import time
 from collections.abc import Iterable
+from pathlib import Path
 from types import TracebackType
 from typing import Any, Self
 
 import zenoh
 
 from lab.bus import credentials
-from lab.bus.config import BusConfig, override
+from lab.bus.config import BusConfig, TlsConfig, override
 from lab.bus.credentials import Credentials
 from lab.bus.schemas import SCHEMA_PREFIX
 from lab.core.messages import NAMESPACE
-from lab.errors import BusError
+from lab.errors import BusError, ConfigError
 
 CLIENT_RETRY_S = 0.25  # how often a viewer tries again to reach the hub
 RUNTIME = (
@@ -111,6 +117,30 @@ def _rig_policy(user: str, opens_links: bool) -> dict[str, Any]:
     }
 
 
+def _tls(tls: TlsConfig, *, read_only: bool, public: bool) -> dict[str, Any]:
+    """zenoh's TLS link settings for ``tls`` (files expanded, unchecked). A rig's session
+    shows the rig's certificate both ways and takes only links that show one the rig's CA
+    signed (mutual TLS); the public side shows it to viewers and asks them none; a viewer
+    checks it. Names are not checked: the certificate is the rig's, not a host's."""
+    ca, cert, key = (str(Path(f).expanduser()) for f in (tls.ca, tls.certificate, tls.key))
+    out: dict[str, Any] = {"root_ca_certificate": ca, "verify_name_on_connect": False}
+    if not read_only:
+        out |= {"listen_certificate": cert, "listen_private_key": key, "enable_mtls": not public}
+    if not (read_only or public):
+        out |= {"connect_certificate": cert, "connect_private_key": key}
+    return out
+
+
+def _check_readable(tls: TlsConfig) -> None:
+    """ConfigError (one line) naming the first file of ``tls`` that cannot be read."""
+    for name in ("ca", "certificate", "key"):
+        path = Path(getattr(tls, name)).expanduser()
+        try:
+            path.read_bytes()
+        except OSError as exc:
+            raise ConfigError(f"bus.tls.{name}: cannot read {path}: {exc.strerror}") from None
+
+
 def _view_policy(read_only: bool) -> dict[str, Any]:
     """All flows one way, only observing the other: a viewer's (read_only) or the hub's public
     side's, whose links may subscribe, watch liveliness and query schemas, nothing else."""
@@ -150,18 +180,18 @@ def zenoh_config(
         "scouting": {"multicast": {"enabled": False}, "gossip": {"autoconnect_strategy": GOSSIP}},
         "timestamping": {"enabled": True},
     }
+    if cfg.tls.enabled:
+        conf["transport"] = {"link": {"tls": _tls(cfg.tls, read_only=read_only, public=public)}}
     if read_only or public:
         conf["access_control"] = _view_policy(read_only)
         return conf
     if credentials is None:
         raise ValueError("an authenticated session needs credentials")
-    conf["transport"] = {
-        "auth": {
-            "usrpwd": {
-                "user": credentials.user,
-                "password": credentials.password,
-                "dictionary_file": str(credentials.path),
-            }
+    conf.setdefault("transport", {})["auth"] = {
+        "usrpwd": {
+            "user": credentials.user,
+            "password": credentials.password,
+            "dictionary_file": str(credentials.path),
         }
     }
     conf["access_control"] = _rig_policy(credentials.user, opens_links=bool(cfg.connect))
@@ -192,6 +222,8 @@ def open_session(
     """
     cfg = override(cfg, listen, connect)
     creds = None if read_only or public else credentials.load(cfg.credentials, cfg.rig)
+    if cfg.tls.enabled:
+        _check_readable(cfg.tls)
     conf = json.dumps(zenoh_config(cfg, creds, read_only=read_only, public=public, router=router))
     os.environ.setdefault("ZENOH_RUNTIME", RUNTIME)  # read when the first session opens
     deadline = time.monotonic() + wait_s

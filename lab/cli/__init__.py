@@ -1,7 +1,8 @@
 """The `lab` command line (typer), one module per verb group.
 
 ``run`` (sim, up, daemon), ``view`` (echo, status, switch, stop, estop, view), ``recordings``
-(info, report, compare, recover, replay), ``model`` (identify, tune); ``options`` holds the
+(info, report, compare, recover, replay), ``model`` (identify, tune), ``security``
+(certificates); ``options`` holds the
 option types they share and ``tables`` the metrics table. Every error a user can cause ends
 in one line on stderr naming the problem and exit code 2; a run that fails ends with exit
 code 1, an e-stopped run with 3 (``lab.runtime.up.ESTOP_EXIT``), Ctrl-C with 130, SIGTERM
@@ -16,7 +17,7 @@ from typing import Any
 import typer
 from typer.core import TyperGroup
 
-from lab.cli import model, recordings, run, view
+from lab.cli import model, recordings, run, security, view
 from lab.errors import LabError
 
 __all__ = ["INTERRUPTED", "app", "main"]
@@ -85,6 +86,7 @@ for command in (
     view.stop,
     view.estop,
     view.view,
+    security.certificates,
     recordings.info,
     recordings.report,
     recordings.compare,

@@ -267,6 +267,17 @@ def test_bad_endpoint_in_config_file_is_a_config_error() -> None:
         build(BusConfig, {**table, "listen": [], "rig": "a/*"}, "bus")
     with pytest.raises(ConfigError, match=r"^bus: endpoint 'tcp/h': expected host:port"):
         build(BusConfig, {**table, "listen": [], "viewers": ["tcp/h"]}, "bus")
+    with pytest.raises(ConfigError, match=r"^bus\.tls: give ca, certificate and key together"):
+        build(BusConfig, {**table, "listen": [], "tls": {"ca": "ca.pem"}}, "bus")
+    missing = build(
+        BusConfig,
+        {**table, "listen": [], "tls": dict.fromkeys(("ca", "certificate", "key"), "/nowhere.pem")},
+        "bus",
+    )
+    with pytest.raises(
+        ConfigError, match=r"^bus\.tls\.ca: cannot read /nowhere\.pem: No such file"
+    ):
+        open_session(missing)
 
 
 def test_listen_overrides_connect_extends_and_joiner_reuses_the_hub_hosts() -> None:
@@ -292,6 +303,8 @@ def test_viewers_join_the_next_port_or_the_configured_endpoints() -> None:
     assert watcher(cfg) == dataclasses.replace(
         cfg, listen=(), connect=("tcp/127.0.0.1:7449", "tcp/[::1]:9001")
     )  # not [bus] connect: those are authenticated peers
+    tls = dataclasses.replace(cfg, listen=("tls/0.0.0.0:7448",))
+    assert viewer_endpoints(tls) == ("tcp/0.0.0.0:7449",)  # viewers need no certificate
     chosen = dataclasses.replace(cfg, viewers=("tcp/10.0.0.1:80",))
     assert viewer_endpoints(chosen) == ("tcp/10.0.0.1:80",)
     with pytest.raises(BusError, match=r"no port after tcp/127\.0\.0\.1:65535"):
