@@ -424,36 +424,38 @@ def test_the_relay_gives_viewers_the_bus_one_way(hub: BusConfig, sessions: OpenB
     schema = Schema("lab_msgs/msg/RigState", "ros2msg", b"uint64 k\n", "cdr")
     viewer = sessions(watcher(hub), read_only=True, wait_s=WAIT)
     with (
-        Relay(server, public, {"rig/state": schema}),
-        Fifo(server, rig_key(hub.rig, "controller/**")) as server_inbox,
-        Fifo(public, rig_key(hub.rig, "controller/**")) as public_inbox,
-        Fifo(viewer, rig_key(hub.rig, "rig/**")) as viewer_inbox,
-        Publisher(daemon, rig_key(hub.rig, "rig/state"), Flow.LOOP, CDR) as state_pub,
         declare_alive(daemon, hub.rig, "device"),
-        Presence(viewer, hub.rig) as presence,
-        Presence(server, hub.rig) as server_presence,
+        Presence(viewer, hub.rig) as presence,  # watches on past the relay's close
     ):
-        assert presence.wait_alive({"device"}, WAIT) == frozenset()  # the token, mirrored
-        assert state_pub.wait_matched(WAIT)
-        received = None
-        while received is None:  # the relay subscribes once it sees the viewer's subscription
-            state_pub.put(b"state", seq=7)
-            received = viewer_inbox.get(0.1)
-        assert (received.payload, received.seq, received.key) == (
-            b"state",
-            7,
-            rig_key(hub.rig, "rig/state"),
-        )
-        assert received.sent_ns is not None  # the daemon's timestamp, relayed
-        with _client(watcher(hub), None) as stranger:  # no access policy of its own
-            stranger.put(rig_key(hub.rig, "controller/command"), b"move!")
-            token = stranger.liveliness().declare_token(rig_key(hub.rig, "alive/controller"))
-            assert fetch_schemas(stranger, hub.rig, WAIT) == {"rig/state": schema}  # the fence
-            assert public_inbox.get(0) is None and server_inbox.get(0) is None
-            assert presence.alive == {"device"} and server_presence.alive == {"device"}
-            token.undeclare()
-    with Presence(viewer, hub.rig) as presence:
-        assert presence.wait_gone({"device"}, WAIT) == frozenset()  # the relay closed
+        with (
+            Relay(server, public, {"rig/state": schema}),
+            Fifo(server, rig_key(hub.rig, "controller/**")) as server_inbox,
+            Fifo(public, rig_key(hub.rig, "controller/**")) as public_inbox,
+            Fifo(viewer, rig_key(hub.rig, "rig/**")) as viewer_inbox,
+            Publisher(daemon, rig_key(hub.rig, "rig/state"), Flow.LOOP, CDR) as state_pub,
+            Presence(server, hub.rig) as server_presence,
+        ):
+            assert presence.wait_alive({"device"}, WAIT) == frozenset()  # the token, mirrored
+            assert state_pub.wait_matched(WAIT)
+            received = None
+            while received is None:  # the relay subscribes once it sees the viewer's subscription
+                state_pub.put(b"state", seq=7)
+                received = viewer_inbox.get(0.1)
+            assert (received.payload, received.seq, received.key) == (
+                b"state",
+                7,
+                rig_key(hub.rig, "rig/state"),
+            )
+            assert received.sent_ns is not None  # the daemon's timestamp, relayed
+            with _client(watcher(hub), None) as stranger:  # no access policy of its own
+                stranger.put(rig_key(hub.rig, "controller/command"), b"move!")
+                token = stranger.liveliness().declare_token(rig_key(hub.rig, "alive/controller"))
+                assert fetch_schemas(stranger, hub.rig, WAIT) == {"rig/state": schema}  # the fence
+                assert public_inbox.get(0) is None and server_inbox.get(0) is None
+                assert presence.alive == {"device"} and server_presence.alive == {"device"}
+                token.undeclare()
+        # The relay closed with the daemon's token still declared: its mirror is gone.
+        assert presence.wait_gone({"device"}, WAIT) == frozenset()
 
 
 def test_read_only_session_cannot_write(hub: BusConfig, sessions: OpenBus) -> None:
