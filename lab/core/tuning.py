@@ -272,7 +272,7 @@ def tune(
     progress: Callable[[int, int, float], None] | None = None,
 ) -> Tuned:
     """Differential evolution over ``problem.gains`` within about ``evaluations`` gain sets
-    (each a run on both trajectories, stopped where :class:`Bound` allows).
+    (each a run on both trajectories, stopped where the outcome is certain: :func:`evaluate`).
 
     ``mapper`` evaluates a generation (``map``, or a process pool's); ``progress`` is called
     after each generation with (generation, generations, best cost so far).
@@ -280,14 +280,18 @@ def tune(
     table = _table(problem.kind, problem.config)
     x0 = [g.to_unit(float(getattr(table, g.name))) for g in problem.gains]
     multiplier, generations = population(evaluations, len(problem.gains))
-    caps: list[float] = []  # each member's objective: its trial's cap (none at first)
+    caps: list[float] = []  # trial i's cap: member i's objective (none for the first population)
     done = 0
 
     def batch(func: Callable[[Any], float], xs: Iterable[np.ndarray]) -> list[float]:
-        """A generation's trials, trial i against member i (deferred updating): ``func``
-        (``evaluate`` without a cap) with member i's objective as trial i's cap."""
+        """Evaluate a batch as scipy's ``func`` (``evaluate`` without a cap) would, trial i of a
+        generation with member i's objective as its cap (deferred updating: trial i competes
+        with member i alone)."""
         xs = list(xs)
-        return list(mapper(partial(evaluate, problem), xs, caps or [math.inf] * len(xs)))
+        values = list(mapper(partial(evaluate, problem), xs, caps or [math.inf] * len(xs)))
+        if not caps:  # the first population: until a generation says who is where, its worst
+            caps[:] = [max(values)] * len(values)
+        return values
 
     def callback(intermediate_result: Any) -> None:
         nonlocal done
