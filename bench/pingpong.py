@@ -69,11 +69,18 @@ def _session(port: int, listen: bool, credentials: str | None = None, auth: bool
         if not listen:  # a peer's default listener is tcp/[::]:0, every interface
             conf["listen"] = {"endpoints": ["tcp/127.0.0.1:0"]}
     else:
-        from lab.bus import BusConfig, zenoh_config
+        from lab.bus import BusConfig, TlsConfig, zenoh_config
         from lab.bus.credentials import load
 
         listen_at = (endpoint,) if listen else ("tcp/127.0.0.1:0",)
-        cfg = BusConfig("bench", listen_at, () if listen else (endpoint,), credentials, "auto")
+        cfg = BusConfig(
+            "bench",
+            listen_at,
+            () if listen else (endpoint,),
+            credentials,
+            "auto",
+            TlsConfig("", "", ""),
+        )
         conf = zenoh_config(cfg, load(credentials, "bench"))
         if not auth:
             del conf["transport"], conf["access_control"]

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from lab.bus.config import (
         BusConfig,
+        TlsConfig,
         check_endpoint,
         check_name,
         joiner,
@@ -42,6 +43,7 @@ __all__ = [
     "Received",
     "Relay",
     "Tap",
+    "TlsConfig",
     "alive",
     "check_endpoint",
     "check_name",

@@ -61,9 +61,9 @@ class TlsConfig:
     """``[bus.tls]``: the rig's certificate authority and the certificate with its key that
     every session of the rig shows (PEM files; all three "" for no TLS). See lab.bus.tls."""
 
-    ca: str = ""  # the CA that signed the rig's certificate: links must show one it signed
-    certificate: str = ""  # the rig's certificate, one for all its hosts (like its password)
-    key: str = ""  # the certificate's private key
+    ca: str  # the CA that signed the rig's certificate: links must show one it signed
+    certificate: str  # the rig's certificate, one for all its hosts (like its password)
+    key: str  # the certificate's private key
 
     def __post_init__(self) -> None:
         given = [name for name in ("ca", "certificate", "key") if getattr(self, name)]
@@ -84,7 +84,7 @@ class BusConfig:
     connect: tuple[str, ...]  # endpoints of peers to connect to (retried until they appear)
     credentials: str  # file of the rig's user:password; "": the rig's own (lab.bus.credentials)
     viewers: Literal["auto"] | tuple[str, ...]  # the hub's endpoints for viewers; auto: port + 1
-    tls: TlsConfig = TlsConfig()  # TLS with the rig's certificates on tls/ endpoints (optional)
+    tls: TlsConfig  # TLS with the rig's certificates on tls/ endpoints (optional)
 
     def __post_init__(self) -> None:
         check_name(self.rig, "rig name")

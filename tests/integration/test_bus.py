@@ -26,6 +26,7 @@ from lab.bus import (
     Presence,
     Publisher,
     Relay,
+    TlsConfig,
     alive,
     credentials,
     declare_alive,
@@ -50,13 +51,14 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 
 CDR = "application/cdr"
 WAIT = 10.0  # s: generous upper bound for anything that should take milliseconds
+NO_TLS = TlsConfig("", "", "")
 
 CHILD_PUBLISHER = """
 import sys
-from lab.bus import BusConfig, Flow, Publisher, joiner, open_session
+from lab.bus import BusConfig, Flow, Publisher, TlsConfig, joiner, open_session
 from lab.core.messages import rig_key
 rig, hub, keys, n = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
-cfg = joiner(BusConfig(rig=rig, listen=(hub,), connect=(), credentials=keys, viewers="auto"))
+cfg = joiner(BusConfig(rig, (hub,), (), keys, "auto", TlsConfig("", "", "")))
 state = rig_key(rig, "rig/state")
 with open_session(cfg) as session, Publisher(session, state, Flow.LOOP, "application/cdr") as pub:
     if not pub.wait_matched(10.0):
@@ -69,9 +71,9 @@ with open_session(cfg) as session, Publisher(session, state, Flow.LOOP, "applica
 
 CHILD_ALIVE = """
 import sys
-from lab.bus import BusConfig, declare_alive, joiner, open_session
+from lab.bus import BusConfig, TlsConfig, declare_alive, joiner, open_session
 rig, hub, keys = sys.argv[1], sys.argv[2], sys.argv[3]
-cfg = joiner(BusConfig(rig=rig, listen=(hub,), connect=(), credentials=keys, viewers="auto"))
+cfg = joiner(BusConfig(rig, (hub,), (), keys, "auto", TlsConfig("", "", "")))
 with open_session(cfg) as session, declare_alive(session, rig, "device"):
     print("alive", flush=True)
     sys.stdin.read()
@@ -260,7 +262,7 @@ def test_port_in_use_is_a_one_line_bus_error(hub: BusConfig) -> None:
 
 def test_bad_endpoint_in_config_file_is_a_config_error() -> None:
     table = {"rig": "r", "listen": ["tcp/localhost"], "connect": [], "credentials": ""}
-    table["viewers"] = "auto"
+    table |= {"viewers": "auto", "tls": {"ca": "", "certificate": "", "key": ""}}
     with pytest.raises(ConfigError, match=r"^bus: endpoint 'tcp/localhost': expected host:port"):
         build(BusConfig, table, "bus")
     with pytest.raises(ConfigError, match="rig name"):
@@ -268,7 +270,11 @@ def test_bad_endpoint_in_config_file_is_a_config_error() -> None:
     with pytest.raises(ConfigError, match=r"^bus: endpoint 'tcp/h': expected host:port"):
         build(BusConfig, {**table, "listen": [], "viewers": ["tcp/h"]}, "bus")
     with pytest.raises(ConfigError, match=r"^bus\.tls: give ca, certificate and key together"):
-        build(BusConfig, {**table, "listen": [], "tls": {"ca": "ca.pem"}}, "bus")
+        build(
+            BusConfig,
+            {**table, "listen": [], "tls": {"ca": "ca.pem", "certificate": "", "key": ""}},
+            "bus",
+        )
     missing = build(
         BusConfig,
         {**table, "listen": [], "tls": dict.fromkeys(("ca", "certificate", "key"), "/nowhere.pem")},
@@ -281,7 +287,7 @@ def test_bad_endpoint_in_config_file_is_a_config_error() -> None:
 
 
 def test_listen_overrides_connect_extends_and_joiner_reuses_the_hub_hosts() -> None:
-    cfg = BusConfig("r", ("tcp/127.0.0.1:7448", "tcp/[::1]:7448"), ("tcp/h:1",), "", "auto")
+    cfg = BusConfig("r", ("tcp/127.0.0.1:7448", "tcp/[::1]:7448"), ("tcp/h:1",), "", "auto", NO_TLS)
     assert override(cfg, ["tcp/10.0.0.1:9"], ["tcp/h:1", "tcp/g:2"]) == dataclasses.replace(
         cfg, listen=("tcp/10.0.0.1:9",), connect=("tcp/h:1", "tcp/g:2")
     )
@@ -291,14 +297,16 @@ def test_listen_overrides_connect_extends_and_joiner_reuses_the_hub_hosts() -> N
         listen=("tcp/127.0.0.1:0", "tcp/[::1]:0"),
         connect=("tcp/h:1", "tcp/127.0.0.1:7448", "tcp/[::1]:7448"),
     )
-    open_hub = BusConfig("r", ("tcp/0.0.0.0:7448",), (), "", "auto")  # a hub open to the network
+    open_hub = BusConfig(
+        "r", ("tcp/0.0.0.0:7448",), (), "", "auto", NO_TLS
+    )  # a hub open to the network
     assert joiner(open_hub) == dataclasses.replace(
         open_hub, listen=("tcp/0.0.0.0:0",), connect=("tcp/127.0.0.1:7448",)
     )
 
 
 def test_viewers_join_the_next_port_or_the_configured_endpoints() -> None:
-    cfg = BusConfig("r", ("tcp/0.0.0.0:7448", "tcp/[::1]:9000"), ("tcp/h:1",), "", "auto")
+    cfg = BusConfig("r", ("tcp/0.0.0.0:7448", "tcp/[::1]:9000"), ("tcp/h:1",), "", "auto", NO_TLS)
     assert viewer_endpoints(cfg) == ("tcp/0.0.0.0:7449", "tcp/[::1]:9001")
     assert watcher(cfg) == dataclasses.replace(
         cfg, listen=(), connect=("tcp/127.0.0.1:7449", "tcp/[::1]:9001")
@@ -312,7 +320,7 @@ def test_viewers_join_the_next_port_or_the_configured_endpoints() -> None:
 
 
 def test_a_renamed_rig_keeps_the_configured_rigs_credentials() -> None:
-    cfg = BusConfig("excavator", ("tcp/127.0.0.1:7448",), (), "", "auto")
+    cfg = BusConfig("excavator", ("tcp/127.0.0.1:7448",), (), "", "auto", NO_TLS)
     renamed = with_rig(cfg, "t1")
     assert renamed.rig == "t1" and renamed.credentials == str(credentials.default_path(cfg.rig))
     chosen = dataclasses.replace(cfg, credentials="/etc/rig.credentials")

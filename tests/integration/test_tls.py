@@ -18,8 +18,7 @@ from typing import TYPE_CHECKING
 import pytest
 from test_up import RUN_TIMEOUT_S, STOP_TIMEOUT_S, assert_equals_lab_sim, wait_state
 
-from lab.bus import BusConfig, Fifo, joiner, with_rig
-from lab.bus.config import TlsConfig
+from lab.bus import BusConfig, Fifo, TlsConfig, joiner, with_rig
 from lab.config import load_section
 from lab.core import messages as msgs
 
