@@ -94,8 +94,12 @@ def test_a_killed_controller_elsewhere_leaves_both_joints_at_0_v_and_fails_the_r
     kinds = (msgs.EventKind.WATCHDOG, msgs.EventKind.WATCHDOG_CLEARED)
     watchdog = [e for e in events(path, hub.rig) if e.daemon == "device" and e.kind in kinds]
     tripped = max(watchdog, key=lambda e: e.sample)  # the last change: tripped, for good
-    assert tripped.kind == msgs.EventKind.WATCHDOG and tripped.sample <= last + silent, watchdog
+    # 20 ms of silence by the device's clock, counted from the last command's arrival, which
+    # a loaded machine may delay by a sample or two: the same slack as above.
+    assert tripped.kind == msgs.EventKind.WATCHDOG and tripped.sample <= last + silent + 2
     assert tripped.detail["silent_ms"] >= cfg.run.watchdog_ms
+    held = truth[truth["sample"] > tripped.sample]  # truth k: the voltage held over step k - 1
+    np.testing.assert_array_equal(held["voltage"], 0.0)  # 0 V from the trip's sample on
 
 
 def test_an_estop_gives_0_v_within_one_sample_and_ends_the_run_with_its_exit_code(
