@@ -75,7 +75,7 @@ CompressionOpt = Annotated[
     Compression | None,
     typer.Option(
         "--compression",
-        help="Chunk compression (default [record] compression: zstd).",
+        help="Chunk compression (default \\[record] compression: zstd).",
         show_default=False,
     ),
 ]
