@@ -31,8 +31,8 @@ stroke[2] m, piston speed[2] m/s, 4 unused.
 Both: the PWM stage (clip, duty resolution, supply, cut-off deadband) runs once per ``step``
 and its voltage is held over the whole dt (zero-order hold) and stored in x.
 Everything is deterministic: no fastmath, fixed iteration order, no randomness. Kernels use
-error_model="numpy" (no zero-division checks, for speed) and the small helpers of
-the other modules are inlined.
+error_model="numpy" (no zero-division checks, for speed); the derivative and the small
+helpers of the other modules are inlined into the substep.
 """
 
 from __future__ import annotations
@@ -215,7 +215,7 @@ def initial_state(params: RigParams, q0: tuple[float, float]) -> np.ndarray:
     return x
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _joint(
     x: np.ndarray, p: np.ndarray, j: int, c: float, s: float, f: float, out: np.ndarray
 ) -> tuple[float, float]:
@@ -232,7 +232,7 @@ def _joint(
     return r, r * (piston_force(p, OFF_MMP, pa, pb, stroke, xdot) - f)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _deriv(
     x: np.ndarray, p: np.ndarray, f1: float, f2: float, out: np.ndarray
 ) -> tuple[float, float, float, float, float]:
