@@ -17,6 +17,7 @@ import dataclasses
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 from lab.bus.credentials import default_path
@@ -66,13 +67,20 @@ class TlsConfig:
     key: str  # the certificate's private key
 
     def __post_init__(self) -> None:
-        given = [name for name in ("ca", "certificate", "key") if getattr(self, name)]
+        given = [name for name, path in self._named() if path]
         if given and len(given) != 3:
             raise ValueError(f"give ca, certificate and key together (got {', '.join(given)})")
 
     @property
     def enabled(self) -> bool:
         return bool(self.ca)
+
+    def files(self) -> dict[str, Path]:
+        """The three files by key (ca, certificate, key), ``~`` expanded."""
+        return {name: Path(path).expanduser() for name, path in self._named()}
+
+    def _named(self) -> tuple[tuple[str, str], ...]:
+        return (("ca", self.ca), ("certificate", self.certificate), ("key", self.key))
 
 
 @dataclass(frozen=True, slots=True)

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Mapping
-from types import TracebackType
 
 import zenoh
 
@@ -33,7 +32,7 @@ from lab.core.messages import NAMESPACE, Schema
 QUEUE = 1 << 14  # samples the relay may fall behind before zenoh drops the oldest
 
 
-class Hub:
+class Hub(Closing):
     """The hub of ``cfg``: a router on ``[bus] listen`` and its relay to viewers on
     ``[bus] viewers``, serving ``schemas``. Opened at once (BusErrors as ``open_session``);
     ``with Hub(...) as session`` gives the router's session and closes all three after."""
@@ -56,16 +55,8 @@ class Hub:
         self._public.close()
         self.session.close()
 
-    def __enter__(self) -> zenoh.Session:
+    def __enter__(self) -> zenoh.Session:  # type: ignore[override]  # gives the router's session
         return self.session
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 class Relay(Closing):

@@ -32,7 +32,6 @@ import os
 import re
 import time
 from collections.abc import Iterable
-from pathlib import Path
 from types import TracebackType
 from typing import Any, Self
 
@@ -122,7 +121,7 @@ def _tls(tls: TlsConfig, *, read_only: bool, public: bool) -> dict[str, Any]:
     shows the rig's certificate both ways and takes only links that show one the rig's CA
     signed (mutual TLS); the public side shows it to viewers and asks them none; a viewer
     checks it. Names are not checked: the certificate is the rig's, not a host's."""
-    ca, cert, key = (str(Path(f).expanduser()) for f in (tls.ca, tls.certificate, tls.key))
+    ca, cert, key = (str(path) for path in tls.files().values())
     out: dict[str, Any] = {"root_ca_certificate": ca, "verify_name_on_connect": False}
     if not read_only:
         out |= {"listen_certificate": cert, "listen_private_key": key, "enable_mtls": not public}
@@ -133,8 +132,7 @@ def _tls(tls: TlsConfig, *, read_only: bool, public: bool) -> dict[str, Any]:
 
 def _check_readable(tls: TlsConfig) -> None:
     """ConfigError (one line) naming the first file of ``tls`` that cannot be read."""
-    for name in ("ca", "certificate", "key"):
-        path = Path(getattr(tls, name)).expanduser()
+    for name, path in tls.files().items():
         try:
             path.read_bytes()
         except OSError as exc:

@@ -195,9 +195,8 @@ def other_host_config(tmp_path: Path, rig: str, hosts: Hosts) -> Path:
 
 
 def test_a_viewer_on_another_host_watches_and_an_operator_there_switches_and_stops(
-    children: Children, hosts: Hosts, tmp_path: Path, credentials_home: Path
+    children: Children, hosts: Hosts, tmp_path: Path, credentials_home: Path, rig: str
 ) -> None:
-    rig = f"t{uuid.uuid4().hex[:10]}"
     b_config = str(other_host_config(tmp_path, rig, hosts))
     b_home = tmp_path / "b"
     run = in_ns(children, hosts.rig, credentials_home, "-m", "lab", "up", "--rig", rig,
@@ -228,9 +227,8 @@ def test_a_viewer_on_another_host_watches_and_an_operator_there_switches_and_sto
 
 
 def test_across_two_hosts_a_lockstep_run_equals_lab_sim_and_strangers_move_nothing(
-    children: Children, hosts: Hosts, tmp_path: Path, credentials_home: Path
+    children: Children, hosts: Hosts, tmp_path: Path, credentials_home: Path, rig: str
 ) -> None:
-    rig = f"t{uuid.uuid4().hex[:10]}"
     b_config = str(other_host_config(tmp_path, rig, hosts))
     record = tmp_path / "run.mcap"
     plan = ["--mode", "lockstep", "--duration", str(DURATION_S), "--controller", "fpid"]
