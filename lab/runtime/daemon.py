@@ -8,7 +8,9 @@ The handshake of a run (all of it on ``lab/<rig>/events`` and liveliness, so it 
    subscriptions; then it emits ``ready``;
 3. ``lab up`` (or whoever drives the run) emits ``start`` once every daemon is ready;
 4. the device emits ``finished`` after its last sample, with its loop statistics; anyone may
-   emit ``stop`` (Ctrl-C); SIGTERM and SIGINT stop a daemon too.
+   emit ``stop`` (Ctrl-C); SIGTERM and SIGINT stop a daemon too. SIGINT only if it was not
+   ignored when the daemon started (a background job of a shell without job control): then
+   Ctrl-C leaves the whole run alone, `lab up` included, as it leaves any such process.
 
 Payloads a daemon cannot decode move nothing; :meth:`Daemon.refuse` counts them per topic
 and publisher (the zenoh id of the session that put them). While any are counted the daemon
@@ -101,7 +103,8 @@ class Daemon:
     def __enter__(self) -> Self:
         numba.core.event.register("numba:compile", self._compiles)
         for sig in (signal.SIGTERM, signal.SIGINT):
-            self._previous[sig] = signal.signal(sig, self._on_signal)
+            if sig == signal.SIGTERM or signal.getsignal(sig) is not signal.SIG_IGN:
+                self._previous[sig] = signal.signal(sig, self._on_signal)
         return self
 
     def __exit__(

@@ -30,6 +30,18 @@ from lab.config import load_section
 
 
 @pytest.fixture(scope="session", autouse=True)
+def terminal_signals() -> Iterator[None]:
+    """Children start with SIGINT's default action, as a terminal's foreground job does, even
+    when the suite runs with SIGINT ignored (a background job of a shell without job control):
+    exec keeps an ignored signal ignored, and resets a handled one to its default."""
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+@pytest.fixture(scope="session", autouse=True)
 def credentials_home(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     """``XDG_CONFIG_HOME`` of this test session and its children, where rigs' credentials go."""
     home = tmp_path_factory.mktemp("config")

@@ -168,13 +168,28 @@ class LiveRun:
         pytest.fail(f"no finished event from the device within {timeout:.0f} s")
 
 
+IGNORING_SIGINT = [  # exec the rest with SIGINT ignored, as a script's background job starts
+    sys.executable,
+    "-c",
+    "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+    "os.execv(sys.argv[1], sys.argv[1:])",
+]
+
+
 def started_run(
-    children: Children, sessions: OpenBus, hub: BusConfig, *args: str, at_least: int = 0
+    children: Children,
+    sessions: OpenBus,
+    hub: BusConfig,
+    *args: str,
+    at_least: int = 0,
+    ignoring_sigint: bool = False,
 ) -> LiveRun:
-    """Start `lab up` on ``hub`` with ``args``; return once it published state ``at_least``."""
+    """Start `lab up` on ``hub`` with ``args`` (``ignoring_sigint``: with SIGINT ignored, as
+    the shell gives it); return once it published state ``at_least``."""
     session = sessions(joiner(hub))
     events = Fifo(session, msgs.key(msgs.Event, hub.rig))
-    child = children.run(up_argv(hub.rig, hub.listen[0], *args))
+    argv = up_argv(hub.rig, hub.listen[0], *args)
+    child = children.run(IGNORING_SIGINT + argv if ignoring_sigint else argv)
     seen = wait_state(session, hub.rig, child, at_least, RUN_TIMEOUT_S)
     daemons = daemons_of(child.pid)
     assert set(daemons) == {"device", "controller", "trajectory", "recorder"}, daemons
@@ -666,3 +681,36 @@ def test_ctrl_c_or_sigterm_stops_every_process_and_finishes_the_recording(
     state = recorded.sequences.get(msgs.key(msgs.RigState, hub.rig), [])
     assert state == list(range(published)), f"recorded {len(state)} of {published} states"
     assert recorded.summary().topics[msgs.key(msgs.RigState, hub.rig)].missing == 0
+
+
+def test_a_run_started_with_sigint_ignored_ignores_ctrl_c_in_every_process(
+    children: Children, sessions: OpenBus, hub: BusConfig, tmp_path: Path
+) -> None:
+    """A script's background job (a shell without job control) starts with SIGINT ignored:
+    a Ctrl-C in its terminal reaches it and must not stop it, in `lab up` or any daemon
+    (before, the daemons stopped and `lab up` ended as if the run had finished). SIGTERM
+    still stops the run, recorded to its end."""
+    path = tmp_path / "run.mcap"
+    run = started_run(
+        children,
+        sessions,
+        hub,
+        "--mode",
+        "realtime",
+        "--duration",
+        "30",
+        "--record",
+        str(path),
+        at_least=200,
+        ignoring_sigint=True,
+    )
+    os.killpg(run.child.pid, signal.SIGINT)
+    later = wait_state(
+        sessions(joiner(hub)), hub.rig, run.child, run.seen.sample + 2000, RUN_TIMEOUT_S
+    )
+    assert not [d for d in run.daemons.values() if not running(d)]
+    os.kill(run.child.pid, signal.SIGTERM)
+    assert run.child.proc.wait(timeout=STOP_TIMEOUT_S) == 143
+    assert run.device_finished()["samples"] > later.sample
+    assert not [d for d in run.daemons.values() if running(d)]
+    assert not is_unfinished(path)
