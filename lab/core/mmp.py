@@ -281,6 +281,7 @@ def implicit_seal_friction(
     yf2: float,
     g1: float,
     g2: float,
+    root: np.ndarray,
 ) -> tuple[float, float]:
     """Seal friction forces (N) of both cylinders, implicit in piston speed over one substep.
 
@@ -288,9 +289,11 @@ def implicit_seal_friction(
     the mass matrix in piston coordinates over the substep (N s/m), yf the speeds the substep
     would reach without seal friction, and Ff(y) = g tanh(y/v_eps) + sv y with the Stribeck
     levels g (N) held. The left side is the gradient of a strictly convex function, so the
-    root is unique: start from its v_eps -> 0 limit and run Newton with a backtracking line
-    search on that function for long steps (2-4 iterations; none when both seals slide well
-    clear of 0, a sticking seal starting inside the tanh band at the limit's friction share).
+    root is unique: its v_eps -> 0 limit solves it when both seals slide well clear of 0;
+    else Newton, with a backtracking line search on that function for long steps, from
+    ``root`` (2 floats: the root of the previous substep's Newton, NaN if there is none, then
+    from the limit with a sticking seal inside the tanh band at its friction share), which
+    gets this root in turn.
     Returns Ff at the root.
     """
     eps, sv = p[base + M_VEPS], p[base + M_SV]
@@ -298,12 +301,15 @@ def implicit_seal_friction(
     r1, r2 = a11 * yf1 + a12 * yf2, a12 * yf1 + a22 * yf2
     y1, y2 = _coulomb_limit(b11, a12, b22, r1, r2, g1, g2)
     if abs(y1) >= 20.0 * eps and abs(y2) >= 20.0 * eps:  # tanh(y/eps) is +-1.0 exactly: solved
+        root[0] = root[1] = math.nan
         return seal_friction(p, base, g1, y1), seal_friction(p, base, g2, y2)
-    # A sticking seal starts inside the tanh band, at the friction share the limit gives it.
-    if y1 == 0.0:
-        y1 = eps * math.atanh(min(0.999, max(-0.999, (r1 - a12 * y2) / g1)))
-    if y2 == 0.0:
-        y2 = eps * math.atanh(min(0.999, max(-0.999, (r2 - a12 * y1) / g2)))
+    if not math.isnan(root[0]):
+        y1, y2 = root[0], root[1]
+    else:  # a sticking seal starts inside the tanh band, at the friction share the limit gives it
+        if y1 == 0.0:
+            y1 = eps * math.atanh(min(0.999, max(-0.999, (r1 - a12 * y2) / g1)))
+        if y2 == 0.0:
+            y2 = eps * math.atanh(min(0.999, max(-0.999, (r2 - a12 * y1) / g2)))
     for _ in range(60):
         t1, t2 = math.tanh(y1 / eps), math.tanh(y2 / eps)
         lin1, lin2 = b11 * y1 + a12 * y2 - r1, a12 * y1 + b22 * y2 - r2
@@ -330,4 +336,5 @@ def implicit_seal_friction(
         y1, y2 = y1 + d1, y2 + d2
         if step <= 1e-4 * eps:  # quadratic convergence: y is now within ~1e-8 eps
             break
+    root[0], root[1] = y1, y2
     return seal_friction(p, base, g1, y1), seal_friction(p, base, g2, y2)

@@ -255,7 +255,7 @@ def _deriv(
 @numba.njit(cache=True, error_model="numpy")
 def _substep(x: np.ndarray, h: float, p: np.ndarray, k: np.ndarray) -> None:
     """One RK4 substep of h seconds with the seal friction held at its implicit value."""
-    k1, k2, k3, k4, z = k[0], k[1], k[2], k[3], k[4]
+    k1, k2, k3, k4, z = k[0], k[1], k[2], k[3], k[4]  # k[5, :2]: the friction's last root
     m11, m12, m22, r1, r2 = _deriv(x, p, 0.0, 0.0, k1)
     f1, f2 = implicit_seal_friction(
         p,
@@ -267,6 +267,7 @@ def _substep(x: np.ndarray, h: float, p: np.ndarray, k: np.ndarray) -> None:
         r2 * (x[X_QD + 1] + h * k1[X_QD + 1]),
         stribeck_level(p, OFF_MMP, r1 * x[X_QD]),
         stribeck_level(p, OFF_MMP, r2 * x[X_QD + 1]),
+        k[5],
     )
     a1, a2 = solve2(m11, m12, m22, r1 * f1, r2 * f2)
     k1[X_QD] -= a1
@@ -288,7 +289,8 @@ def _substep(x: np.ndarray, h: float, p: np.ndarray, k: np.ndarray) -> None:
 def _full_step(x: np.ndarray, dt: float, p: np.ndarray) -> None:
     n = max(1, math.ceil(dt / p[P_SUBSTEP] - 1e-9))
     h = dt / n
-    k = np.empty((5, NX))
+    k = np.empty((6, NX))
+    k[5, 0] = math.nan  # no root yet: each sample starts the friction's Newton afresh
     for _ in range(n):
         _substep(x, h, p, k)
 
