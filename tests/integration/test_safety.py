@@ -106,19 +106,7 @@ def test_an_estop_gives_0_v_within_one_sample_and_ends_the_run_with_its_exit_cod
     children: Children, sessions: OpenBus, hub: BusConfig, tmp_path: Path
 ) -> None:
     path = tmp_path / "run.mcap"
-    run = started_run(
-        children,
-        sessions,
-        hub,
-        "--mode",
-        "realtime",
-        "--duration",
-        "30",
-        "--record",
-        str(path),
-        "--json",
-        at_least=300,
-    )
+    run = started_run(children, sessions, hub, "realtime", path, "--json", at_least=300)
     # In process: a fresh `lab` process can take seconds to start on a loaded 2-core box.
     estop = CliRunner().invoke(app, ["estop", "--rig", hub.rig, "--connect", hub.listen[0]])
     assert estop.exit_code == 0, estop.output

@@ -180,15 +180,19 @@ def started_run(
     children: Children,
     sessions: OpenBus,
     hub: BusConfig,
+    mode: str,
+    path: Path,
     *args: str,
     at_least: int = 0,
     ignoring_sigint: bool = False,
 ) -> LiveRun:
-    """Start `lab up` on ``hub`` with ``args`` (``ignoring_sigint``: with SIGINT ignored, as
-    the shell gives it); return once it published state ``at_least``."""
+    """Start a 30 s `lab up` in ``mode`` on ``hub``, recorded to ``path``, with ``args``
+    (``ignoring_sigint``: with SIGINT ignored, as the shell gives it); return once it
+    published state ``at_least``."""
     session = sessions(joiner(hub))
     events = Fifo(session, msgs.key(msgs.Event, hub.rig))
-    argv = up_argv(hub.rig, hub.listen[0], *args)
+    run = ("--mode", mode, "--duration", "30", "--record", str(path))
+    argv = up_argv(hub.rig, hub.listen[0], *run, *args)
     child = children.run(IGNORING_SIGINT + argv if ignoring_sigint else argv)
     seen = wait_state(session, hub.rig, child, at_least, RUN_TIMEOUT_S)
     daemons = daemons_of(child.pid)
@@ -603,18 +607,7 @@ def test_a_daemon_that_dies_mid_run_fails_the_run_and_the_rest_stop(
     children: Children, sessions: OpenBus, hub: BusConfig, tmp_path: Path
 ) -> None:
     path = tmp_path / "run.mcap"
-    run = started_run(
-        children,
-        sessions,
-        hub,
-        "--mode",
-        "lockstep",
-        "--duration",
-        "30",
-        "--record",
-        str(path),
-        "--json",
-    )
+    run = started_run(children, sessions, hub, "lockstep", path, "--json")
     os.kill(run.daemons["controller"].pid, signal.SIGKILL)
     assert run.child.proc.wait(timeout=STOP_TIMEOUT_S) == 1
     out = json_out(run.child)
@@ -655,18 +648,7 @@ def test_ctrl_c_or_sigterm_stops_every_process_and_finishes_the_recording(
     last one its ``finished`` event counts.
     """
     path = tmp_path / "run.mcap"
-    run = started_run(
-        children,
-        sessions,
-        hub,
-        "--mode",
-        "realtime",
-        "--duration",
-        "30",
-        "--record",
-        str(path),
-        at_least=200,
-    )
+    run = started_run(children, sessions, hub, "realtime", path, at_least=200)
     if to_group:
         os.killpg(run.child.pid, signum)
     else:
@@ -691,19 +673,7 @@ def test_a_run_started_with_sigint_ignored_ignores_ctrl_c_in_every_process(
     (before, the daemons stopped and `lab up` ended as if the run had finished). SIGTERM
     still stops the run, recorded to its end."""
     path = tmp_path / "run.mcap"
-    run = started_run(
-        children,
-        sessions,
-        hub,
-        "--mode",
-        "realtime",
-        "--duration",
-        "30",
-        "--record",
-        str(path),
-        at_least=200,
-        ignoring_sigint=True,
-    )
+    run = started_run(children, sessions, hub, "realtime", path, at_least=200, ignoring_sigint=True)
     os.killpg(run.child.pid, signal.SIGINT)
     later = wait_state(
         sessions(joiner(hub)), hub.rig, run.child, run.seen.sample + 2000, RUN_TIMEOUT_S
