@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from lab import config
-from lab.core import rig
+from lab.core import mmp, rig
 
 BASE = config.load_section("rig", rig.RigParams)
 DT = 1e-3
@@ -153,3 +153,36 @@ def test_output_off_zeroes_the_pwm_stage_and_moves_nothing() -> None:
     np.testing.assert_array_equal(plant.truth()[14:16], [0.0, 0.0])
     changed = np.flatnonzero(plant.x != before)
     np.testing.assert_array_equal(changed, [rig.X_V, rig.X_V + 1])
+
+
+@pytest.mark.parametrize(
+    ("yf", "g"),
+    [
+        ((0.0, 0.0), (80.0, 80.0)),  # both stuck
+        ((3e-4, -1e-4), (80.0, 95.0)),  # both inside the tanh band
+        ((2e-3, 5e-5), (80.0, 80.0)),  # one at the band's edge
+        ((1e-1, 1e-6), (80.0, 80.0)),  # one sliding clear, one stuck
+    ],
+)
+def test_the_implicit_seal_friction_solves_its_equation_from_a_cold_or_a_warm_start(
+    yf: tuple[float, float], g: tuple[float, float]
+) -> None:
+    """The friction Newton starts from the previous substep's root when it has one: from
+    there or from nothing, it finds the root of A (y - yf) + g tanh(y / v_eps) + sv y = 0."""
+    p, base = rig.pack(BASE), rig.OFF_MMP
+    eps, sv = p[base + mmp.M_VEPS], p[base + mmp.M_SV]
+    a11, a12, a22 = 4e6, 1e6, 2e6  # N s/m: a mass matrix in piston coordinates over a substep
+    cold = np.full(2, np.nan)
+    forces = mmp.implicit_seal_friction(p, base, a11, a12, a22, *yf, *g, cold)
+    y = cold.copy()
+    warm = 1.5 * y + eps  # a start away from the root, as the previous substep's may be
+    again = mmp.implicit_seal_friction(p, base, a11, a12, a22, *yf, *g, warm)
+    np.testing.assert_allclose(again, forces, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(warm, y, rtol=0, atol=1e-9 * eps)
+    residual = (
+        a11 * (y[0] - yf[0]) + a12 * (y[1] - yf[1]) + g[0] * math.tanh(y[0] / eps) + sv * y[0],
+        a12 * (y[0] - yf[0]) + a22 * (y[1] - yf[1]) + g[1] * math.tanh(y[1] / eps) + sv * y[1],
+    )
+    np.testing.assert_allclose(residual, 0.0, rtol=0, atol=1e-6 * max(g))
+    for j in range(2):
+        assert forces[j] == pytest.approx(g[j] * math.tanh(y[j] / eps) + sv * y[j], abs=1e-9)
