@@ -60,7 +60,8 @@ def check_endpoint(endpoint: str, *, listening: bool) -> None:
 @dataclass(frozen=True, slots=True)
 class TlsConfig:
     """``[bus.tls]``: the rig's certificate authority and the certificate with its key that
-    every session of the rig shows (PEM files; all three "" for no TLS). See lab.bus.tls."""
+    every session of the rig shows (PEM files; all three "" for no TLS): lab.bus.session, made
+    by lab.bus.certificates."""
 
     ca: str  # the CA that signed the rig's certificate: links must show one it signed
     certificate: str  # the rig's certificate, one for all its hosts (like its password)
