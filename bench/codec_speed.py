@@ -4,7 +4,7 @@ telemetry, packed from their values against built and encoded.
 Usage: python bench/codec_speed.py [--calls 20000] [--repeats 5]
 
 The baseline is the general path, ``encode(RigTruth.from_truth(...))`` and
-``encode(Telemetry.from_terms(...))``: a message object built from the array, then packed
+``encode(Telemetry(...))``: a message object built from the array, then packed
 field by field. Ours is ``encode_values``, which packs the same bytes from the values in one
 go (checked equal here). Prints the median time per call of each over the repeats, and their
 ratio.
@@ -20,7 +20,7 @@ from collections.abc import Callable
 import numpy as np
 
 from lab.core import messages as msgs
-from lab.core.controllers import NTERMS
+from lab.core.fuzzy_neural import FuzzyNeural
 
 
 def per_call_us(f: Callable[[], bytes], calls: int) -> float:
@@ -30,13 +30,34 @@ def per_call_us(f: Callable[[], bytes], calls: int) -> float:
     return (time.perf_counter_ns() - t0) / calls / 1e3
 
 
+def telemetry(stamp: msgs.Time, k: int, names: list[str], terms: np.ndarray, error: np.ndarray):
+    """The Telemetry message object of FN's terms, field by field."""
+    at = {n: i for i, n in enumerate(names)}
+    pair = lambda n: (float(terms[0, at[n]]), float(terms[1, at[n]]))  # noqa: E731
+    weights = tuple(float(terms[j, at[f"w{i}"]]) for j in range(2) for i in (1, 2, 3))
+    return msgs.Telemetry(
+        stamp,
+        k,
+        2,
+        (float(error[0]), float(error[1])),
+        pair("p"),
+        pair("i"),
+        pair("d"),
+        pair("fuzzy"),
+        weights,
+        pair("u"),
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--calls", type=int, default=20000)
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     truth = np.linspace(-1.0, 1.0, 2 * len(msgs.TRUTH_VALUES))
-    terms = np.linspace(-1.0, 1.0, 2 * NTERMS).reshape(2, NTERMS)
+    names = [t.name for t in FuzzyNeural.telemetry]
+    terms = np.linspace(-1.0, 1.0, 2 * len(names)).reshape(2, len(names))
+    error = np.array([0.01, -0.02])
     stamp = msgs.stamp_from_ns(1_700_000_000_123_456_789)
     pairs = {
         "truth": (
@@ -44,8 +65,10 @@ def main() -> None:
             lambda: msgs.encode_values(msgs.RigTruth, stamp, 42, truth),
         ),
         "telemetry": (
-            lambda: msgs.encode(msgs.Telemetry.from_terms(stamp, 42, 1, terms)),
-            lambda: msgs.encode_values(msgs.Telemetry, stamp, 42, msgs.telemetry_values(1, terms)),
+            lambda: msgs.encode(telemetry(stamp, 42, names, terms, error)),
+            lambda: msgs.encode_values(
+                msgs.Telemetry, stamp, 42, msgs.telemetry_values("fn", names, terms, error)
+            ),
         ),
     }
     for name, (general, packed) in pairs.items():

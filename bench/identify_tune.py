@@ -31,7 +31,6 @@ from pathlib import Path
 
 from lab import config, runplan
 from lab.core import identify, loop, scoring, tuning
-from lab.core.controllers import Kind
 
 TRUTH = {
     "gain_extend_m_s_v": (2.3e-3, 1.6e-3),
@@ -43,7 +42,7 @@ TRUTH = {
 
 def excitation(rig: config.RigParams | None, seconds: float) -> loop.SimResult:
     p = runplan.plan("pid", "prbs", duration_s=seconds)
-    return loop.simulate(rig or p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
+    return loop.simulate(rig or p.config.rig, p.controller.make(), p.reference, p.dt)
 
 
 def fit(run: loop.SimResult, horizon_s: float) -> tuple[identify.Identified, float]:
@@ -98,7 +97,7 @@ def full_as_reduced(seconds: float, out: Path) -> None:
     table = []
     for c in ("pid", "fpid", "fn"):
         p = runplan.plan(c, "circle", config_path=out / "identified.toml")
-        r = loop.simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
+        r = loop.simulate(p.config.rig, p.controller.make(), p.reference, p.dt)
         e = abs(r.error_deg).max(axis=0)
         table.append((c, e))
         print(
@@ -111,18 +110,19 @@ def full_as_reduced(seconds: float, out: Path) -> None:
 def tune(kind: str, evaluations: int, workers: int, duration: float | None, out: Path) -> None:
     tuned_on = runplan.plan(kind, "circle", duration_s=duration)
     checked_on = runplan.plan(kind, "steps", duration_s=duration)
-    cfg = tuned_on.config
+    cfg, chosen = tuned_on.config, tuned_on.controller
+    cls = chosen.found.cls
     one = time.perf_counter()
     base = {
-        p.trajectory: scoring.score(cfg.rig, cfg.controllers, tuned_on.kind, p.reference, p.dt)
+        p.trajectory: scoring.score(cfg.rig, cls(chosen.values), p.reference, p.dt)
         for p in (tuned_on, checked_on)
     }
     one = time.perf_counter() - one  # a gain set: a steps run, then a circle run if not worse
-    names = tuning.gains(tuned_on.kind, cfg.controllers)
+    names = tuning.gains(cls, chosen.values)
     problem = tuning.Problem(
         cfg.rig,
-        cfg.controllers,
-        tuned_on.kind,
+        cls,
+        chosen.values,
         tuned_on.reference,
         tuned_on.dt,
         tuple(names),
@@ -136,7 +136,7 @@ def tune(kind: str, evaluations: int, workers: int, duration: float | None, out:
         result = tuning.tune(problem, evaluations, 0, pool.map)
     wall = time.perf_counter() - t0
     after = {
-        p.trajectory: scoring.score(cfg.rig, result.config, tuned_on.kind, p.reference, p.dt)
+        p.trajectory: scoring.score(cfg.rig, cls(result.config), p.reference, p.dt)
         for p in (tuned_on, checked_on)
     }
     refused = [w for t in base if (w := tuning.verdict(cfg.rig, base[t], after[t]))]
@@ -149,10 +149,7 @@ def tune(kind: str, evaluations: int, workers: int, duration: float | None, out:
     )
     print(
         "   gains "
-        + ", ".join(
-            f"{k} {getattr(getattr(cfg.controllers, kind), k):.4g} -> {v:.4g}"
-            for k, v in result.values.items()
-        )
+        + ", ".join(f"{k} {chosen.values[k]:.4g} -> {v:.4g}" for k, v in result.values.items())
     )
     for t in base:
         for key in ("max_abs_error_deg", "rms_error_deg", "iae_deg_s"):
@@ -173,7 +170,7 @@ def tune(kind: str, evaluations: int, workers: int, duration: float | None, out:
 def fn_reference(duration: float | None) -> None:
     for t in ("circle", "steps"):
         p = runplan.plan("fn", t, duration_s=duration)
-        s = scoring.score(p.config.rig, p.config.controllers, Kind.FN, p.reference, p.dt)
+        s = scoring.score(p.config.rig, p.controller.make(), p.reference, p.dt)
         for key in ("max_abs_error_deg", "rms_error_deg", "iae_deg_s"):
             b, a = (getattr(m, key) for m in s.metrics.values())
             print(f"   fn (configured) {t:6s} {key:18s} {b:.3f} / {a:.3f}")

@@ -59,10 +59,8 @@ def simulated(minutes: float) -> Simulated:
     """A simulated FN circle run of ``minutes``: run metadata, receive stamps, and per key
     the payload rows and their latency."""
     plan = runplan.plan("fn", "circle", duration_s=minutes * 60.0)
-    loop.warm_up(plan.config.rig, plan.config.controllers)
-    result = loop.simulate(
-        plan.config.rig, plan.config.controllers, plan.kind, plan.reference, plan.dt
-    )
+    loop.warm_up(plan.config.rig, plan.controller.make())
+    result = loop.simulate(plan.config.rig, plan.controller.make(), plan.reference, plan.dt)
     tables = analysis.sim_tables(result)
     n, dt_ns = len(result.measured), round(plan.dt * 1e9)
     stamps = T0 + np.arange(n, dtype=np.int64) * dt_ns

@@ -35,7 +35,6 @@ from pingpong import free_port
 
 from lab import bus
 from lab.core import messages as msgs
-from lab.core.controllers import NTERMS
 from lab.runplan import RunOptions
 from lab.runtime.daemon import Daemon, Run
 
@@ -54,12 +53,15 @@ READY_S = 60.0
 def payloads() -> dict[type, bytes]:
     """One real payload of each topic (the recorders never decode them)."""
     stamp = msgs.stamp_from_ns(time.time_ns())
-    truth, terms = [0.1] * (2 * len(msgs.TRUTH_VALUES)), np.full((2, NTERMS), 0.1)
+    truth = [0.1] * (2 * len(msgs.TRUTH_VALUES))
+    terms = msgs.telemetry_values(
+        "fpid", ["p", "i", "fuzzy", "u"], np.full((2, 4), 0.1), np.zeros(2)
+    )
     return {
         msgs.RigState: msgs.encode(msgs.RigState(stamp, 0, 0.0, (0.1, 0.2), (10, 20))),
         msgs.RigTruth: msgs.encode_values(msgs.RigTruth, stamp, 0, truth),
         msgs.Command: msgs.encode(msgs.Command(stamp, 0, (1.0, -1.0), 1)),
-        msgs.Telemetry: msgs.encode(msgs.Telemetry.from_terms(stamp, 0, 1, terms)),
+        msgs.Telemetry: msgs.encode_values(msgs.Telemetry, stamp, 0, terms),
         msgs.Reference: msgs.encode(msgs.Reference(stamp, 0, (0.1, 0.2), (0.0, 0.0), 0.5, 0.1)),
     }
 

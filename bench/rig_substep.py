@@ -26,7 +26,7 @@ import numpy as np
 
 from lab import config
 from lab.core import loop, rig
-from lab.core.controllers import Kind
+from lab.core.pid import Pid
 from lab.core.units import DEG_PER_RAD
 from lab.runplan import plan
 
@@ -45,7 +45,7 @@ def open_loop(
 
 
 def closed_loop(params: rig.RigParams, cfg: config.LabConfig, ref, dt: float) -> np.ndarray:
-    result = loop.simulate(params, cfg.controllers, Kind.PID, ref, dt)
+    result = loop.simulate(params, Pid(), ref, dt)
     return result.truth[:, :2]
 
 
@@ -69,7 +69,7 @@ def main() -> None:
     substeps = [float(s) for s in args.substeps_us.split(",")]
     if default_us not in substeps:
         substeps.insert(0, default_us)
-    loop.warm_up(cfg.rig, cfg.controllers)
+    loop.warm_up(cfg.rig, Pid())
 
     def with_substep(us: float) -> rig.RigParams:
         return dataclasses.replace(cfg.rig, substep_s=us * 1e-6)

@@ -1,15 +1,34 @@
-"""lab: a zenoh-distributed control laboratory for the MMP mini excavator."""
+"""lab: a zenoh-distributed control laboratory for the MMP mini excavator.
+
+``lab.Controller``, ``lab.KernelController``, ``lab.Parameter``, ``lab.Term`` and
+``lab.kernel`` are the controller API (:mod:`lab.core.control`); ``lab.load``,
+``lab.load_topics`` and ``lab.metrics`` read recordings (:mod:`lab.analysis`). Each is
+imported on first use: ``import lab`` loads neither numba nor pandas.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
 
 __version__ = "0.1.0"
 
-__all__ = ["load", "load_topics", "metrics"]
-"""The analysis entry points (:mod:`lab.analysis`), imported on first use: ``import lab``
-loads no pandas."""
+_CONTROL = ("Controller", "KernelController", "Parameter", "Term", "kernel")
+_ANALYSIS = ("load", "load_topics", "metrics")
+__all__ = ["Controller", "KernelController", "Parameter", "Term", "kernel"]
+__all__ += ["load", "load_topics", "metrics"]
+
+if TYPE_CHECKING:
+    from lab.analysis import load, load_topics, metrics
+    from lab.core.control import Controller, KernelController, Parameter, Term, kernel
 
 
 def __getattr__(name: str) -> object:
-    """``lab.load``, ``lab.load_topics`` and ``lab.metrics``, from :mod:`lab.analysis`."""
-    if name in __all__:
+    """The names of ``__all__``, from the module that defines them."""
+    if name in _CONTROL:
+        from lab.core import control
+
+        return getattr(control, name)
+    if name in _ANALYSIS:
         from lab import analysis
 
         return getattr(analysis, name)

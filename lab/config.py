@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 
 from lab.bus.config import BusConfig
-from lab.core.controllers import ControllersConfig
 from lab.core.rig import RigParams
 from lab.core.trajectory import TrajectoryConfig
 from lab.errors import ConfigError
@@ -118,6 +117,13 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
             return tp(**kwargs)
         except ValueError as exc:
             raise ConfigError(f"{where}: {exc}") from None
+    if tp is Any:
+        return value
+    if origin is Mapping:
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{where}: expected a table, got {_kind(value)}")
+        inner = get_args(tp)[1]
+        return {k: _convert(inner, v, f"{where}.{k}") for k, v in value.items()}
     if origin is Literal:
         choices = get_args(tp)
         if value not in choices:
@@ -220,7 +226,7 @@ class LabConfig:
     run: RunConfig
     record: RecordConfig
     rig: RigParams
-    controllers: ControllersConfig
+    controllers: Mapping[str, Mapping[str, Any]]  # [controllers.<name>] tables (lab.plugins)
     trajectory: TrajectoryConfig
     bus: BusConfig
 

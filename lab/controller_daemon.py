@@ -19,6 +19,7 @@ from lab.core import warm
 from lab.core.durations import Durations
 from lab.core.join import ReferenceJoin
 from lab.core.switch import Switchable
+from lab.core.units import DEG_PER_RAD
 from lab.runtime.daemon import Daemon
 
 STATE_WAIT_S = 0.1  # slice of waiting for a state, between checks for a stop
@@ -32,7 +33,7 @@ def run(d: Daemon) -> None:
     references = bus.Tap(d.session, msgs.key(msgs.Reference, d.rig))
     command_pub = d.publisher(msgs.Command, bus.Flow.LOOP)
     telemetry_pub = d.publisher(msgs.Telemetry, bus.Flow.TELEMETRY)
-    active = Switchable(plan.kind, plan.config.controllers)
+    active = Switchable({n: c.make for n, c in plan.controllers.items()}, plan.controller.name)
     transport, compute = Durations(last + 1), Durations(last + 1)  # state in; state -> command
     join = ReferenceJoin(plan.config.run.lockstep_timeout_s)
 
@@ -42,7 +43,7 @@ def run(d: Daemon) -> None:
 
     d.handlers[msgs.EventKind.SWITCH] = on_switch
     try:
-        warm.controller(plan.config.controllers, plan.dt)
+        warm.controller([c.make() for c in plan.controllers.values()], plan.dt)
         d.ready()
         d.wait_start()
         n = 0  # samples stepped
@@ -72,12 +73,14 @@ def run(d: Daemon) -> None:
                     time.sleep(REFERENCE_POLL_S)
                     d.check_stop()
                     join.check(time.monotonic_ns())
-            duty = active.step(np.array(state.angle), reference, plan.dt)
+            measured = np.array(state.angle)
+            duty = active.step(measured * DEG_PER_RAD, reference * DEG_PER_RAD, plan.dt)
             put_ns = time.time_ns()
             stamp = msgs.stamp_from_ns(put_ns)
-            kind = active.controller.kind
-            command_pub.put(msgs.encode(msgs.Command(stamp, k, tuple(duty), int(kind))), k)
-            terms = msgs.telemetry_values(kind, active.controller.terms)
+            c, code = active.controller, msgs.CONTROLLER_CODES.get(active.name, msgs.OTHER)
+            command_pub.put(msgs.encode(msgs.Command(stamp, k, tuple(duty), code)), k)
+            names = [t.name for t in c.telemetry]
+            terms = msgs.telemetry_values(c.name, names, c.terms, reference - measured)
             telemetry_pub.put(msgs.encode_values(msgs.Telemetry, stamp, k, terms), k)
             transport.record(k, arrived_ns - msgs.stamp_to_ns(state.stamp))
             compute.record(k, put_ns - arrived_ns)

@@ -105,7 +105,7 @@ def run_metadata(d: Daemon) -> dict[str, str]:
     plan = d.run.plan
     versions = {p: metadata.version(p) for p in ("lab", "eclipse-zenoh", "numpy", "numba", "mcap")}
     return {
-        "controller": plan.kind.name.lower(),
+        "controller": plan.controller.name,
         "trajectory": plan.trajectory,
         "model": plan.model,
         "mode": d.run.mode,

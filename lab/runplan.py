@@ -12,10 +12,10 @@ from lab import config
 from lab.bus.config import BusConfig, with_rig
 from lab.bus.config import override as bus_override
 from lab.core import rig, trajectory
-from lab.core.controllers import Kind
 from lab.core.metrics import JointMetrics
 from lab.core.trajectory import Trajectory
 from lab.errors import ConfigError
+from lab.plugins import Configured, catalogue, resolve
 
 Mode = Literal["lockstep", "realtime"]
 """How the daemons of `lab up` keep time: lockstep (each sample waits for its command:
@@ -30,7 +30,8 @@ class RunPlan:
 
     config: config.LabConfig
     config_path: Path | None
-    kind: Kind
+    controller: Configured  # the one the run starts with
+    controllers: dict[str, Configured]  # every one it may switch to, by name
     trajectory: str
     reference: Trajectory
 
@@ -53,12 +54,17 @@ def plan(
 ) -> RunPlan:
     """Load the configuration, build the reference and check it against the rig's soft limits.
 
+    ``controller`` is a name, ``FILE.py:Class`` or ``package.module:Class`` (lab.plugins);
     ``trajectory_spec`` is what ``trajectory.build`` takes, or a recording (``.mcap``), whose
     ``trajectory/reference`` is the reference (``lab.recording.reference``).
 
-    Raises a LabError (ConfigError, TrajectoryError, Unreachable) naming the problem.
+    Raises a LabError (ConfigError, PluginError, TrajectoryError, Unreachable) naming the
+    problem.
     """
     cfg = config.load(config_path)
+    found = resolve(controller)
+    where = f"{config_path if config_path is not None else 'default'}.controllers"
+    controllers = catalogue(cfg.controllers, found, where=where)
     if model is not None:
         cfg = dataclasses.replace(cfg, rig=dataclasses.replace(cfg.rig, model=model))
     if duration_s is not None and not duration_s > 0:
@@ -79,7 +85,7 @@ def plan(
         )
     bounds = rig.soft_bounds(cfg.rig)
     trajectory.check(ref, (tuple(bounds[0]), tuple(bounds[1])), math.radians(margin_deg))
-    return RunPlan(cfg, config_path, Kind[controller.upper()], trajectory_spec, ref)
+    return RunPlan(cfg, config_path, controllers[found.name], controllers, trajectory_spec, ref)
 
 
 def summary(
@@ -88,7 +94,7 @@ def summary(
     """The JSON summary of a run, with the keys `lab sim --json` and `lab up --json` share."""
     sim_time = len(p.reference) * p.dt
     return {
-        "controller": p.kind.name.lower(),
+        "controller": p.controller.name,
         "trajectory": p.trajectory,
         "model": p.model,
         "mode": mode,

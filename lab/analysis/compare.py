@@ -22,11 +22,12 @@ import pandas as pd
 from lab import analysis as la
 from lab import config, runplan
 from lab.analysis import report
-from lab.analysis.frames import CONTROLLERS
 from lab.core import JOINTS, loop
 from lab.core import metrics as core_metrics
 from lab.errors import LabError
+from lab.plugins import resolve
 
+CONTROLLERS = ("pid", "fpid", "fn")  # the paper's three, which every comparison runs
 LABELS = {c: c.upper() for c in CONTROLLERS}  # pid: "PID", ...
 
 PAPER_CASE2: dict[str, dict[str, tuple[float, float]]] = {
@@ -50,7 +51,7 @@ ROWS = {
 """The rows of the table, in order, and their heads."""
 
 Runner = Callable[[str], pd.DataFrame]
-"""Runs one controller ("pid", "fpid" or "fn") on the compared plan; returns its frame."""
+"""Runs one controller (a name or FILE.py:Class) on the compared plan; returns its frame."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,7 +76,7 @@ def sim_runner(
 
     def run(controller: str) -> pd.DataFrame:
         p = runplan.plan(controller, trajectory, model, duration, config_path)
-        result = loop.simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
+        result = loop.simulate(p.config.rig, p.controller.make(), p.reference, p.dt)
         links = p.config.rig.links
         df = la.frame_from_sim(result, (links.boom_length_m, links.arm_length_m))
         df.attrs["model"] = p.model
@@ -94,8 +95,10 @@ def compare(
     runner: Runner | None = None,
     tuned: Sequence[Path] = (),
     tuned_runner: Callable[[Path], Runner] | None = None,
+    controllers: Sequence[str] = (),
 ) -> CompareResult:
-    """Run PID, FPID and FN and write the comparison into ``out_dir``.
+    """Run PID, FPID and FN, and each of ``controllers`` (names or FILE.py:Class), and write
+    the comparison into ``out_dir``.
 
     ``mode`` "sim" runs in process unless ``runner`` is given; any other mode needs the
     ``runner`` that does it (``lab up --mode lockstep`` per controller, by the CLI).
@@ -106,7 +109,7 @@ def compare(
         raise LabError(f"compare --mode {mode} needs a runner for it; only sim runs in process")
     runner = runner or sim_runner(trajectory, config_path, model, duration)
     runner_for = tuned_runner or (lambda path: sim_runner(trajectory, path, model, duration))
-    extra = {}
+    extra = {resolve(spec).name: runner(spec) for spec in controllers}
     for path in tuned:
         run = runner_for(path)
         for c in tuned_controllers(path):
@@ -117,7 +120,7 @@ def compare(
 def tuned_controllers(path: Path) -> list[str]:
     """The controllers whose gains a config file sets (its [controllers.<name>] tables)."""
     table = config.read_toml(path).get("controllers", {})
-    return [c for c in CONTROLLERS if isinstance(table, dict) and c in table]
+    return [c for c, t in table.items() if isinstance(t, dict)] if isinstance(table, dict) else []
 
 
 def _reduction(ours: pd.DataFrame, base: pd.DataFrame, column: str) -> pd.Series:

@@ -29,14 +29,13 @@ import numpy as np
 import pandas as pd
 
 from lab.core import JOINTS
-from lab.core import controllers as ctl
 from lab.core import messages as msgs
 from lab.core.kinematics import fk
 from lab.core.loop import SimResult
 from lab.core.units import DEG_PER_RAD, RPM_PER_RAD_S
 from lab.recording import arrays as ma
 
-CONTROLLERS = tuple(k.name.lower() for k in ctl.Kind)  # category i is Kind(i)
+CONTROLLERS = tuple(msgs.CONTROLLER_CODES)  # category i has code i
 
 _STATE, _TRUTH, _REF = msgs.RigState.SUFFIX, msgs.RigTruth.SUFFIX, msgs.Reference.SUFFIX
 _CMD, _TEL = msgs.Command.SUFFIX, msgs.Telemetry.SUFFIX
@@ -234,10 +233,14 @@ def sim_tables(result: SimResult) -> dict[str, np.ndarray]:
     for name, at in msgs.TRUTH_VALUES.items():
         truth[name] = result.truth[:, at]
     r["angle"], r["rate"], r["x"], r["y"] = ref.angle, ref.rate, ref.x, ref.y
-    tables[_CMD]["duty"], tables[_CMD]["controller"] = result.duty, int(result.kind)
-    tel["controller"] = int(result.kind)
-    for name, at in msgs.TELEMETRY_TERMS.items():
-        tel[name] = result.terms[:, :, at].reshape(n, -1)
+    code = msgs.CONTROLLER_CODES.get(result.controller, msgs.OTHER)
+    tables[_CMD]["duty"], tables[_CMD]["controller"] = result.duty, code
+    tel["controller"], tel["error"] = code, ref.angle - result.measured
+    at = {t.name: i for i, t in enumerate(result.telemetry)}
+    for field, names in msgs.TELEMETRY_TERMS.items():
+        for k, name in enumerate(names):
+            if name in at:
+                tel[field][:, k :: len(names)] = result.terms[:, :, at[name]]
     return tables
 
 

@@ -17,7 +17,7 @@ from typing import Any
 import typer
 from typer.core import TyperGroup
 
-from lab.cli import model, recordings, run, security, view
+from lab.cli import model, plugins, recordings, run, security, view
 from lab.errors import LabError
 
 __all__ = ["INTERRUPTED", "app", "main"]
@@ -94,6 +94,7 @@ for command in (
     recordings.replay,
     model.identify,
     model.tune,
+    plugins.controllers,
 ):
     app.command()(command)
 

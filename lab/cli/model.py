@@ -14,7 +14,6 @@ import typer
 
 from lab.cli.options import (
     ConfigOpt,
-    ControllerName,
     ControllerOpt,
     JsonOpt,
     ModelName,
@@ -187,7 +186,7 @@ def _print_identified(s: dict[str, Any]) -> None:
 
 
 def tune(
-    controller: ControllerOpt = ControllerName.pid,
+    controller: ControllerOpt = "pid",
     trajectory: TrajectoryOpt = "circle",
     model: ModelOpt = None,
     config: ConfigOpt = None,
@@ -212,24 +211,25 @@ def tune(
     from lab.runplan import plan
 
     mdl = model.value if model else None
-    tuned_on = plan(controller.value, trajectory, mdl, None, config)
-    checked_on = plan(controller.value, VALIDATION.get(trajectory, "circle"), mdl, None, config)
+    tuned_on = plan(controller, trajectory, mdl, None, config)
+    checked_on = plan(controller, VALIDATION.get(trajectory, "circle"), mdl, None, config)
     if evaluations < 1:
         raise typer.BadParameter(f"--evaluations must be >= 1, got {evaluations}")
-    cfg, kind = tuned_on.config, tuned_on.kind
-    names = tuning.gains(kind, cfg.controllers, _bounds(bound))
+    cfg, chosen = tuned_on.config, tuned_on.controller
+    cls, name = chosen.found.cls, chosen.name
+    names = tuning.gains(cls, chosen.values, _bounds(bound))
 
-    def scores(controllers: Any) -> dict[str, scoring.Score]:
+    def scores(values: Any) -> dict[str, scoring.Score]:
         return {
-            p.trajectory: scoring.score(cfg.rig, controllers, kind, p.reference, p.dt)
+            p.trajectory: scoring.score(cfg.rig, cls(values), p.reference, p.dt)
             for p in (tuned_on, checked_on)
         }
 
-    before = scores(cfg.controllers)
+    before = scores(chosen.values)
     problem = tuning.Problem(
         cfg.rig,
-        cfg.controllers,
-        kind,
+        cls,
+        chosen.values,
         tuned_on.reference,
         tuned_on.dt,
         tuple(names),
@@ -269,7 +269,7 @@ def tune(
             f" (max |e|, RMS e or IAE of a joint)"
         )
     summary = {
-        "controller": controller.value,
+        "controller": name,
         "tuned_on": tuned_on.trajectory,
         "validated_on": checked_on.trajectory,
         "model": tuned_on.model,
@@ -278,10 +278,7 @@ def tune(
         "workers": count,
         "evaluations": result.evaluations,
         "wall_s": wall,
-        "configured": {
-            g.name: float(getattr(getattr(cfg.controllers, controller.value), g.name))
-            for g in names
-        },
+        "configured": {g.name: float(chosen.values[g.name]) for g in names},  # type: ignore[arg-type]
         "tuned": result.values,
         "at_bound": [g.name for g in names if g.at_bound(result.values[g.name])],
         "before": {t: {j: m.as_dict() for j, m in s.metrics.items()} for t, s in before.items()},
@@ -299,10 +296,10 @@ def tune(
     if out is not None:
         _write(
             out,
-            {"controllers": {controller.value: result.values}},
-            f"lab tune -c {controller.value} -t {trajectory} --objective {objective.value}"
+            {"controllers": {name: result.values}},
+            f"lab tune -c {controller} -t {trajectory} --objective {objective.value}"
             f" --seed {seed} ({tuned_on.model} model, {result.evaluations} gain sets)\n"
-            f"Run: lab sim -c {controller.value} --config {out}",
+            f"Run: lab sim -c {controller} --config {out}",
         )
     return 0
 

@@ -9,7 +9,6 @@ from typing import Annotated, get_args, get_type_hints
 
 import typer
 
-from lab.core.controllers import Kind
 from lab.core.messages import DAEMONS
 from lab.core.rig import RigParams
 from lab.recording.writer import COMPRESSIONS
@@ -21,14 +20,19 @@ def _choices(name: str, values: Iterable[str]) -> type[enum.StrEnum]:
     return enum.StrEnum(name, [(v, v) for v in values])
 
 
-ControllerName = _choices("ControllerName", (k.name.lower() for k in Kind))
 ModelName = _choices("ModelName", get_args(get_type_hints(RigParams)["model"]))
 ModeName = _choices("ModeName", MODES)
 DaemonName = _choices("DaemonName", DAEMONS)
 CompareMode = _choices("CompareMode", ("sim", ModeName.lockstep.value))  # sim: in process
 
 ControllerOpt = Annotated[
-    ControllerName, typer.Option("--controller", "-c", help="Joint controller.")
+    str,
+    typer.Option(
+        "--controller",
+        "-c",
+        help="Joint controller: a name (lab controllers lists them), FILE.py:Class or "
+        "package.module:Class.",
+    ),
 ]
 TrajectoryOpt = Annotated[
     str,
@@ -106,7 +110,7 @@ RecordingArg = Annotated[
 
 
 def run_options(
-    controller: enum.StrEnum,
+    controller: str,
     trajectory: str,
     mode: enum.StrEnum,
     model: enum.StrEnum | None,
@@ -118,7 +122,7 @@ def run_options(
 ) -> RunOptions:
     """The options of a `lab up` run, from the command line's."""
     return RunOptions(
-        controller.value,
+        controller,
         trajectory,
         mode.value,  # type: ignore[arg-type]  # a ModeName, so one of MODES
         model.value if model else None,

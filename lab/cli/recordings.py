@@ -12,7 +12,6 @@ import typer
 from lab.cli.options import (
     CompareMode,
     ConnectOpt,
-    ControllerName,
     DurationOpt,
     JsonOpt,
     ListenOpt,
@@ -110,6 +109,16 @@ def compare(
     out: Annotated[
         Path, typer.Option("--out", help="Folder for compare.md and the figures.")
     ] = Path("compare"),
+    controller: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--controller",
+            "-c",
+            help="Another controller to compare beside the paper's three: a name or "
+            "FILE.py:Class (repeatable).",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """PID vs FPID vs FN on one trajectory and rig, beside the paper's figures (compare.md)."""
     from lab.analysis.compare import compare as run_compare
@@ -134,6 +143,7 @@ def compare(
         runner,
         tuned,
         tuned_runner,
+        controller or (),
     )
     for written in result.files:
         typer.echo(str(written))
@@ -153,9 +163,7 @@ def _lockstep_runner(
     from lab.runtime.up import up as run_up
 
     def run(controller: str) -> Any:
-        opts = run_options(
-            ControllerName(controller), trajectory, ModeName.lockstep, model, duration, config
-        )
+        opts = run_options(controller, trajectory, ModeName.lockstep, model, duration, config)
         tag = f"-{config.stem}" if config is not None else ""
         record = out / f"{controller}-{Path(trajectory).stem}{tag}.mcap"
         options = RecordOptions.resolve(record, opts.plan().config.record)

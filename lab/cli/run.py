@@ -15,7 +15,6 @@ from lab.cli.options import (
     CompressionOpt,
     ConfigOpt,
     ConnectOpt,
-    ControllerName,
     ControllerOpt,
     DaemonName,
     DurationOpt,
@@ -34,7 +33,7 @@ from lab.core.messages import DAEMONS
 
 
 def sim(
-    controller: ControllerOpt = ControllerName.fpid,
+    controller: ControllerOpt = "fpid",
     trajectory: TrajectoryOpt = "circle",
     model: ModelOpt = None,
     duration: DurationOpt = None,
@@ -46,10 +45,11 @@ def sim(
     from lab.core.metrics import tracking
     from lab.runplan import plan, summary
 
-    p = plan(controller.value, trajectory, model.value if model else None, duration, config)
-    warm_up(p.config.rig, p.config.controllers)
+    p = plan(controller, trajectory, model.value if model else None, duration, config)
+    c = p.controller.make()
+    warm_up(p.config.rig, c)
     t0 = time.perf_counter()
-    result = simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
+    result = simulate(p.config.rig, c, p.reference, p.dt)
     wall = time.perf_counter() - t0
     out = summary(p, "sim", tracking(result.error_deg, p.dt), wall)
     if json_out:
@@ -61,7 +61,7 @@ def sim(
 
 
 def up(
-    controller: ControllerOpt = ControllerName.fpid,
+    controller: ControllerOpt = "fpid",
     trajectory: TrajectoryOpt = "circle",
     mode: ModeOpt = ModeName.realtime,
     model: ModelOpt = None,
@@ -160,7 +160,7 @@ def up(
 
 def daemon(
     name: Annotated[DaemonName, typer.Argument(help="Which daemon to run.")],
-    controller: ControllerOpt = ControllerName.fpid,
+    controller: ControllerOpt = "fpid",
     trajectory: TrajectoryOpt = "circle",
     mode: ModeOpt = ModeName.realtime,
     model: ModelOpt = None,

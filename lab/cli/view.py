@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from lab.cli.options import ConfigOpt, ConnectOpt, ControllerName, JsonOpt, RigOpt
+from lab.cli.options import ConfigOpt, ConnectOpt, JsonOpt, RigOpt
 
 VIEW_PORT = 8765  # Foxglove's default WebSocket port
 
@@ -78,7 +78,9 @@ def status(
 
 
 def switch(
-    controller: Annotated[ControllerName, typer.Argument(help="The controller to switch to.")],
+    controller: Annotated[
+        str, typer.Argument(help="The controller to switch to (a name the run knows).")
+    ],
     rig: RigOpt = None,
     connect: ConnectOpt = None,
     config: ConfigOpt = None,
@@ -86,7 +88,7 @@ def switch(
     """Switch the running controller (bumpless) and wait for its confirmation (exit 1 if none)."""
     from lab.runtime import viewer
 
-    typer.echo(viewer.switch(viewer.joining_bus(rig, connect or (), config), controller.value))
+    typer.echo(viewer.switch(viewer.joining_bus(rig, connect or (), config), controller))
 
 
 def stop(rig: RigOpt = None, connect: ConnectOpt = None, config: ConfigOpt = None) -> None:

@@ -6,20 +6,24 @@ Sample k, at sim time t = k T:
   3. the device zeroes duty k on a joint it drives past a soft limit (``limits.hold``)
   4. the rig holds that duty for T seconds: x_k -> x_{k+1}
 
-``lab sim`` runs all samples in one jitted loop (:func:`simulate`); the daemons run the same
-kernels one sample at a time in separate processes, so a lockstep run over zenoh gives the
-same samples bit for bit.
+``lab sim`` runs all samples in one jitted loop for a kernel controller (:func:`_loop`, the
+kernel called through a function pointer) and in a Python loop over the same jitted steps of
+the rig for any other; the daemons run the same steps one sample at a time in separate
+processes, so a lockstep run over zenoh gives the same samples bit for bit.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from typing import Any
 
 import numba
 import numpy as np
+from numba import types
 
-from lab.core import controllers as ctl
 from lab.core import rig
+from lab.core.control import KERNEL, Controller, KernelController, Term
 from lab.core.limits import hold
 from lab.core.trajectory import Trajectory
 from lab.core.units import DEG_PER_RAD
@@ -30,12 +34,13 @@ class SimResult:
     """Every sample of a run: arrays of length n (samples) along axis 0, [boom, arm] last."""
 
     dt: float
-    kind: ctl.Kind
+    controller: str  # its name
+    telemetry: tuple[Term, ...]  # what terms[:, :, i] is
     reference: Trajectory
     counts: np.ndarray  # (n, 2) int64 encoder counts
     measured: np.ndarray  # (n, 2) rad, encoder angles
     duty: np.ndarray  # (n, 2) command, -1..1 (the rig holds it less the soft limits: truth)
-    terms: np.ndarray  # (n, 2, NTERMS) controller telemetry
+    terms: np.ndarray  # (n, 2, len(telemetry)) controller telemetry
     truth: np.ndarray  # (n, NTRUTH) simulator ground truth before the step
 
     @property
@@ -45,30 +50,68 @@ class SimResult:
 
 
 @numba.njit(cache=True)
-def _run(
+def sense(
     x: np.ndarray,
     prig: np.ndarray,
-    kind: int,
-    pc: np.ndarray,
-    sc: np.ndarray,
-    ref: np.ndarray,
-    dt: float,
-    bounds: np.ndarray,
     counts: np.ndarray,
     measured: np.ndarray,
-    duty: np.ndarray,
-    terms: np.ndarray,
+    measured_deg: np.ndarray,
     truth: np.ndarray,
 ) -> None:
-    applied = np.zeros(2)
-    for k in range(ref.shape[0]):
-        rig.counts(x, prig, counts[k])
-        for j in range(2):
-            measured[k, j] = rig.counts_to_angle(counts[k, j], prig)
-        rig.truth(x, prig, truth[k])
-        ctl.step_kernel(kind, pc, sc, measured[k], ref[k], dt, duty[k], terms[k])
-        hold(measured[k], duty[k], bounds, applied)
-        rig.step(x, applied, dt, prig)
+    """Steps 1 of a sample: the encoder's counts and angles (rad, and deg for the controller)
+    and the truth of rig state ``x``."""
+    rig.counts(x, prig, counts)
+    for j in range(2):
+        measured[j] = rig.counts_to_angle(counts[j], prig)
+        measured_deg[j] = measured[j] * DEG_PER_RAD
+    rig.truth(x, prig, truth)
+
+
+@numba.njit(cache=True)
+def actuate(
+    x: np.ndarray,
+    prig: np.ndarray,
+    measured: np.ndarray,
+    duty: np.ndarray,
+    bounds: np.ndarray,
+    applied: np.ndarray,
+    dt: float,
+) -> None:
+    """Steps 3 and 4: the soft limits on ``duty``, then the rig holds it for dt (s)."""
+    hold(measured, duty, bounds, applied)
+    rig.step(x, applied, dt, prig)
+
+
+def _loop_py(x, prig, kernel, pc, sc, ref_deg, dt, bounds, counts, measured, duty, terms, truth):
+    applied, measured_deg = np.zeros(2), np.zeros(2)
+    for k in range(ref_deg.shape[0]):
+        sense(x, prig, counts[k], measured[k], measured_deg, truth[k])
+        kernel(pc, sc, measured_deg, ref_deg[k], dt, duty[k], terms[k])
+        actuate(x, prig, measured[k], duty[k], bounds, applied, dt)
+
+
+_F1, _F2, _F3 = types.float64[::1], types.float64[:, ::1], types.float64[:, :, ::1]
+
+
+@functools.cache
+def _loop() -> Any:
+    """The jitted loop of a kernel controller (compiled, or loaded from the cache, on first use)."""
+    signature = types.void(
+        _F1,
+        _F1,
+        types.FunctionType(KERNEL),
+        _F1,
+        _F2,
+        _F2,
+        types.float64,
+        _F2,
+        types.int64[:, ::1],
+        _F2,
+        _F2,
+        _F3,
+        _F2,
+    )
+    return numba.njit(signature, cache=True)(_loop_py)
 
 
 class Run:
@@ -78,83 +121,81 @@ class Run:
     def __init__(
         self,
         rig_params: rig.RigParams,
-        controllers: ctl.ControllersConfig,
-        kind: ctl.Kind,
+        controller: Controller,
         reference: Trajectory,
         dt: float,
     ) -> None:
-        """The rig at rest at the reference's first sample, nothing run yet."""
+        """The rig at rest at the reference's first sample, nothing run yet; ``controller``
+        as it is (a fresh one is reset to output zero)."""
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt}")
         n = len(reference)
         q0 = (float(reference.angle[0, 0]), float(reference.angle[0, 1]))
         self._x = rig.initial_state(rig_params, q0)
         self._prig = rig.pack(rig_params)
-        self._controller = ctl.make(kind, controllers)
-        self._ref = np.ascontiguousarray(reference.angle, dtype=np.float64)
+        self._controller = controller
+        self._ref_deg = np.ascontiguousarray(reference.angle * DEG_PER_RAD, dtype=np.float64)
         self._bounds = rig.soft_bounds(rig_params)
         self.done = 0  # samples run so far
+        nt = len(controller.telemetry)
         self.result = SimResult(  # filled up to ``done``
             dt,
-            kind,
+            controller.name,
+            controller.telemetry,
             reference,
             np.zeros((n, 2), dtype=np.int64),
             np.zeros((n, 2)),
             np.zeros((n, 2)),
-            np.zeros((n, 2, ctl.NTERMS)),
+            np.zeros((n, 2, nt)),
             np.zeros((n, rig.NTRUTH)),
         )
 
     def advance(self, until: int) -> None:
         """Run the samples from ``done`` up to ``until`` (at most the reference's length)."""
-        k0, k1 = self.done, min(until, len(self._ref))
-        r = self.result
-        _run(
-            self._x,
-            self._prig,
-            int(r.kind),
-            self._controller.params,
-            self._controller.state,
-            self._ref[k0:k1],
-            r.dt,
-            self._bounds,
-            r.counts[k0:k1],
-            r.measured[k0:k1],
-            r.duty[k0:k1],
-            r.terms[k0:k1],
-            r.truth[k0:k1],
-        )
+        k0, k1 = self.done, min(until, len(self._ref_deg))
+        r, c = self.result, self._controller
+        if isinstance(c, KernelController):
+            _loop()(
+                self._x,
+                self._prig,
+                type(c).kernel,
+                c.p,
+                c.state,
+                self._ref_deg[k0:k1],
+                r.dt,
+                self._bounds,
+                r.counts[k0:k1],
+                r.measured[k0:k1],
+                r.duty[k0:k1],
+                r.terms[k0:k1],
+                r.truth[k0:k1],
+            )
+        else:
+            applied, measured_deg = np.zeros(2), np.zeros(2)
+            for k in range(k0, k1):
+                sense(self._x, self._prig, r.counts[k], r.measured[k], measured_deg, r.truth[k])
+                r.duty[k] = c.step(measured_deg.copy(), self._ref_deg[k], r.dt)
+                r.terms[k] = c.terms
+                actuate(self._x, self._prig, r.measured[k], r.duty[k], self._bounds, applied, r.dt)
         self.done = max(k0, k1)
 
 
 def simulate(
-    rig_params: rig.RigParams,
-    controllers: ctl.ControllersConfig,
-    kind: ctl.Kind,
-    reference: Trajectory,
-    dt: float,
+    rig_params: rig.RigParams, controller: Controller, reference: Trajectory, dt: float
 ) -> SimResult:
     """Run the whole reference in one process; the rig starts at rest at its first sample."""
-    run = Run(rig_params, controllers, kind, reference, dt)
+    run = Run(rig_params, controller, reference, dt)
     run.advance(len(reference))
     return run.result
 
 
-def warm_up(rig_params: rig.RigParams, controllers: ctl.ControllersConfig) -> None:
-    """Compile (or load from numba's cache) the loop on zero samples, so a timed run excludes it."""
-    controller = ctl.make(ctl.Kind.PID, controllers)
-    _run(
-        rig.initial_state(rig_params, (0.0, 0.0)),
-        rig.pack(rig_params),
-        0,
-        controller.params,
-        controller.state,
-        np.zeros((0, 2)),
-        1e-3,
-        rig.soft_bounds(rig_params),
-        np.zeros((0, 2), dtype=np.int64),
-        np.zeros((0, 2)),
-        np.zeros((0, 2)),
-        np.zeros((0, 2, ctl.NTERMS)),
-        np.zeros((0, rig.NTRUTH)),
-    )
+def warm_up(rig_params: rig.RigParams, controller: Controller) -> None:
+    """Compile (or load from numba's cache) the loop of ``controller`` on zero samples, so a
+    timed run excludes it."""
+    if isinstance(controller, KernelController):
+        _loop()
+        return
+    x = rig.initial_state(rig_params, (0.0, 0.0))
+    prig, z = rig.pack(rig_params), np.zeros(2)
+    sense(x, prig, np.zeros(2, np.int64), z, np.zeros(2), np.zeros(rig.NTRUTH))
+    actuate(x, prig, z, z, rig.soft_bounds(rig_params), np.zeros(2), 1e-3)

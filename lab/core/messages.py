@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, ClassVar, NamedTuple, Self, TypeVar
@@ -24,7 +24,6 @@ from typing import Any, ClassVar, NamedTuple, Self, TypeVar
 import numpy as np
 
 from lab.core import JOINTS
-from lab.core import controllers as ctl
 from lab.core.codec import CDR_LE as CDR_LE
 from lab.core.codec import (
     HEAD,
@@ -115,7 +114,7 @@ class Command(Message):
     NAME: ClassVar[str] = "Command"
 
     duty: Pair = wire("float64[2]", "-1..1")
-    controller: int = wire("uint8", "0 pid, 1 fpid, 2 fn")
+    controller: int = wire("uint8", "0 pid, 1 fpid, 2 fn, 255 another")
 
 
 @dataclass(frozen=True, slots=True)
@@ -125,7 +124,7 @@ class Telemetry(Message):
     SUFFIX: ClassVar[str] = "controller/telemetry"
     NAME: ClassVar[str] = "Telemetry"
 
-    controller: int = wire("uint8", "0 pid, 1 fpid, 2 fn")
+    controller: int = wire("uint8", "0 pid, 1 fpid, 2 fn, 255 another")
     error: Pair = wire("float64[2]", "rad")
     p: Pair = wire("float64[2]", "V, proportional part")
     i: Pair = wire("float64[2]", "V, integral part")
@@ -133,11 +132,6 @@ class Telemetry(Message):
     fuzzy: Pair = wire("float64[2]", "normalised fuzzy output")
     weights: tuple[float, ...] = wire("float64[6]", "NN weights w1..w3 boom, then arm")
     voltage: Pair = wire("float64[2]", "V, command before PWM")
-
-    @classmethod
-    def from_terms(cls, stamp: Time, sample: int, kind: int, terms: np.ndarray) -> Self:
-        """The message of a controller's terms (``Controller.terms``: shape (2, NTERMS))."""
-        return cls(stamp, sample, int(kind), **_pick(TELEMETRY_TERMS, np.asarray(terms)))
 
 
 class EventKind(enum.StrEnum):
@@ -202,32 +196,36 @@ TRUTH_VALUES: Mapping[str, slice] = MappingProxyType(
 """Each field of :class:`RigTruth` and its [boom, arm] in the simulator's truth vector: the
 fields' order is the vector's."""
 
-TELEMETRY_TERMS: Mapping[str, int | slice] = MappingProxyType(
+CONTROLLER_CODES: Mapping[str, int] = MappingProxyType({"pid": 0, "fpid": 1, "fn": 2})
+"""The ``controller`` field of :class:`Command` and :class:`Telemetry` by controller name;
+any other controller is ``OTHER``."""
+OTHER = 255
+TELEMETRY_TERMS: Mapping[str, tuple[str, ...]] = MappingProxyType(
     {
-        "error": ctl.T_ERR,
-        "p": ctl.T_P,
-        "i": ctl.T_I,
-        "d": ctl.T_D,
-        "fuzzy": ctl.T_FUZZY,
-        "weights": slice(ctl.T_W, ctl.T_W + 3),
-        "voltage": ctl.T_VOLT,
+        "p": ("p",),
+        "i": ("i",),
+        "d": ("d",),
+        "fuzzy": ("fuzzy",),
+        "weights": ("w1", "w2", "w3"),
+        "voltage": ("u",),
     }
 )
-"""Each array field of :class:`Telemetry` and its index in the last axis of the controller
-terms (per joint); the weights take three, boom's then arm's on the wire."""
-
-_TELEMETRY_FLAT = np.concatenate(
-    [
-        np.arange(2 * ctl.NTERMS).reshape(2, ctl.NTERMS)[:, at].ravel()
-        for at in TELEMETRY_TERMS.values()
-    ]
-)  # where each float of a Telemetry's body is in the flattened terms
+"""Each array field of :class:`Telemetry` after the error and the controller's telemetry
+terms it carries (0 where it declares none); the weights take three, boom's then arm's."""
 
 
-def telemetry_values(kind: int, terms: np.ndarray) -> list[float]:
-    """The body of the :class:`Telemetry` of a controller's terms (shape (2, NTERMS)), for
-    :func:`encode_values`: the same message as :meth:`Telemetry.from_terms`."""
-    return [int(kind), *np.asarray(terms).ravel()[_TELEMETRY_FLAT].tolist()]
+def telemetry_values(
+    name: str, terms: Sequence[str], values: np.ndarray, error_rad: np.ndarray
+) -> list[float]:
+    """The body of the :class:`Telemetry` of controller ``name`` whose terms named ``terms``
+    have ``values`` (shape (2, len(terms))), for :func:`encode_values`; error_rad: reference
+    minus encoder angle [boom, arm], rad."""
+    at = {t: i for i, t in enumerate(terms)}
+    out = [CONTROLLER_CODES.get(name, OTHER), float(error_rad[0]), float(error_rad[1])]
+    for names in TELEMETRY_TERMS.values():
+        for j in range(2):
+            out += [float(values[j, at[n]]) if n in at else 0.0 for n in names]
+    return out
 
 
 def _pick(where: Mapping[str, int | slice], values: np.ndarray) -> dict[str, tuple[Any, ...]]:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lab.core import JOINTS, loop
-from lab.core import controllers as ctl
+from lab.core.control import Controller
 from lab.core.metrics import JointMetrics, tracking
 from lab.core.rig import RigParams
 from lab.core.trajectory import Trajectory
@@ -38,15 +38,9 @@ class Score:
         return all(math.isfinite(v) for m in self.metrics.values() for v in m.as_dict().values())
 
 
-def score(
-    rig: RigParams,
-    config: ctl.ControllersConfig,
-    kind: ctl.Kind,
-    reference: Trajectory,
-    dt: float,
-) -> Score:
-    """Run ``kind`` with ``config`` on ``reference`` in process and score it."""
-    return _whole(loop.simulate(rig, config, kind, reference, dt))
+def score(rig: RigParams, controller: Controller, reference: Trajectory, dt: float) -> Score:
+    """Run ``controller`` on ``reference`` in process and score it."""
+    return _whole(loop.simulate(rig, controller, reference, dt))
 
 
 class Scorer:
@@ -54,14 +48,9 @@ class Scorer:
     bit): after each span the lower bound of its score so far, at its end its score."""
 
     def __init__(
-        self,
-        rig: RigParams,
-        config: ctl.ControllersConfig,
-        kind: ctl.Kind,
-        reference: Trajectory,
-        dt: float,
+        self, rig: RigParams, controller: Controller, reference: Trajectory, dt: float
     ) -> None:
-        self._run = loop.Run(rig, config, kind, reference, dt)
+        self._run = loop.Run(rig, controller, reference, dt)
         self._n, self._span = len(reference), max(1, round(SPAN_S / dt))
         self._tally = _Tally(self._n, dt)
 

@@ -2,34 +2,39 @@
 
 Switch requests (``lab switch``) queue up as they come (:meth:`Switchable.request`); between
 two samples (:meth:`Switchable.apply`) the newest one takes effect: a fresh controller of
-that kind starts from the last duty (``reset(duty)``, bumpless). A request that names no
-controller is refused.
+that name starts from the last duty (``reset(duty)``, bumpless). A request that names no
+controller of the run is refused.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
+
 import numpy as np
 
-from lab.core import controllers as ctl
+from lab.core.control import Controller
 from lab.core.messages import EventKind, Notice
 
 
 class Switchable:
     """The active controller of a run and the switch requests waiting for the next sample."""
 
-    def __init__(self, kind: ctl.Kind, cfg: ctl.ControllersConfig) -> None:
-        self.cfg = cfg
-        self.controller = ctl.make(kind, cfg)
+    def __init__(self, makers: Mapping[str, Callable[[], Controller]], name: str) -> None:
+        """``makers``: a fresh controller by name, for every controller the run may use."""
+        self.makers = makers
+        self.name = name
+        self.controller = makers[name]()
         self.duty = np.zeros(2)  # the last step's output
-        self._pending: list[ctl.Kind] = []
+        self._pending: list[str] = []
 
     def request(self, name: object) -> Notice | None:
-        """Queue a switch to controller ``name`` (pid, fpid, fn; any case); a
-        ``switch_refused`` event if it names none."""
-        key = str(name).upper()
-        if key not in ctl.Kind.__members__:
-            return Notice(EventKind.SWITCH_REFUSED, 0, {"error": f"unknown controller {name!r}"})
-        self._pending.append(ctl.Kind[key])
+        """Queue a switch to controller ``name``; a ``switch_refused`` event if the run has
+        none of that name."""
+        if not isinstance(name, str) or name not in self.makers:
+            known = ", ".join(self.makers)
+            error = f"unknown controller {name!r} (known: {known})"
+            return Notice(EventKind.SWITCH_REFUSED, 0, {"error": error})
+        self._pending.append(name)
         return None
 
     def apply(self, k: int) -> Notice | None:
@@ -37,15 +42,16 @@ class Switchable:
         a ``switched`` event if it did."""
         if not self._pending:
             return None
-        kind = self._pending[-1]
+        name = self._pending[-1]
         self._pending.clear()
-        if kind == self.controller.kind:
+        if name == self.name:
             return None
-        self.controller = ctl.make(kind, self.cfg)
+        self.controller = self.makers[name]()
         self.controller.reset(self.duty)
-        return Notice(EventKind.SWITCHED, k, {"controller": kind.name.lower()})
+        self.name = name
+        return Notice(EventKind.SWITCHED, k, {"controller": name})
 
-    def step(self, measured: np.ndarray, reference: np.ndarray, dt: float) -> np.ndarray:
+    def step(self, measured_deg: np.ndarray, reference_deg: np.ndarray, dt: float) -> np.ndarray:
         """Duty [boom, arm] in [-1, 1] of the active controller (see ``Controller.step``)."""
-        self.duty = self.controller.step(measured, reference, dt)
+        self.duty = self.controller.step(measured_deg, reference_deg, dt)
         return self.duty

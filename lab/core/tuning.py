@@ -26,9 +26,8 @@ finite, or the RMS error over the run's last tenth (a settled hold on the steps)
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from functools import partial
 from typing import Any, Literal
@@ -37,8 +36,8 @@ import numpy as np
 from scipy.optimize import differential_evolution
 
 from lab.core import JOINTS
-from lab.core import controllers as ctl
 from lab.core.bounded import Bounded
+from lab.core.control import Controller, Value, configure
 from lab.core.metrics import LABELS
 from lab.core.rig import RigParams, rad_per_count
 from lab.core.scoring import Score, Scorer
@@ -52,22 +51,6 @@ OBJECTIVES: dict[str, str] = {
     "rms": "rms_error_deg",
     "iae": "iae_deg_s",
 }
-GAINS: dict[ctl.Kind, dict[str, tuple[float, float]]] = {
-    ctl.Kind.PID: {"kp_v_per_deg": (0.1, 20.0), "ti_s": (0.02, 20.0), "td_s": (0.0, 0.1)},
-    ctl.Kind.FPID: {
-        "k1_per_deg": (0.05, 5.0),
-        "k2_s_per_deg": (0.005, 0.5),
-        "alpha": (0.5, 100.0),
-        "beta": (0.5, 12.0),
-    },
-    ctl.Kind.FN: {
-        "k1_per_deg": (0.05, 5.0),
-        "k2_s_per_deg": (0.005, 0.5),
-        "eta": (0.0, 1.0),
-        "kpd_v_per_deg": (0.0, 5.0),
-    },
-}
-"""What ``lab tune`` moves per controller ([controllers.<name>] keys) and within what bounds."""
 SATURATION_SHARE = 0.10  # a gain set may hold |duty| = 1 this share of a run, or as the configured
 UNSTABLE_FACTOR = 3.0
 PENALTY = 10.0  # objective added per unit of saturated share beyond the limit
@@ -81,45 +64,48 @@ class TuneError(LabError, ValueError):
 
 
 def gains(
-    kind: ctl.Kind,
-    config: ctl.ControllersConfig,
-    bounds: dict[str, tuple[float, float]] | None = None,
+    cls: type[Controller],
+    values: Mapping[str, Value],
+    bounds: Mapping[str, tuple[float, float]] | None = None,
 ) -> list[Bounded]:
-    """The gains of ``kind`` to tune, ``bounds`` replacing the default ones, checked."""
-    table = _table(kind, config)
-    known = GAINS[kind]
+    """The parameters of ``cls`` that ``lab tune`` moves (declared tunable), within their
+    declared tuning range or ``bounds`` (inside the declared bounds), checked."""
+    declared = {p.name: p for p in cls.parameters}
+    known = {name: r for name, p in declared.items() if (r := p.range()) is not None}
     unknown = sorted(set(bounds or {}) - set(known))
     if unknown:
         raise TuneError(
-            f"unknown gain {unknown[0]!r} of {kind.name.lower()} (tuned: {', '.join(known)})"
+            f"unknown gain {unknown[0]!r} of {cls.name} (tuned: {', '.join(known) or 'none'})"
         )
+    if not known:
+        raise TuneError(f"{cls.name} declares no parameter that lab tune may change")
     out = []
     for name, default in known.items():
         low, high = (bounds or {}).get(name, default)
         try:
             g = Bounded(name, None, low, high)
-            start = float(getattr(table, name))
+            lo, hi = declared[name].bounds
+            if not lo <= low < high <= hi:
+                raise ValueError(f"[{low:g}, {high:g}] is outside the declared [{lo:g}, {hi:g}]")
+            start = float(values[name])  # type: ignore[arg-type]
             if not low <= start <= high:
                 raise ValueError(f"the configured {name} {start:g} is outside [{low:g}, {high:g}]")
             for edge in (low, high):
-                apply(kind, config, [g], [edge])
+                apply(cls, values, [g], [edge])
         except ValueError as exc:
             raise TuneError(f"bounds of {name} cannot hold: {exc}") from None
         out.append(g)
     return out
 
 
-def _table(kind: ctl.Kind, config: ctl.ControllersConfig) -> Any:
-    return getattr(config, kind.name.lower())
-
-
 def apply(
-    kind: ctl.Kind, config: ctl.ControllersConfig, names: list[Bounded], values: Iterable[float]
-) -> ctl.ControllersConfig:
-    """``config`` with the gains of ``kind`` set (ValueError if the controller refuses one)."""
-    changes = {g.name: float(v) for g, v in zip(names, values)}
-    table = dataclasses.replace(_table(kind, config), **changes)
-    return dataclasses.replace(config, **{kind.name.lower(): table})
+    cls: type[Controller],
+    values: Mapping[str, Value],
+    names: list[Bounded],
+    xs: Iterable[float],
+) -> dict[str, Value]:
+    """``values`` with the gains ``names`` set to ``xs``, checked (ValueError if refused)."""
+    return configure(cls, {**values, **{g.name: float(x) for g, x in zip(names, xs)}})
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,8 +113,8 @@ class Problem:
     """Everything one evaluation needs (picklable, so a process pool can run it)."""
 
     rig: RigParams
-    config: ctl.ControllersConfig
-    kind: ctl.Kind
+    cls: type[Controller]
+    values: Mapping[str, Value]  # the configured parameters
     reference: Trajectory
     dt: float
     gains: tuple[Bounded, ...]
@@ -196,16 +182,16 @@ def evaluate(problem: Problem, u: np.ndarray, cap: float = math.inf) -> float:
     exact if it is at most ``cap``, else some value above ``cap`` (:func:`tune` gives each
     trial its parent's objective: a trial above it loses, whatever its value)."""
     try:
-        config = apply(
-            problem.kind,
-            problem.config,
+        values = apply(
+            problem.cls,
+            problem.values,
             list(problem.gains),
             [g.from_unit(float(x)) for g, x in zip(problem.gains, u)],
         )
     except ValueError:
         return math.inf
-    tuned = Scorer(problem.rig, config, problem.kind, problem.reference, problem.dt)
-    checked = Scorer(problem.rig, config, problem.kind, problem.validation, problem.dt)
+    tuned = Scorer(problem.rig, problem.cls(values), problem.reference, problem.dt)
+    checked = Scorer(problem.rig, problem.cls(values), problem.validation, problem.dt)
     base = problem.validation_baseline
     value = None  # the cost on the tuning trajectory once its run ends or passes the cap
     while not checked.finished:
@@ -244,8 +230,8 @@ class Tuned:
     A cost below 2.0 is better than the configured gains on the tuning trajectory and not
     worse on the validation one (:attr:`improved`); else these are the configured gains."""
 
-    config: ctl.ControllersConfig
-    values: dict[str, float]
+    config: dict[str, Value]  # every parameter of the controller, the tuned ones set
+    values: dict[str, float]  # the tuned ones
     cost: float
     evaluations: int
     generations: int
@@ -277,8 +263,7 @@ def tune(
     ``mapper`` evaluates a generation (``map``, or a process pool's); ``progress`` is called
     after each generation with (generation, generations, best cost so far).
     """
-    table = _table(problem.kind, problem.config)
-    x0 = [g.to_unit(float(getattr(table, g.name))) for g in problem.gains]
+    x0 = [g.to_unit(float(problem.values[g.name])) for g in problem.gains]  # type: ignore[arg-type]
     multiplier, generations = population(evaluations, len(problem.gains))
     caps: list[float] = []  # trial i's cap: member i's objective (none for the first population)
     done = 0
@@ -315,8 +300,8 @@ def tune(
     if result.fun < 2.0:
         values = [g.from_unit(float(x)) for g, x in zip(problem.gains, result.x)]
     else:  # none better, or none not worse on the validation trajectory: the configured gains
-        values = [float(getattr(table, g.name)) for g in problem.gains]
-    config = apply(problem.kind, problem.config, list(problem.gains), values)
+        values = [float(problem.values[g.name]) for g in problem.gains]  # type: ignore[arg-type]
+    config = apply(problem.cls, problem.values, list(problem.gains), values)
     return Tuned(
         config,
         {g.name: v for g, v in zip(problem.gains, values)},

@@ -9,11 +9,13 @@ nothing here touches the run's rig or controllers.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
-from lab.core import controllers as ctl
 from lab.core import messages as msgs
 from lab.core import rig
+from lab.core.control import Controller
 from lab.core.limits import hold
 
 
@@ -33,16 +35,18 @@ def device(params: rig.RigParams, dt: float) -> None:
     plant.output_off()
 
 
-def controller(cfg: ctl.ControllersConfig, dt: float) -> None:
+def controller(controllers: Iterable[Controller], dt: float) -> None:
     """Every controller a run may switch to (step, reset, terms), and the controller's
     messages, at sample time ``dt`` (s)."""
     stamp = msgs.stamp_from_ns(0)
-    for kind in ctl.Kind:
-        c = ctl.make(kind, cfg)
+    for c in controllers:
         c.reset(np.zeros(2))
         duty = c.step(np.zeros(2), np.zeros(2), dt)
-        msgs.encode(msgs.Command(stamp, 0, (float(duty[0]), float(duty[1])), int(kind)))
-        msgs.encode_values(msgs.Telemetry, stamp, 0, msgs.telemetry_values(kind, c.terms))
+        code = msgs.CONTROLLER_CODES.get(c.name, msgs.OTHER)
+        msgs.encode(msgs.Command(stamp, 0, (float(duty[0]), float(duty[1])), code))
+        names = [t.name for t in c.telemetry]
+        values = msgs.telemetry_values(c.name, names, c.terms, np.zeros(2))
+        msgs.encode_values(msgs.Telemetry, stamp, 0, values)
     state = msgs.RigState(stamp, 0, 0.0, (0.0, 0.0), (0, 0))
     msgs.decode(msgs.RigState, msgs.encode(state))
     reference = msgs.Reference(stamp, 0, (0.0, 0.0), (0.0, 0.0), 0.0, 0.0)

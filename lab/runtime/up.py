@@ -82,7 +82,7 @@ def default_record_path(plan: RunPlan) -> Path:
         if plan.trajectory not in ("steps", "circle")
         else plan.trajectory
     )
-    return Path("recordings") / f"{stamp}-{plan.kind.name.lower()}-{name}.mcap"
+    return Path("recordings") / f"{stamp}-{plan.controller.name}-{name}.mcap"
 
 
 def up(

@@ -28,7 +28,7 @@ from typing import Any, TextIO
 from lab import bus
 from lab.config import load_section
 from lab.core import messages as msgs
-from lab.core.controllers import Kind
+from lab.core.control import NAME
 from lab.errors import BusError, ConfigError, LabError, MessageError
 
 POLL_S = 0.2  # how often echo wakes while no sample arrives (Ctrl-C is handled either way)
@@ -280,19 +280,15 @@ def _reply(
 
 
 def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = CONFIRM_S) -> str:
-    """Ask the controller of ``cfg.rig`` to switch to ``controller`` (pid, fpid, fn).
+    """Ask the controller of ``cfg.rig`` to switch to ``controller`` (any name its run knows).
 
     Looks for the controller (up to FIND_S), emits a ``switch`` event and waits up to
     ``timeout_s`` for the controller's ``switched`` event; returns the line that confirms it.
     NotConfirmed if no controller is alive, none confirms in time, or it refuses.
     """
-    try:
-        kind = Kind[controller.upper()]
-    except KeyError:
-        raise ViewerError(
-            f"controller {controller!r}: choose from {', '.join(k.name.lower() for k in Kind)}"
-        ) from None
-    name = kind.name.lower()
+    if not NAME.match(controller):
+        raise ViewerError(f"controller {controller!r}: a name is lowercase letters, digits, _")
+    name, code = controller, msgs.CONTROLLER_CODES.get(controller)
 
     def confirms(reply: msgs.Event) -> str | None:
         if reply.kind == msgs.EventKind.SWITCHED and reply.detail.get("controller") == name:
@@ -310,7 +306,7 @@ def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = CONFIRM_S) ->
             command = None if current is None else msgs.decode(msgs.Command, current.payload)
         except MessageError:
             command = None  # not ours to judge: the controller still gets the switch
-        if command is not None and command.controller == kind:
+        if command is not None and code is not None and command.controller == code:
             return f"controller already {name} (sample {command.sample})"
         event = msgs.Event.of("switch", msgs.EventKind.SWITCH, 0, time.time_ns(), controller=name)
         publisher.put(msgs.encode(event))

@@ -64,7 +64,7 @@ def test_load_gives_what_was_published(recording: Path) -> None:
     df = lab.load(recording)
     p = plan("fn", "circle", None, 0.5)
     expected = frame_from_sim(
-        simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt), default_links()
+        simulate(p.config.rig, p.controller.make(), p.reference, p.dt), default_links()
     )
     assert len(df) == 501
     for column in (

@@ -32,7 +32,6 @@ from lab import config
 from lab.bus import BusConfig, Fifo, joiner
 from lab.cli import app
 from lab.core import JOINTS, rig
-from lab.core import controllers as ctl
 from lab.core import messages as msgs
 from lab.core.loop import simulate
 from lab.recording import is_unfinished
@@ -170,7 +169,7 @@ def test_a_wrong_signed_gain_stops_at_the_soft_limits_and_lockstep_still_equals_
     assert np.all(angle[-1] >= bounds[:, 1]) and np.all(angle.max(axis=0) <= bounds[:, 1] + COAST)
     np.testing.assert_array_equal(truth["voltage"][-1], 0.0)
 
-    sim = simulate(p.config.rig, p.config.controllers, ctl.Kind.PID, p.reference, p.dt)
+    sim = simulate(p.config.rig, p.controllers["pid"].make(), p.reference, p.dt)
     state = recorded(path, hub.rig, msgs.RigState)
     command = recorded(path, hub.rig, msgs.Command)
     np.testing.assert_array_equal(state["counts"], sim.counts)

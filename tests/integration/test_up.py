@@ -406,7 +406,7 @@ def assert_equals_lab_sim(
 ) -> None:
     """The recording at ``path`` and the summary ``out`` of a lockstep run are `lab sim`'s."""
     p = plan(controller, trajectory, None, duration_s)
-    sim = simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
+    sim = simulate(p.config.rig, p.controller.make(), p.reference, p.dt)
     recorded = read_recording(path)
     state = msgs.decode_many(msgs.RigState, recorded.payloads[msgs.key(msgs.RigState, rig)])
     command = msgs.decode_many(msgs.Command, recorded.payloads[msgs.key(msgs.Command, rig)])
@@ -518,7 +518,7 @@ def _config(tmp_path: Path, text: str) -> str:
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (lambda tmp: ["--controller", "nope"], "--controller"),
+        (lambda tmp: ["--controller", "nope"], "unknown controller 'nope'"),
         (lambda tmp: ["--config", str(tmp / "missing.toml")], "not found"),
         (lambda tmp: ["--config", _config(tmp, "[rig\nmodel =")], "invalid TOML"),
         (lambda tmp: ["--config", _config(tmp, "[nosuch]\nx = 1\n")], "nosuch"),

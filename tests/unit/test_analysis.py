@@ -13,9 +13,9 @@ from mcap.writer import Writer
 
 from lab import analysis as la
 from lab import runplan
-from lab.core import controllers as ctl
 from lab.core import loop
 from lab.core import messages as m
+from lab.core.fuzzy_neural import FuzzyNeural
 from lab.core.loop import SimResult
 from lab.recording import RecordingError, RecordingWriter, TruncatedRecordingWarning
 
@@ -23,12 +23,13 @@ RIG = "excavator"
 T0 = 1_700_000_000_000_000_000  # ns, wall clock of sample 0
 DT_NS = 1_000_000
 N = 600  # samples: 0.6 s of the circle
+T = {t.name: i for i, t in enumerate(FuzzyNeural.telemetry)}  # the run's terms by name
 
 
 @pytest.fixture(scope="module")
 def result() -> SimResult:
     p = runplan.plan("fn", "circle", duration_s=(N - 1) * 1e-3)
-    return loop.simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt)
+    return loop.simulate(p.config.rig, p.controller.make(), p.reference, p.dt)
 
 
 def messages_of(r: SimResult, k: int) -> list[m.Message]:
@@ -37,6 +38,11 @@ def messages_of(r: SimResult, k: int) -> list[m.Message]:
     pair = lambda a: (float(a[0]), float(a[1]))  # noqa: E731
     fields = {name: pair(truth[at]) for name, at in m.TRUTH_VALUES.items()}
     ref = r.reference
+    at = {t.name: i for i, t in enumerate(r.telemetry)}
+
+    def term(name: str) -> tuple[float, float]:  # the controller's term, 0 if it has none
+        return pair(terms[:, at[name]]) if name in at else (0.0, 0.0)
+
     return [
         m.RigState(
             stamp,
@@ -49,18 +55,19 @@ def messages_of(r: SimResult, k: int) -> list[m.Message]:
             stamp, k, pair(ref.angle[k]), pair(ref.rate[k]), float(ref.x[k]), float(ref.y[k])
         ),
         m.RigTruth(stamp, k, **fields),
-        m.Command(stamp, k, pair(r.duty[k]), int(r.kind)),
+        m.Command(stamp, k, pair(r.duty[k]), m.CONTROLLER_CODES[r.controller]),
         m.Telemetry(
             stamp,
             k,
-            int(r.kind),
-            pair(terms[:, ctl.T_ERR]),
-            pair(terms[:, ctl.T_P]),
-            pair(terms[:, ctl.T_I]),
-            pair(terms[:, ctl.T_D]),
-            pair(terms[:, ctl.T_FUZZY]),
-            tuple(float(w) for w in terms[:, ctl.T_W : ctl.T_W + 3].reshape(-1)),
-            pair(terms[:, ctl.T_VOLT]),
+            m.CONTROLLER_CODES[r.controller],
+            pair(ref.angle[k] - r.measured[k]),
+            term("p"),
+            term("i"),
+            term("d"),
+            term("fuzzy"),
+            (*term("w1"), *term("w2"), *term("w3"))[0::2]
+            + (*term("w1"), *term("w2"), *term("w3"))[1::2],
+            term("u"),
         ),
     ]
 
@@ -173,8 +180,8 @@ def test_load_gives_the_published_values_in_named_units(
         df[["boom_pressure_a_mpa", "arm_pressure_a_mpa"]], result.truth[:, 6:8] / 1e6, **ok
     )
     np.testing.assert_allclose(df["arm_motor_rpm"], result.truth[:, 11] * 60 / (2 * math.pi), **ok)
-    np.testing.assert_array_equal(df["arm_w2"], result.terms[:, 1, ctl.T_W + 1])
-    np.testing.assert_array_equal(df["boom_u_v"], result.terms[:, 0, ctl.T_VOLT])
+    np.testing.assert_array_equal(df["arm_w2"], result.terms[:, 1, T["w2"]])
+    np.testing.assert_array_equal(df["boom_u_v"], result.terms[:, 0, T["u"]])
     np.testing.assert_array_equal(df["ref_x_m"], result.reference.x)
     assert (df["controller"] == "fn").all() and isinstance(
         df["controller"].dtype, pd.CategoricalDtype
@@ -204,7 +211,7 @@ def test_load_topics_keeps_times_and_fields_apart(result: SimResult, recording: 
     np.testing.assert_array_equal(state["sequence"], np.arange(N))
     np.testing.assert_array_equal(state["angle_arm_rad"], result.measured[:, 1])
     tel = topics[m.key(m.Telemetry, RIG)]
-    np.testing.assert_array_equal(tel["weights_arm_3"], result.terms[:, 1, ctl.T_W + 2])
+    np.testing.assert_array_equal(tel["weights_arm_3"], result.terms[:, 1, T["w3"]])
     assert {"p_boom_v", "error_arm_rad", "controller"} <= set(tel.columns)
     events = topics[m.key(m.Event, RIG)]
     assert list(events["kind"]) == ["started", "finished"] and list(events["sample"]) == [0, N - 1]
@@ -397,7 +404,7 @@ def test_a_moving_reference_has_no_steps(recording: Path) -> None:
 def test_step_metrics_of_a_simulated_step_run() -> None:
     p = runplan.plan("pid", "steps", model="reduced", duration_s=20.0)
     df = la.frame_from_sim(
-        loop.simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt),
+        loop.simulate(p.config.rig, p.controller.make(), p.reference, p.dt),
         la.default_links(),
     )
     out = la.step_metrics(df)

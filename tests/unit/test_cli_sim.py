@@ -66,7 +66,7 @@ def test_config_with_unknown_key(tmp_path: Path) -> None:
 def test_config_out_of_range(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text("[controllers.pid]\nti_s = -1.0\n")
-    _one_line_error(["sim", "--config", str(bad)], "ti_s must be > 0")
+    _one_line_error(["sim", "--config", str(bad)], "controllers.pid.ti_s = -1 is outside")
 
 
 def test_invalid_toml(tmp_path: Path) -> None:

@@ -29,7 +29,7 @@ TRUTH = {  # a reduced rig unlike the default one, [boom, arm]
 
 def excite(rig: RigParams, seconds: float, kind: str = "prbs") -> SimResult:
     p = runplan.plan("pid", kind, duration_s=seconds)
-    return loop.simulate(rig, p.config.controllers, p.kind, p.reference, p.dt)
+    return loop.simulate(rig, p.controller.make(), p.reference, p.dt)
 
 
 @pytest.fixture(scope="module")

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from lab import config
-from lab.core import controllers as ctl
 from lab.core import rig
 from lab.core.limits import hold
 from lab.core.loop import SimResult, simulate
+from lab.core.pid import Pid
 from lab.errors import ConfigError
 from lab.runplan import plan
 
@@ -46,9 +46,7 @@ def assert_within_the_soft_limits(r: SimResult, params: rig.RigParams) -> None:
 @pytest.mark.parametrize("model", MODELS)
 def test_a_wrong_signed_gain_stops_at_the_soft_limits(model: str) -> None:
     p = plan("pid", "circle", model, duration_s=6.0)
-    pid = dataclasses.replace(p.config.controllers.pid, kp_v_per_deg=-1.0)
-    gains = dataclasses.replace(p.config.controllers, pid=pid)
-    r = simulate(p.config.rig, gains, ctl.Kind.PID, p.reference, p.dt)
+    r = simulate(p.config.rig, Pid({"kp_v_per_deg": -1.0}), p.reference, p.dt)
     assert_within_the_soft_limits(r, p.config.rig)
     bounds = rig.soft_bounds(p.config.rig)
     end = r.truth[-1, 0:2]  # away from the circle: the boom down, the arm up, onto the limits
@@ -71,15 +69,15 @@ def margin_reference(tmp_path: Path, side: str) -> Path:
 
 
 @pytest.mark.parametrize("side", ["upper", "lower"])
-@pytest.mark.parametrize("kind", list(ctl.Kind), ids=lambda k: k.name.lower())
+@pytest.mark.parametrize("kind", ["pid", "fpid", "fn"])
 def test_a_reference_at_the_margin_is_tracked_within_the_soft_limits(
-    tmp_path: Path, side: str, kind: ctl.Kind
+    tmp_path: Path, side: str, kind: str
 ) -> None:
-    p = plan(kind.name.lower(), str(margin_reference(tmp_path, side)))
-    r = simulate(p.config.rig, p.config.controllers, kind, p.reference, p.dt)
+    p = plan(kind, str(margin_reference(tmp_path, side)))
+    r = simulate(p.config.rig, p.controller.make(), p.reference, p.dt)
     assert_within_the_soft_limits(r, p.config.rig)
     assert np.abs(r.error_deg[-1]).max() < 0.5  # settled onto the reference, limits or not
-    if kind == ctl.Kind.PID:  # it overshoots a step by more than the margin: the limits hold it
+    if kind == "pid":  # it overshoots a step by more than the margin: the limits hold it
         assert held(r, p.config.rig).any(axis=0).all()
 
 

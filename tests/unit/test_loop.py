@@ -5,24 +5,48 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lab.core import controllers as ctl
 from lab.core import rig
+from lab.core.control import Controller, Parameter, Term
 from lab.core.loop import Run, simulate
+from lab.core.units import DEG_PER_RAD
 from lab.runplan import plan
 
+BUILTINS = ["pid", "fpid", "fn"]
 
-@pytest.mark.parametrize("kind", list(ctl.Kind), ids=lambda k: k.name.lower())
+
+class Proportional(Controller):
+    """Plain Python: duty = kp e, the error as its one term."""
+
+    name = "proportional"
+    parameters = (Parameter("kp_per_deg", "1/deg", 0.5, (0.0, 10.0)),)
+    telemetry = (Term("e", "deg"),)
+
+    def reset(self, duty0: np.ndarray) -> None:
+        pass
+
+    def step(self, measured_deg: np.ndarray, reference_deg: np.ndarray, dt: float) -> np.ndarray:
+        self.terms[:, 0] = reference_deg - measured_deg
+        return np.clip(self.params["kp_per_deg"] * self.terms[:, 0], -1.0, 1.0)
+
+
+def _make(name: str, p) -> Controller:
+    return Proportional() if name == "proportional" else p.controller.make()
+
+
+@pytest.mark.parametrize("name", [*BUILTINS, "proportional"])
 @pytest.mark.parametrize("model", ["full", "reduced"])
-def test_stepwise_equals_batch(kind: ctl.Kind, model: str) -> None:
-    p = plan(kind.name.lower(), "circle", model, duration_s=0.5)
-    batch = simulate(p.config.rig, p.config.controllers, kind, p.reference, p.dt)
+def test_stepwise_equals_batch(name: str, model: str) -> None:
+    p = plan(name if name in BUILTINS else "pid", "circle", model, duration_s=0.5)
+    batch = simulate(p.config.rig, _make(name, p), p.reference, p.dt)
     plant = rig.Rig(p.config.rig, tuple(p.reference.angle[0]))
-    controller = ctl.make(kind, p.config.controllers)
+    controller = _make(name, p)
     for k in range(len(p.reference)):
         counts = plant.counts()
         np.testing.assert_array_equal(counts, batch.counts[k])
         np.testing.assert_array_equal(plant.truth(), batch.truth[k])
-        duty = controller.step(plant.angles(), p.reference.angle[k], p.dt)
+        duty = controller.step(
+            plant.angles() * DEG_PER_RAD, p.reference.angle[k] * DEG_PER_RAD, p.dt
+        )
         np.testing.assert_array_equal(duty, batch.duty[k])
         np.testing.assert_array_equal(controller.terms, batch.terms[k])
         plant.step(duty, p.dt)
@@ -30,16 +54,16 @@ def test_stepwise_equals_batch(kind: ctl.Kind, model: str) -> None:
 
 def test_rig_starts_at_rest_at_the_first_reference() -> None:
     p = plan("pid", "steps", "full", duration_s=0.01)
-    r = simulate(p.config.rig, p.config.controllers, ctl.Kind.PID, p.reference, p.dt)
+    r = simulate(p.config.rig, p.controller.make(), p.reference, p.dt)
     np.testing.assert_allclose(r.truth[0, 0:2], p.reference.angle[0])
     np.testing.assert_array_equal(r.truth[0, 2:4], 0.0)
 
 
-@pytest.mark.parametrize("kind", list(ctl.Kind), ids=lambda k: k.name.lower())
-def test_a_run_in_spans_equals_one_call(kind: ctl.Kind) -> None:
-    p = plan(kind.name.lower(), "steps", "full", duration_s=0.5)
-    whole = simulate(p.config.rig, p.config.controllers, kind, p.reference, p.dt)
-    run = Run(p.config.rig, p.config.controllers, kind, p.reference, p.dt)
+@pytest.mark.parametrize("name", [*BUILTINS, "proportional"])
+def test_a_run_in_spans_equals_one_call(name: str) -> None:
+    p = plan(name if name in BUILTINS else "pid", "steps", "full", duration_s=0.5)
+    whole = simulate(p.config.rig, _make(name, p), p.reference, p.dt)
+    run = Run(p.config.rig, _make(name, p), p.reference, p.dt)
     for until in (1, 1, 137, 138, 400, 10**9):
         run.advance(until)
         assert run.done == min(until, len(p.reference))

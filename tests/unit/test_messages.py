@@ -357,27 +357,20 @@ def test_values_pack_any_body_in_field_order() -> None:
         m.encode_values(m.Reference, m.Time(0, 0), 0, np.zeros(5))  # one value short
 
 
-def test_telemetry_values_give_the_message_of_the_terms() -> None:
-    from lab.core.controllers import NTERMS, Kind
+def test_telemetry_takes_the_controller_terms_by_name() -> None:
+    from lab.core.fuzzy_neural import FuzzyNeural
 
-    terms = np.random.default_rng(0).normal(size=(2, NTERMS))
-    for kind in Kind:
-        msg = m.Telemetry.from_terms(m.Time(1, 2), 3, kind, terms)
-        packed = m.encode_values(m.Telemetry, m.Time(1, 2), 3, m.telemetry_values(kind, terms))
-        assert packed == m.encode(msg)
-
-
-def test_telemetry_takes_the_controller_terms() -> None:
-    from lab import config
-    from lab.core import controllers as ctl
-
-    controller = ctl.make(ctl.Kind.FN, config.load_section("controllers", ctl.ControllersConfig))
+    controller = FuzzyNeural()
     for _ in range(3):
         controller.step(np.zeros(2), np.array([0.02, -0.01]), 1e-3)
-    terms = controller.terms
-    msg = m.Telemetry.from_terms(m.Time(1, 2), 3, ctl.Kind.FN, terms)
+    terms, names = controller.terms, [t.name for t in FuzzyNeural.telemetry]
+    values = m.telemetry_values("fn", names, terms, np.array([0.02, -0.01]))
+    msg = m.decode(m.Telemetry, m.encode_values(m.Telemetry, m.Time(1, 2), 3, values))
+    at = {n: i for i, n in enumerate(names)}
     assert (msg.sample, msg.controller) == (3, 2)
-    assert msg.error == pytest.approx((0.02, -0.01), rel=1e-12)  # reference - encoder, rad
-    assert msg.voltage == tuple(terms[:, ctl.T_VOLT])
-    assert msg.weights == (*terms[0, ctl.T_W : ctl.T_W + 3], *terms[1, ctl.T_W : ctl.T_W + 3])
-    assert m.decode(m.Telemetry, m.encode(msg)) == msg
+    assert msg.error == (0.02, -0.01)  # reference - encoder, rad
+    assert msg.voltage == tuple(terms[:, at["u"]])
+    assert msg.weights == tuple(terms[j, at[f"w{i}"]] for j in range(2) for i in (1, 2, 3))
+    plain = m.telemetry_values("mine", ["p"], np.ones((2, 1)), np.zeros(2))
+    msg = m.decode(m.Telemetry, m.encode_values(m.Telemetry, m.Time(1, 2), 3, plain))
+    assert (msg.controller, msg.p, msg.i) == (m.OTHER, (1.0, 1.0), (0.0, 0.0))

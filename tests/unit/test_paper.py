@@ -5,33 +5,35 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lab.core import controllers as ctl
 from lab.core.loop import SimResult, simulate
 from lab.runplan import plan
 
 PAPER_FN_MAX_DEG = 0.6
 
 
-def _run(trajectory: str) -> dict[ctl.Kind, SimResult]:
+def _run(trajectory: str) -> dict[str, SimResult]:
     p = plan("pid", trajectory)
-    return {k: simulate(p.config.rig, p.config.controllers, k, p.reference, p.dt) for k in ctl.Kind}
+    return {
+        c: simulate(p.config.rig, p.controllers[c].make(), p.reference, p.dt)
+        for c in ("pid", "fpid", "fn")
+    }
 
 
 @pytest.fixture(scope="module")
-def circle() -> dict[ctl.Kind, SimResult]:
+def circle() -> dict[str, SimResult]:
     return _run("circle")
 
 
 @pytest.fixture(scope="module")
-def steps() -> dict[ctl.Kind, SimResult]:
+def steps() -> dict[str, SimResult]:
     return _run("steps")
 
 
-def test_circle_ranks_pid_fpid_fn_on_both_joints(circle: dict[ctl.Kind, SimResult]) -> None:
+def test_circle_ranks_pid_fpid_fn_on_both_joints(circle: dict[str, SimResult]) -> None:
     worst = {k: np.max(np.abs(r.error_deg), axis=0) for k, r in circle.items()}
-    assert np.all(worst[ctl.Kind.PID] > worst[ctl.Kind.FPID])
-    assert np.all(worst[ctl.Kind.FPID] > worst[ctl.Kind.FN])
-    assert np.all(worst[ctl.Kind.FN] <= PAPER_FN_MAX_DEG)
+    assert np.all(worst["pid"] > worst["fpid"])
+    assert np.all(worst["fpid"] > worst["fn"])
+    assert np.all(worst["fn"] <= PAPER_FN_MAX_DEG)
 
 
 def _overshoot_deg(r: SimResult) -> np.ndarray:
@@ -46,13 +48,13 @@ def _overshoot_deg(r: SimResult) -> np.ndarray:
     return np.degrees(worst)
 
 
-def test_steps_fuzzy_controllers_overshoot_less_than_pid(steps: dict[ctl.Kind, SimResult]) -> None:
+def test_steps_fuzzy_controllers_overshoot_less_than_pid(steps: dict[str, SimResult]) -> None:
     over = {k: _overshoot_deg(r) for k, r in steps.items()}
-    assert np.all(over[ctl.Kind.FPID] < over[ctl.Kind.PID])
-    assert np.all(over[ctl.Kind.FN] < over[ctl.Kind.PID])
+    assert np.all(over["fpid"] < over["pid"])
+    assert np.all(over["fn"] < over["pid"])
 
 
-def test_steps_all_controllers_settle(steps: dict[ctl.Kind, SimResult]) -> None:
+def test_steps_all_controllers_settle(steps: dict[str, SimResult]) -> None:
     """By the end of each 15 s hold every controller is within 0.2 deg (about two counts)."""
     for r in steps.values():
         ref, err = r.reference.angle, np.abs(r.error_deg)

@@ -24,7 +24,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def sim(controller: str, trajectory: str, duration: float, model: str = "full") -> pd.DataFrame:
     p = runplan.plan(controller, trajectory, model, duration)
     return la.frame_from_sim(
-        loop.simulate(p.config.rig, p.config.controllers, p.kind, p.reference, p.dt),
+        loop.simulate(p.config.rig, p.controller.make(), p.reference, p.dt),
         la.default_links(),
     )
 

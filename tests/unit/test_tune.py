@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import json
 from pathlib import Path
@@ -14,7 +13,7 @@ from typer.testing import CliRunner
 from lab import config, runplan
 from lab.cli import app
 from lab.core import JOINTS, loop, scoring, tuning
-from lab.core.controllers import Kind
+from lab.core.pid import Pid
 
 runner = CliRunner()
 
@@ -23,15 +22,13 @@ def problem(kind: str, seconds: float = 4.0, steps_s: float = 20.0) -> tuning.Pr
     """Tuning on a short circle, validated on the steps' first step (at 15 s)."""
     p = runplan.plan(kind, "circle", model="reduced", duration_s=seconds)
     v = runplan.plan(kind, "steps", model="reduced", duration_s=steps_s)
-    cfg = p.config
-    base, checked = (
-        scoring.score(cfg.rig, cfg.controllers, p.kind, r.reference, p.dt) for r in (p, v)
-    )
-    names = tuning.gains(p.kind, cfg.controllers)
+    cfg, chosen = p.config, p.controller
+    base, checked = (scoring.score(cfg.rig, chosen.make(), r.reference, p.dt) for r in (p, v))
+    names = tuning.gains(chosen.found.cls, chosen.values)
     return tuning.Problem(
         cfg.rig,
-        cfg.controllers,
-        p.kind,
+        chosen.found.cls,
+        chosen.values,
         p.reference,
         p.dt,
         tuple(names),
@@ -50,7 +47,7 @@ def test_tuned_gains_beat_the_configured_ones_and_repeat(kind: str) -> None:
     again = tuning.tune(prob, 16, seed=1)
     assert first.values == again.values and first.cost == again.cost
     assert first.improved  # below 2.0: the configured gains, which the first population holds
-    after = scoring.score(prob.rig, first.config, prob.kind, prob.reference, prob.dt)
+    after = scoring.score(prob.rig, prob.cls(first.config), prob.reference, prob.dt)
     for joint, m in after.metrics.items():
         assert m.max_abs_error_deg < prob.baseline.metrics[joint].max_abs_error_deg
     assert [s[0] for s in seen] == list(range(1, first.generations + 1))
@@ -61,7 +58,7 @@ def test_the_chosen_gains_are_not_worse_on_the_validation_trajectory() -> None:
     prob = problem("pid")
     tuned = tuning.tune(prob, 12, seed=3)
     assert tuned.improved
-    checked = scoring.score(prob.rig, tuned.config, prob.kind, prob.validation, prob.dt)
+    checked = scoring.score(prob.rig, prob.cls(tuned.config), prob.validation, prob.dt)
     base = prob.validation_baseline
     for joint in JOINTS:
         for key in tuning.CHECKED:
@@ -69,10 +66,11 @@ def test_the_chosen_gains_are_not_worse_on_the_validation_trajectory() -> None:
     assert tuning.verdict(prob.rig, base, checked) == ""
     # Gains that track the circle better still but overshoot the step are not chosen.
     aggressive = {"kp_v_per_deg": 17.45, "ti_s": 0.0758, "td_s": 0.0862}
-    harsh = tuning.apply(prob.kind, prob.config, list(prob.gains), aggressive.values())
-    on_circle = scoring.score(prob.rig, harsh, prob.kind, prob.reference, prob.dt)
+    harsh = prob.cls(tuning.apply(prob.cls, prob.values, list(prob.gains), aggressive.values()))
+    on_circle = scoring.score(prob.rig, harsh, prob.reference, prob.dt)
     assert tuning.cost(prob, on_circle) < tuned.cost
-    on_steps = scoring.score(prob.rig, harsh, prob.kind, prob.validation, prob.dt)
+    harsh.reset(np.zeros(2))
+    on_steps = scoring.score(prob.rig, harsh, prob.validation, prob.dt)
     assert tuning.worse(base, on_steps) and tuning.excess(prob.rig, base, on_steps) > 0
     u = [g.to_unit(aggressive[g.name]) for g in prob.gains]
     assert tuning.evaluate(prob, np.array(u)) > tuning.INFEASIBLE
@@ -82,7 +80,7 @@ def test_an_evaluation_is_exact_up_to_the_cap_and_above_it_beyond() -> None:
     """What keeps the capped search that of exact evaluations."""
     prob = problem("pid", steps_s=40.0)  # two steps
     sets = [
-        {g.name: getattr(prob.config.pid, g.name) for g in prob.gains},  # 2.0
+        {g.name: prob.values[g.name] for g in prob.gains},  # 2.0
         {"kp_v_per_deg": 17.45, "ti_s": 0.0758, "td_s": 0.0862},  # worse on the steps
         {"kp_v_per_deg": 0.3, "ti_s": 5.0, "td_s": 0.0},  # worse on both
         {"kp_v_per_deg": 4.0, "ti_s": 0.5, "td_s": 0.005},
@@ -120,8 +118,8 @@ def test_a_search_with_each_trial_capped_at_its_parent_is_the_exact_search(
 def test_a_run_scored_span_by_span_is_bounded_from_below_then_scored_whole() -> None:
     p = runplan.plan("pid", "steps", model="reduced", duration_s=40.0)
     cfg = p.config
-    whole = scoring.score(cfg.rig, cfg.controllers, p.kind, p.reference, p.dt)
-    scorer = scoring.Scorer(cfg.rig, cfg.controllers, p.kind, p.reference, p.dt)
+    whole = scoring.score(cfg.rig, p.controller.make(), p.reference, p.dt)
+    scorer = scoring.Scorer(cfg.rig, p.controller.make(), p.reference, p.dt)
     seen = []
     while not scorer.finished:
         seen.append((scorer.advance(), scorer.share))
@@ -142,30 +140,28 @@ def test_another_seed_searches_elsewhere() -> None:
 def test_saturating_and_unstable_gains_are_refused() -> None:
     p = runplan.plan("pid", "steps", model="reduced", duration_s=20.0)
     cfg = p.config
-    base = scoring.score(cfg.rig, cfg.controllers, p.kind, p.reference, p.dt)
+    base = scoring.score(cfg.rig, p.controller.make(), p.reference, p.dt)
     assert tuning.verdict(cfg.rig, base, base) == ""
-    bang = dataclasses.replace(
-        cfg.controllers, pid=dataclasses.replace(cfg.controllers.pid, kp_v_per_deg=500.0)
-    )
-    why = tuning.verdict(cfg.rig, base, scoring.score(cfg.rig, bang, p.kind, p.reference, p.dt))
+    bang = Pid({"kp_v_per_deg": 500.0})
+    why = tuning.verdict(cfg.rig, base, scoring.score(cfg.rig, bang, p.reference, p.dt))
     assert "saturated" in why
-    hunting = dataclasses.replace(
-        cfg.controllers, pid=dataclasses.replace(cfg.controllers.pid, kp_v_per_deg=0.05, ti_s=0.005)
-    )
-    why = tuning.verdict(cfg.rig, base, scoring.score(cfg.rig, hunting, p.kind, p.reference, p.dt))
+    hunting = Pid({"kp_v_per_deg": 0.05, "ti_s": 0.005})
+    why = tuning.verdict(cfg.rig, base, scoring.score(cfg.rig, hunting, p.reference, p.dt))
     assert "unstable" in why or "saturated" in why
 
 
 def test_unknown_gain_and_impossible_bounds_are_refused() -> None:
-    controllers = config.load().controllers
+    values = Pid().params
     with pytest.raises(tuning.TuneError, match="unknown gain 'kd'"):
-        tuning.gains(Kind.PID, controllers, {"kd": (0.0, 1.0)})
+        tuning.gains(Pid, values, {"kd": (0.0, 1.0)})
+    with pytest.raises(tuning.TuneError, match="unknown gain 'derivative_filter_s'"):
+        tuning.gains(Pid, values, {"derivative_filter_s": (0.0, 1.0)})  # declared untunable
     with pytest.raises(tuning.TuneError, match="low < high"):
-        tuning.gains(Kind.PID, controllers, {"kp_v_per_deg": (5.0, 1.0)})
+        tuning.gains(Pid, values, {"kp_v_per_deg": (5.0, 1.0)})
     with pytest.raises(tuning.TuneError, match="outside"):
-        tuning.gains(Kind.PID, controllers, {"kp_v_per_deg": (2.0, 5.0)})
-    with pytest.raises(tuning.TuneError, match="cannot hold"):
-        tuning.gains(Kind.PID, controllers, {"ti_s": (-1.0, 5.0)})  # Ti must be > 0
+        tuning.gains(Pid, values, {"kp_v_per_deg": (2.0, 5.0)})
+    with pytest.raises(tuning.TuneError, match="outside the declared"):
+        tuning.gains(Pid, values, {"ti_s": (-1.0, 5.0)})  # Ti must be > 0
 
 
 def test_tune_writes_gains_lab_sim_takes(tmp_path: Path) -> None:
@@ -181,8 +177,8 @@ def test_tune_writes_gains_lab_sim_takes(tmp_path: Path) -> None:
     for joint, metrics in summary["after"]["steps"].items():
         for key in tuning.CHECKED:
             assert metrics[key] <= steps[joint][key]
-    tuned = config.load(out).controllers.fpid
-    assert tuned.k1_per_deg == pytest.approx(summary["tuned"]["k1_per_deg"])
+    tuned = config.load(out).controllers["fpid"]
+    assert tuned["k1_per_deg"] == pytest.approx(summary["tuned"]["k1_per_deg"])
     sim = runner.invoke(app, ["sim", "-c", "fpid", "--duration", "1", "--config", str(out)])
     assert sim.exit_code == 0, sim.output
 

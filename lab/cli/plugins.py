@@ -1,0 +1,87 @@
+"""`lab controllers`: every controller lab can find, with what it declares."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from typing import Annotated, Any
+
+import typer
+
+from lab.cli.options import JsonOpt
+
+
+def _bounds(low: float, high: float) -> str:
+    if not (math.isfinite(low) or math.isfinite(high)):
+        return ""
+    return f"[{low:g}, {high:g}]"
+
+
+def declaration(found: Any) -> dict[str, Any]:
+    """What a controller declares, as JSON: its parameters and telemetry terms."""
+    cls = found.cls
+    return {
+        "name": cls.name,
+        "origin": found.origin,
+        "kernel": hasattr(cls, "kernel"),
+        "doc": (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else "",
+        "parameters": [
+            {
+                "name": p.name,
+                "unit": p.unit,
+                "default": p.default,
+                "bounds": list(p.bounds) if p.kind is float else None,
+                "choices": list(p.choices) or None,
+                "tune": list(r) if (r := p.range()) is not None else None,
+                "doc": p.doc,
+            }
+            for p in cls.parameters
+        ],
+        "telemetry": [{"name": t.name, "unit": t.unit} for t in cls.telemetry],
+    }
+
+
+def controllers(
+    controller: Annotated[
+        list[str] | None,
+        typer.Argument(
+            help="Only these: names, FILE.py:Class or package.module:Class (default: all found "
+            "by name).",
+            show_default=False,
+        ),
+    ] = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """List the controllers lab finds (built-in, entry points, files), each with its parameters
+    (unit, default, bounds, tuned range) and telemetry terms."""
+    from lab.plugins import available, resolve
+
+    found = [resolve(spec) for spec in controller] if controller else list(available().values())
+    out = [declaration(f) for f in found]
+    if json_out:
+        sys.stdout.write(json.dumps(out) + "\n")
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    for c in out:
+        kind = "numba kernel" if c["kernel"] else "Python"
+        console.print(
+            f"[bold]{c['name']}[/bold]: {c['doc']} ({kind}; {c['origin']})", soft_wrap=True
+        )
+        table = Table()
+        table.add_column("parameter", no_wrap=True)
+        for head in ("unit", "default", "bounds", "tuned within", "where from"):
+            table.add_column(head)
+        for p in c["parameters"]:
+            bounds = "|".join(p["choices"]) if p["choices"] else _bounds(*p["bounds"] or (0, 0))
+            tune = _bounds(*p["tune"]) if p["tune"] else ""
+            table.add_row(p["name"], p["unit"], str(p["default"]), bounds, tune, p["doc"])
+        console.print(table)
+        terms = ", ".join(
+            t["name"] + (f" ({t['unit']})" if t["unit"] else "") for t in c["telemetry"]
+        )
+        console.print(f"telemetry: {terms or 'none'}", highlight=False)
+        console.print()

@@ -1,0 +1,171 @@
+"""Where controllers come from: by name (the entry-point group ``lab.controllers``, which the
+built-ins register in as any pip-installed package does), or by file (``FILE.py:Class``) or
+module (``package.module:Class``); and their ``[controllers.<name>]`` tables, checked
+against what each declares.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib
+import importlib.metadata
+import importlib.util
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from lab.core.control import Controller, Value, configure, declared
+from lab.errors import ConfigError, LabError
+
+GROUP = "lab.controllers"
+
+
+class PluginError(LabError):
+    """A controller that cannot be found, imported or used as it is declared."""
+
+
+@dataclass(frozen=True, slots=True)
+class Found:
+    """A controller class and where it came from: its spec (what finds it again, in another
+    process too) and a line for people."""
+
+    cls: type[Controller]
+    spec: str
+    origin: str
+
+    @property
+    def name(self) -> str:
+        return self.cls.name
+
+
+@dataclass(frozen=True, slots=True)
+class Configured:
+    """A controller with its checked parameter values: what a run makes controllers of."""
+
+    found: Found
+    values: Mapping[str, Value]
+
+    @property
+    def name(self) -> str:
+        return self.found.name
+
+    def make(self) -> Controller:
+        """A fresh controller, reset to output zero."""
+        return self.found.cls(self.values)
+
+
+@functools.cache
+def available() -> Mapping[str, Found]:
+    """Every controller of the entry-point group, by name (the built-ins among them)."""
+    out: dict[str, Found] = {}
+    for ep in sorted(importlib.metadata.entry_points(group=GROUP), key=lambda e: e.name):
+        dist = ep.dist.name if ep.dist is not None else "?"
+        origin = "built-in" if dist == "lab" else f"entry point of {dist}"
+        try:
+            cls = ep.load()
+        except Exception as exc:  # a plugin's import error is its own: name it, in one line
+            raise PluginError(
+                f"controller entry point {ep.name} ({ep.value}): {_why(exc)}"
+            ) from None
+        found = _checked(cls, ep.name, f"{origin} ({ep.value})", f"entry point {ep.name}")
+        if found.name != ep.name:
+            raise PluginError(
+                f"entry point {ep.name} ({ep.value}) names a controller {found.name!r}"
+            )
+        out[ep.name] = found
+    return MappingProxyType(out)
+
+
+@functools.cache
+def resolve(spec: str) -> Found:
+    """The controller ``spec`` names: a name, ``FILE.py:Class`` or ``package.module:Class``."""
+    where, sep, attr = spec.rpartition(":")
+    if not sep:
+        known = available()
+        if spec not in known:
+            raise PluginError(
+                f"unknown controller {spec!r} (known: {', '.join(known)}; or FILE.py:Class)"
+            )
+        return known[spec]
+    if where.endswith(".py") or "/" in where:
+        path = Path(where).expanduser().resolve()
+        module = _load_file(path)
+        spec, origin = f"{path}:{attr}", f"file {path}"
+    else:
+        try:
+            module = importlib.import_module(where)
+        except Exception as exc:
+            raise PluginError(f"controller module {where}: {_why(exc)}") from None
+        origin = f"module {where}"
+    cls = getattr(module, attr, None)
+    if cls is None:
+        raise PluginError(f"{where} has no class {attr!r}")
+    return _checked(cls, spec, origin, spec)
+
+
+def _load_file(path: Path) -> Any:
+    if not path.is_file():
+        raise PluginError(f"controller file not found: {path}")
+    digest = hashlib.sha256(str(path).encode()).hexdigest()[:12]
+    name = f"lab_plugin_{path.stem}_{digest}"
+    if name in sys.modules:
+        return sys.modules[name]
+    loader = importlib.util.spec_from_file_location(name, path)
+    if loader is None or loader.loader is None:
+        raise PluginError(f"{path}: not a Python file")
+    module = importlib.util.module_from_spec(loader)
+    sys.modules[name] = module  # before exec: dataclasses and pickle look the module up
+    try:
+        loader.loader.exec_module(module)
+    except Exception as exc:
+        del sys.modules[name]
+        raise PluginError(f"{path}: cannot import: {_why(exc)}") from None
+    return module
+
+
+def _why(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
+
+
+def _checked(cls: Any, spec: str, origin: str, what: str) -> Found:
+    try:
+        declared(cls)
+    except ValueError as exc:
+        raise PluginError(f"controller {what}: {exc}") from None
+    return Found(cls, spec, origin)
+
+
+def catalogue(
+    tables: Mapping[str, Mapping[str, Any]], *chosen: Found, where: str = "controllers"
+) -> dict[str, Configured]:
+    """Every controller a run may use (the available ones and ``chosen``), by name, each with
+    its ``[controllers.<name>]`` table checked; ConfigError for a table naming none.
+    ``where``: the tables' dotted key, which every error starts with."""
+    known = dict(available())
+    for found in chosen:
+        if found.name in known and known[found.name].spec != found.spec:
+            raise PluginError(
+                f"{found.spec} is named {found.name!r}, as {known[found.name].origin} is"
+            )
+        known[found.name] = found
+    for name in tables:
+        if name not in known:
+            raise ConfigError(
+                f"{where}.{name}: no controller named {name!r} (known: {', '.join(known)};"
+                " a file's controller is known when --controller names it)"
+            )
+    out = {}
+    for name, found in known.items():
+        table = tables.get(name, {})
+        if not isinstance(table, Mapping):
+            raise ConfigError(f"{where}.{name}: expected a table")
+        try:
+            out[name] = Configured(found, configure(found.cls, table))
+        except ValueError as exc:
+            raise ConfigError(f"{where}.{name}.{exc}") from None
+    return out
