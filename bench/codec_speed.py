@@ -4,7 +4,7 @@ telemetry, packed from their values against built and encoded.
 Usage: python bench/codec_speed.py [--calls 20000] [--repeats 5]
 
 The baseline is the general path, ``encode(RigTruth.from_truth(...))`` and
-``encode(Telemetry(...))``: a message object built from the array, then packed
+``encode(TelemetryFn(...))``: a message object built from the array, then packed
 field by field. Ours is ``encode_values``, which packs the same bytes from the values in one
 go (checked equal here). Prints the median time per call of each over the repeats, and their
 ratio.
@@ -30,34 +30,16 @@ def per_call_us(f: Callable[[], bytes], calls: int) -> float:
     return (time.perf_counter_ns() - t0) / calls / 1e3
 
 
-def telemetry(stamp: msgs.Time, k: int, names: list[str], terms: np.ndarray, error: np.ndarray):
-    """The Telemetry message object of FN's terms, field by field."""
-    at = {n: i for i, n in enumerate(names)}
-    pair = lambda n: (float(terms[0, at[n]]), float(terms[1, at[n]]))  # noqa: E731
-    weights = tuple(float(terms[j, at[f"w{i}"]]) for j in range(2) for i in (1, 2, 3))
-    return msgs.Telemetry(
-        stamp,
-        k,
-        2,
-        (float(error[0]), float(error[1])),
-        pair("p"),
-        pair("i"),
-        pair("d"),
-        pair("fuzzy"),
-        weights,
-        pair("u"),
-    )
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--calls", type=int, default=20000)
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     truth = np.linspace(-1.0, 1.0, 2 * len(msgs.TRUTH_VALUES))
-    names = [t.name for t in FuzzyNeural.telemetry]
+    telemetry, names = msgs.telemetry_of(FuzzyNeural), [t.name for t in FuzzyNeural.telemetry]
     terms = np.linspace(-1.0, 1.0, 2 * len(names)).reshape(2, len(names))
     error = np.array([0.01, -0.02])
+    fields = {n: (float(terms[0, i]), float(terms[1, i])) for i, n in enumerate(names)}
     stamp = msgs.stamp_from_ns(1_700_000_000_123_456_789)
     pairs = {
         "truth": (
@@ -65,10 +47,8 @@ def main() -> None:
             lambda: msgs.encode_values(msgs.RigTruth, stamp, 42, truth),
         ),
         "telemetry": (
-            lambda: msgs.encode(telemetry(stamp, 42, names, terms, error)),
-            lambda: msgs.encode_values(
-                msgs.Telemetry, stamp, 42, msgs.telemetry_values("fn", names, terms, error)
-            ),
+            lambda: msgs.encode(telemetry(stamp, 42, (float(error[0]), float(error[1])), **fields)),
+            lambda: msgs.encode_values(telemetry, stamp, 42, msgs.telemetry_values(error, terms)),
         ),
     }
     for name, (general, packed) in pairs.items():

@@ -43,7 +43,7 @@ LATENCY_NS = {  # receive time after the sample's stamp, per topic
     m.RigTruth.SUFFIX: 45_000,
     m.Reference.SUFFIX: 60_000,
     m.Command.SUFFIX: 180_000,
-    m.Telemetry.SUFFIX: 190_000,
+    m.TELEMETRY + "fn": 190_000,
 }
 
 

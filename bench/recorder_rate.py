@@ -35,15 +35,17 @@ from pingpong import free_port
 
 from lab import bus
 from lab.core import messages as msgs
+from lab.core.fuzzy_pid import FuzzyPid
 from lab.runplan import RunOptions
 from lab.runtime.daemon import Daemon, Run
 
 TICK = os.sysconf("SC_CLK_TCK")
+TELEMETRY = msgs.telemetry_of(FuzzyPid)
 FLOWS = {
     msgs.RigState: bus.Flow.LOOP,
     msgs.RigTruth: bus.Flow.TELEMETRY,
     msgs.Command: bus.Flow.LOOP,
-    msgs.Telemetry: bus.Flow.TELEMETRY,
+    TELEMETRY: bus.Flow.TELEMETRY,
     msgs.Reference: bus.Flow.LOOP,
 }
 LOSSLESS = (msgs.RigState, msgs.Command, msgs.Reference)
@@ -54,14 +56,12 @@ def payloads() -> dict[type, bytes]:
     """One real payload of each topic (the recorders never decode them)."""
     stamp = msgs.stamp_from_ns(time.time_ns())
     truth = [0.1] * (2 * len(msgs.TRUTH_VALUES))
-    terms = msgs.telemetry_values(
-        "fpid", ["p", "i", "fuzzy", "u"], np.full((2, 4), 0.1), np.zeros(2)
-    )
+    terms = msgs.telemetry_values(np.zeros(2), np.full((2, len(FuzzyPid.telemetry)), 0.1))
     return {
         msgs.RigState: msgs.encode(msgs.RigState(stamp, 0, 0.0, (0.1, 0.2), (10, 20))),
         msgs.RigTruth: msgs.encode_values(msgs.RigTruth, stamp, 0, truth),
-        msgs.Command: msgs.encode(msgs.Command(stamp, 0, (1.0, -1.0), 1)),
-        msgs.Telemetry: msgs.encode_values(msgs.Telemetry, stamp, 0, terms),
+        msgs.Command: msgs.encode(msgs.Command(stamp, 0, (1.0, -1.0))),
+        TELEMETRY: msgs.encode_values(TELEMETRY, stamp, 0, terms),
         msgs.Reference: msgs.encode(msgs.Reference(stamp, 0, (0.1, 0.2), (0.0, 0.0), 0.5, 0.1)),
     }
 

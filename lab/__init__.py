@@ -2,8 +2,9 @@
 
 ``lab.Controller``, ``lab.KernelController``, ``lab.Parameter``, ``lab.Term`` and
 ``lab.kernel`` are the controller API (:mod:`lab.core.control`); ``lab.load``,
-``lab.load_topics`` and ``lab.metrics`` read recordings (:mod:`lab.analysis`). Each is
-imported on first use: ``import lab`` loads neither numba nor pandas.
+``lab.load_topics`` and ``lab.metrics`` read recordings (:mod:`lab.analysis`); ``lab.sim``
+and ``lab.compare`` run the loop in process for notebooks (:mod:`lab.api`). Each is imported
+on first use: ``import lab`` loads neither numba nor pandas.
 """
 
 from __future__ import annotations
@@ -14,11 +15,14 @@ __version__ = "0.1.0"
 
 _CONTROL = ("Controller", "KernelController", "Parameter", "Term", "kernel")
 _ANALYSIS = ("load", "load_topics", "metrics")
+_API = ("compare", "sim")
 __all__ = ["Controller", "KernelController", "Parameter", "Term", "kernel"]
 __all__ += ["load", "load_topics", "metrics"]
+__all__ += ["compare", "sim"]
 
 if TYPE_CHECKING:
     from lab.analysis import load, load_topics, metrics
+    from lab.api import compare, sim
     from lab.core.control import Controller, KernelController, Parameter, Term, kernel
 
 
@@ -32,6 +36,10 @@ def __getattr__(name: str) -> object:
         from lab import analysis
 
         return getattr(analysis, name)
+    if name in _API:
+        from lab import api
+
+        return getattr(api, name)
     raise AttributeError(f"module 'lab' has no attribute {name!r}")
 
 

@@ -32,7 +32,10 @@ def run(d: Daemon) -> None:
     states = bus.Latest(d.session, msgs.key(msgs.RigState, d.rig))
     references = bus.Tap(d.session, msgs.key(msgs.Reference, d.rig))
     command_pub = d.publisher(msgs.Command, bus.Flow.LOOP)
-    telemetry_pub = d.publisher(msgs.Telemetry, bus.Flow.TELEMETRY)
+    telemetry = {  # each controller's telemetry topic
+        n: (cls := msgs.telemetry_of(c.found.cls), d.publisher(cls, bus.Flow.TELEMETRY))
+        for n, c in plan.controllers.items()
+    }
     active = Switchable({n: c.make for n, c in plan.controllers.items()}, plan.controller.name)
     transport, compute = Durations(last + 1), Durations(last + 1)  # state in; state -> command
     join = ReferenceJoin(plan.config.run.lockstep_timeout_s)
@@ -77,11 +80,10 @@ def run(d: Daemon) -> None:
             duty = active.step(measured * DEG_PER_RAD, reference * DEG_PER_RAD, plan.dt)
             put_ns = time.time_ns()
             stamp = msgs.stamp_from_ns(put_ns)
-            c, code = active.controller, msgs.CONTROLLER_CODES.get(active.name, msgs.OTHER)
-            command_pub.put(msgs.encode(msgs.Command(stamp, k, tuple(duty), code)), k)
-            names = [t.name for t in c.telemetry]
-            terms = msgs.telemetry_values(c.name, names, c.terms, reference - measured)
-            telemetry_pub.put(msgs.encode_values(msgs.Telemetry, stamp, k, terms), k)
+            command_pub.put(msgs.encode(msgs.Command(stamp, k, tuple(duty))), k)
+            cls, telemetry_pub = telemetry[active.name]
+            terms = msgs.telemetry_values(reference - measured, active.controller.terms)
+            telemetry_pub.put(msgs.encode_values(cls, stamp, k, terms), k)
             transport.record(k, arrived_ns - msgs.stamp_to_ns(state.stamp))
             compute.record(k, put_ns - arrived_ns)
             n = k + 1
@@ -93,4 +95,5 @@ def run(d: Daemon) -> None:
         states.close()
         references.close()
         command_pub.close()
-        telemetry_pub.close()
+        for _, publisher in telemetry.values():
+            publisher.close()

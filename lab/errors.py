@@ -17,3 +17,10 @@ class MessageError(LabError, ValueError):
 
 class BusError(LabError):
     """The message bus cannot be opened or used as asked (endpoint, port, peer reply)."""
+
+
+def one_line(exc: BaseException) -> str:
+    """``Type: first line of the message``: an exception someone else's code raised, named
+    in one line."""
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__

@@ -19,7 +19,7 @@ from types import MappingProxyType
 from typing import Any
 
 from lab.core.control import Controller, Value, configure, declared
-from lab.errors import ConfigError, LabError
+from lab.errors import ConfigError, LabError, one_line
 
 GROUP = "lab.controllers"
 
@@ -69,7 +69,7 @@ def available() -> Mapping[str, Found]:
             cls = ep.load()
         except Exception as exc:  # a plugin's import error is its own: name it, in one line
             raise PluginError(
-                f"controller entry point {ep.name} ({ep.value}): {_why(exc)}"
+                f"controller entry point {ep.name} ({ep.value}): {one_line(exc)}"
             ) from None
         found = _checked(cls, ep.name, f"{origin} ({ep.value})", f"entry point {ep.name}")
         if found.name != ep.name:
@@ -99,12 +99,24 @@ def resolve(spec: str) -> Found:
         try:
             module = importlib.import_module(where)
         except Exception as exc:
-            raise PluginError(f"controller module {where}: {_why(exc)}") from None
+            raise PluginError(f"controller module {where}: {one_line(exc)}") from None
         origin = f"module {where}"
     cls = getattr(module, attr, None)
     if cls is None:
         raise PluginError(f"{where} has no class {attr!r}")
     return _checked(cls, spec, origin, spec)
+
+
+def of_class(cls: Any) -> Found:
+    """A controller class given in process (a notebook's, say): the available controller if
+    it is that one's class, else itself, spec ``module:Class``. PluginError if it is not a
+    usable controller class."""
+    name = getattr(cls, "name", None)
+    known = available().get(name) if isinstance(name, str) else None
+    if known is not None and known.cls is cls:
+        return known
+    where = f"{getattr(cls, '__module__', '?')}:{getattr(cls, '__qualname__', repr(cls))}"
+    return _checked(cls, where, f"class {where}", f"class {where}")
 
 
 def _load_file(path: Path) -> Any:
@@ -123,13 +135,8 @@ def _load_file(path: Path) -> Any:
         loader.loader.exec_module(module)
     except Exception as exc:
         del sys.modules[name]
-        raise PluginError(f"{path}: cannot import: {_why(exc)}") from None
+        raise PluginError(f"{path}: cannot import: {one_line(exc)}") from None
     return module
-
-
-def _why(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
 
 
 def _checked(cls: Any, spec: str, origin: str, what: str) -> Found:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, get_args
@@ -11,11 +12,13 @@ from typing import Any, Literal, get_args
 from lab import config
 from lab.bus.config import BusConfig, with_rig
 from lab.bus.config import override as bus_override
+from lab.core import messages as msgs
 from lab.core import rig, trajectory
+from lab.core.control import configure
 from lab.core.metrics import JointMetrics
 from lab.core.trajectory import Trajectory
 from lab.errors import ConfigError
-from lab.plugins import Configured, catalogue, resolve
+from lab.plugins import Configured, Found, catalogue, resolve
 
 Mode = Literal["lockstep", "realtime"]
 """How the daemons of `lab up` keep time: lockstep (each sample waits for its command:
@@ -61,10 +64,32 @@ def plan(
     Raises a LabError (ConfigError, PluginError, TrajectoryError, Unreachable) naming the
     problem.
     """
+    return plan_found(resolve(controller), trajectory_spec, model, duration_s, config_path)
+
+
+def plan_found(
+    found: Found,
+    trajectory_spec: str,
+    model: str | None = None,
+    duration_s: float | None = None,
+    config_path: Path | None = None,
+    parameters: Mapping[str, Any] | None = None,
+) -> RunPlan:
+    """:func:`plan` with the controller found already (``lab.plugins.resolve``, or a class
+    given in process: ``lab.plugins.of_class``); ``parameters``, values by name over those of
+    its ``[controllers.<name>]`` table, checked as the table is (ConfigError
+    ``<name>.<parameter>...``)."""
     cfg = config.load(config_path)
-    found = resolve(controller)
     where = f"{config_path if config_path is not None else 'default'}.controllers"
     controllers = catalogue(cfg.controllers, found, where=where)
+    if parameters:
+        table = {**controllers[found.name].values, **parameters}
+        try:
+            controllers[found.name] = Configured(found, configure(found.cls, table))
+        except ValueError as exc:
+            raise ConfigError(f"{found.name}.{exc}") from None
+    for c in controllers.values():
+        msgs.telemetry_of(c.found.cls)  # its key parses in every process of the run
     if model is not None:
         cfg = dataclasses.replace(cfg, rig=dataclasses.replace(cfg.rig, model=model))
     if duration_s is not None and not duration_s > 0:

@@ -12,7 +12,7 @@ they set, run as the three are, so configured PID, tuned PID and FN share one ta
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +24,7 @@ from lab import config, runplan
 from lab.analysis import report
 from lab.core import JOINTS, loop
 from lab.core import metrics as core_metrics
+from lab.core.control import Controller
 from lab.errors import LabError
 from lab.plugins import resolve
 
@@ -72,17 +73,26 @@ def sim_runner(
     model: str | None = None,
     duration: float | None = None,
 ) -> Runner:
-    """The in-process runner: runplan.plan + loop.simulate + analysis.frame_from_sim."""
+    """The in-process runner: runplan.plan + :func:`simulated`."""
 
     def run(controller: str) -> pd.DataFrame:
-        p = runplan.plan(controller, trajectory, model, duration, config_path)
-        result = loop.simulate(p.config.rig, p.controller.make(), p.reference, p.dt)
-        links = p.config.rig.links
-        df = la.frame_from_sim(result, (links.boom_length_m, links.arm_length_m))
-        df.attrs["model"] = p.model
-        return df
+        return simulated(runplan.plan(controller, trajectory, model, duration, config_path))[1]
 
     return run
+
+
+def simulated(
+    p: runplan.RunPlan, controller: Controller | None = None
+) -> tuple[loop.SimResult, pd.DataFrame]:
+    """The in-process run of ``p`` (loop.simulate) and its frame (analysis.frame_from_sim,
+    the FK with the plan's link lengths; ``attrs["model"]``, the plan's model).
+    ``controller``: the one to run, as it is (default: a fresh one of the plan's)."""
+    c = p.controller.make() if controller is None else controller
+    result = loop.simulate(p.config.rig, c, p.reference, p.dt)
+    links = p.config.rig.links
+    df = la.frame_from_sim(result, (links.boom_length_m, links.arm_length_m))
+    df.attrs["model"] = p.model
+    return result, df
 
 
 def compare(
@@ -127,17 +137,27 @@ def _reduction(ours: pd.DataFrame, base: pd.DataFrame, column: str) -> pd.Series
     return 100.0 * (1.0 - ours[column] / base[column])
 
 
+def comparison_table(frames: Mapping[str, pd.DataFrame], paper: bool = False) -> pd.DataFrame:
+    """The comparison of runs, computed only (no files): rows (joint, metric) as :data:`ROWS`,
+    a column per run of ``frames`` (by controller name, or a tuned run's label), headed by
+    :data:`LABELS` for the paper's three, else by the key; with ``paper``, the paper's Case 2
+    values beside each of those three. Degrees, deg s and % (reductions); the reductions
+    against PID are NaN for PID itself and for every run if ``frames`` has no "pid"."""
+    return _table({c: la.metrics(df) for c, df in frames.items()}, paper)
+
+
 def _table(metrics: dict[str, pd.DataFrame], paper: bool) -> pd.DataFrame:
     """Ours beside the paper's, rows (joint, metric), NaN where the paper gives nothing;
     ``metrics`` by controller, then any tuned run by its label."""
     cols: dict[str, list[float]] = {}
+    base = metrics.get("pid")  # without PID, no reductions
     for c in metrics:
-        m = metrics[c].assign(
-            max_reduction_pct=_reduction(metrics[c], metrics["pid"], "max_abs_error_deg"),
-            p2p_reduction_pct=_reduction(metrics[c], metrics["pid"], "p2p_error_deg"),
-        )
-        if c == "pid":
-            m[["max_reduction_pct", "p2p_reduction_pct"]] = np.nan
+        m = metrics[c].copy()
+        for row, of in (
+            ("max_reduction_pct", "max_abs_error_deg"),
+            ("p2p_reduction_pct", "p2p_error_deg"),
+        ):
+            m[row] = np.nan if base is None or c == "pid" else _reduction(m, base, of)
         cols[LABELS.get(c, c)] = [float(m.loc[j, key]) for j in JOINTS for key in ROWS]
         if paper and c in PAPER_CASE2:
             quoted = PAPER_CASE2[c] | (
@@ -185,9 +205,8 @@ def compare_runs(
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     frames = {c: run(c) for c in CONTROLLERS} | (extra or {})
-    metrics = {c: la.metrics(df) for c, df in frames.items()}
     paper = trajectory == "circle"
-    table = _table(metrics, paper)
+    table = comparison_table(frames, paper)
     steps = {c: la.step_metrics(df) for c, df in frames.items()}
     title = f"PID vs FPID vs FN, {trajectory} ({mode})"
     drawn = report.figures(

@@ -8,9 +8,11 @@ column per signal with its unit in the name, degrees where the paper uses degree
   with the state also ``{j}_err_deg`` = ref - encoder, and ``x_m``, ``y_m``: FK of the encoder
 - rig/truth: ``{j}_true_deg``, ``{j}_rate_deg_s``, ``{j}_stroke_mm``, ``{j}_pressure_a_mpa``,
   ``{j}_pressure_b_mpa``, ``{j}_motor_rpm``, ``{j}_current_a``, ``{j}_voltage_v``
-- controller/command: ``{j}_duty``; controller/telemetry: ``{j}_p_v``, ``{j}_i_v``,
-  ``{j}_d_v``, ``{j}_fuzzy``, ``{j}_w1`` .. ``{j}_w3``, ``{j}_u_v``; ``controller``
-  (categorical pid/fpid/fn, from the command, else telemetry)
+- controller/command: ``{j}_duty``
+- controller/telemetry/<name>: ``{j}_<term>_<unit>`` per term the controller declares (PID's
+  ``{j}_p_v``, FN's ``{j}_w1``; its unit lowercased, ``/`` and spaces as ``_``), one column
+  for a term of that name and unit however many controllers declare it; ``controller``
+  (categorical: the name of the controller whose telemetry the sample has)
 
 with j in (boom, arm). A sample a topic lacks is NaN in its columns. ``df.attrs`` holds
 ``sample_time_s``. Every frame is built by :class:`FrameBuilder`: the payloads are read, at
@@ -21,6 +23,7 @@ the field offsets of ``messages.dtype``, into the frame's one float64 block
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -35,12 +38,22 @@ from lab.core.loop import SimResult
 from lab.core.units import DEG_PER_RAD, RPM_PER_RAD_S
 from lab.recording import arrays as ma
 
-CONTROLLERS = tuple(msgs.CONTROLLER_CODES)  # category i has code i
-
 _STATE, _TRUTH, _REF = msgs.RigState.SUFFIX, msgs.RigTruth.SUFFIX, msgs.Reference.SUFFIX
-_CMD, _TEL = msgs.Command.SUFFIX, msgs.Telemetry.SUFFIX
-FRAME_TOPICS = (_STATE, _REF, _TRUTH, _CMD, _TEL)
-"""Topic suffixes a frame joins (events stay apart)."""
+_CMD = msgs.Command.SUFFIX
+FRAME_TOPICS = (_STATE, _REF, _TRUTH, _CMD)
+"""Topic suffixes a frame joins (events stay apart), besides every controller's telemetry."""
+
+
+def in_frame(suffix: str) -> bool:
+    """Whether a frame joins the topic of ``suffix``: one of FRAME_TOPICS or a telemetry."""
+    return suffix in FRAME_TOPICS or suffix.startswith(msgs.TELEMETRY)
+
+
+def term_column(joint: str, name: str, unit: str) -> str:
+    """The frame column of a telemetry term: ``boom_p_v`` (p in V), ``arm_w1`` (no unit)."""
+    tail = re.sub(r"[^0-9a-z]+", "_", unit.lower()).strip("_")
+    return f"{joint}_{name}_{tail}" if tail else f"{joint}_{name}"
+
 
 # (topic suffix, field, column ({j} joint, {i} 1-based index), scale, values per joint)
 _COLUMNS: tuple[tuple[str, str, str, float, int], ...] = (
@@ -59,12 +72,6 @@ _COLUMNS: tuple[tuple[str, str, str, float, int], ...] = (
     (_TRUTH, "current", "{j}_current_a", 1.0, 1),
     (_TRUTH, "voltage", "{j}_voltage_v", 1.0, 1),
     (_CMD, "duty", "{j}_duty", 1.0, 1),
-    (_TEL, "p", "{j}_p_v", 1.0, 1),
-    (_TEL, "i", "{j}_i_v", 1.0, 1),
-    (_TEL, "d", "{j}_d_v", 1.0, 1),
-    (_TEL, "fuzzy", "{j}_fuzzy", 1.0, 1),
-    (_TEL, "weights", "{j}_w{i}", 1.0, 3),
-    (_TEL, "voltage", "{j}_u_v", 1.0, 1),
 )
 # (column, the topics it is computed from): {j}_err_deg = ref - encoder; x_m, y_m: FK of the encoder
 _DERIVED: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -89,21 +96,25 @@ def _join(samples: Mapping[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.n
 
 @dataclass(frozen=True, slots=True)
 class _Plan:
-    """How the frame's float64 block is filled: its columns, and per topic the leaves read
-    into which rows (a last row, out of the frame, holds the controller code)."""
+    """How the frame's float64 block is filled: its columns (a telemetry term's may repeat:
+    one row per topic, merged at the end), per topic the leaves read into which rows, and
+    after the columns a row per telemetry topic that is not NaN where the topic has the
+    sample (which controller ran it)."""
 
     names: tuple[str, ...]
     leaves: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]  # suffix: offsets, codes, rows
     scales: dict[str, tuple[np.ndarray, np.ndarray]]  # suffix: rows, their unit factor (not 1)
-    source: str | None  # the topic the controller code comes from
+    controllers: tuple[str, ...]  # the controller of each telemetry topic, in row order
 
     @property
     def rows(self) -> int:
-        return len(self.names) + (self.source is not None)
+        return len(self.names) + len(self.controllers)
 
 
 def _plan(suffixes: Iterable[str]) -> _Plan:
-    present = [s for s in FRAME_TOPICS if s in set(suffixes)]
+    given = set(suffixes)
+    telemetry = sorted(s for s in given if s.startswith(msgs.TELEMETRY) and s in msgs.REGISTRY)
+    present = [s for s in FRAME_TOPICS if s in given] + telemetry
     names: list[str] = []
     leaves: dict[str, list[tuple[int, int, float, int]]] = {s: [] for s in present}
     for suffix, field, name, scale, per in _COLUMNS:
@@ -112,18 +123,23 @@ def _plan(suffixes: Iterable[str]) -> _Plan:
                 j, i = divmod(k, per) if per else (0, 0)
                 leaves[suffix].append((offset, code, scale, len(names)))
                 names.append(name.format(j=JOINTS[j], i=i + 1))
+    for suffix in telemetry:
+        for f in dataclasses.fields(msgs.REGISTRY[suffix])[3:]:  # after stamp, sample, error
+            for j, (offset, code) in enumerate(ma.leaves(msgs.REGISTRY[suffix], f.name)):
+                leaves[suffix].append((offset, code, 1.0, len(names)))
+                names.append(term_column(JOINTS[j], f.name, f.metadata["unit"]))
     for name, needs in _DERIVED:
         if all(s in leaves for s in needs):
             names += [name.format(j=j) for j in JOINTS] if "{j}" in name else [name]
-    source = next((s for s in (_CMD, _TEL) if s in leaves), None)
-    if source is not None:  # (controller is a uint8)
-        leaves[source].append((*ma.leaves(msgs.REGISTRY[source], "controller")[0], 1.0, len(names)))
-    arrays = {s: [np.array(v) for v in zip(*rows)] for s, rows in leaves.items()}
+    for i, suffix in enumerate(telemetry):  # a presence row per telemetry topic
+        at = ma.leaves(msgs.REGISTRY[suffix], "sample")[0]
+        leaves[suffix].append((*at, 1.0, len(names) + i))
+    arrays = {s: [np.array(v) for v in zip(*rows)] for s, rows in leaves.items() if rows}
     return _Plan(
         tuple(names),
         {s: (o, c, d) for s, (o, c, _, d) in arrays.items()},
         {s: (d[k != 1.0], k[k != 1.0]) for s, (_, _, k, d) in arrays.items()},
-        source,
+        tuple(s[len(msgs.TELEMETRY) :] for s in telemetry),
     )
 
 
@@ -169,6 +185,7 @@ class FrameBuilder:
                 dest = plan.leaves[suffix][2]
                 joined[dest[:, None], r[None, :]] = block[dest, : len(r)]
             block = joined
+        columns = _merged(plan.names, block)
         col = dict(zip(plan.names, block))
         if "boom_err_deg" in col:
             for joint in JOINTS:
@@ -180,19 +197,30 @@ class FrameBuilder:
                 np.radians(col["boom_deg"]), np.radians(col["arm_deg"]), *links
             )
         df = pd.DataFrame(
-            block[: len(plan.names)].T,
+            block[columns].T if columns is not None else block[: len(plan.names)].T,
             pd.Index(sample * dt, name="t_s"),
-            list(plan.names),
+            list(dict.fromkeys(plan.names)),
             copy=False,
         )
         df.insert(0, "sample", sample)
-        if plan.source is not None:
-            code = block[len(plan.names)]
-            bad = np.isnan(code) | (code >= len(CONTROLLERS))
-            codes = np.where(bad, -1, np.nan_to_num(code)).astype(np.int64)
-            df["controller"] = pd.Categorical.from_codes(codes, CONTROLLERS)
+        if plan.controllers:
+            present = ~np.isnan(block[len(plan.names) :])
+            codes = np.where(present.any(axis=0), present.argmax(axis=0), -1)
+            df["controller"] = pd.Categorical.from_codes(codes, plan.controllers)
         df.attrs["sample_time_s"] = dt
         return df
+
+
+def _merged(names: tuple[str, ...], block: np.ndarray) -> list[int] | None:
+    """Merge the rows of a repeated column into its first (each fills the samples its topic
+    has) and return the rows to keep, or None if no column repeats."""
+    first: dict[str, int] = {}
+    for r, name in enumerate(names):
+        if name in first:
+            np.copyto(block[first[name]], block[r], where=np.isnan(block[first[name]]))
+        else:
+            first[name] = r
+    return None if len(first) == len(names) else list(first.values())
 
 
 def frame(tables: Mapping[str, ma.Payloads], dt: float, links: tuple[float, float]) -> pd.DataFrame:
@@ -221,26 +249,25 @@ def sim_tables(result: SimResult) -> dict[str, np.ndarray]:
     suffix; each row is a valid CDR payload (``row.tobytes()``) with its stamp left zero.
     """
     n = len(result.measured)
-    tables = {s: np.zeros(n, msgs.dtype(msgs.REGISTRY[s])) for s in FRAME_TOPICS}
+    telemetry = msgs.telemetry_type(
+        result.controller, tuple((t.name, t.unit) for t in result.telemetry)
+    )
+    types = [msgs.REGISTRY[s] for s in FRAME_TOPICS] + [telemetry]
+    tables = {c.SUFFIX: np.zeros(n, msgs.dtype(c)) for c in types}
     for t in tables.values():
         t.view(np.uint8).reshape(n, -1)[:, : len(msgs.CDR_LE)] = np.frombuffer(
             msgs.CDR_LE, np.uint8
         )
         t["sample"] = np.arange(n)
     ref = result.reference
-    state, truth, r, tel = tables[_STATE], tables[_TRUTH], tables[_REF], tables[_TEL]
+    state, truth, r, tel = tables[_STATE], tables[_TRUTH], tables[_REF], tables[telemetry.SUFFIX]
     state["sim_time"], state["angle"], state["counts"] = ref.t, result.measured, result.counts
     for name, at in msgs.TRUTH_VALUES.items():
         truth[name] = result.truth[:, at]
     r["angle"], r["rate"], r["x"], r["y"] = ref.angle, ref.rate, ref.x, ref.y
-    code = msgs.CONTROLLER_CODES.get(result.controller, msgs.OTHER)
-    tables[_CMD]["duty"], tables[_CMD]["controller"] = result.duty, code
-    tel["controller"], tel["error"] = code, ref.angle - result.measured
-    at = {t.name: i for i, t in enumerate(result.telemetry)}
-    for field, names in msgs.TELEMETRY_TERMS.items():
-        for k, name in enumerate(names):
-            if name in at:
-                tel[field][:, k :: len(names)] = result.terms[:, :, at[name]]
+    tables[_CMD]["duty"], tel["error"] = result.duty, ref.angle - result.measured
+    for i, t in enumerate(result.telemetry):
+        tel[t.name] = result.terms[:, :, i]
     return tables
 
 

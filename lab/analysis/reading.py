@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from lab.analysis.defaults import default_links, default_sample_time
-from lab.analysis.frames import FRAME_TOPICS, FrameBuilder, frame, topic_frame
+from lab.analysis.frames import FrameBuilder, frame, in_frame, topic_frame
 from lab.core import messages as msgs
 from lab.recording import RecordingError, warn_damaged
 from lab.recording.arrays import (
@@ -105,7 +105,7 @@ def _chosen(
     out = {}
     for topic in topics:
         r, cls = parse_topic(topic)
-        if r != rig_name or cls is None or cls.SUFFIX not in FRAME_TOPICS:
+        if r != rig_name or cls is None or not in_frame(cls.SUFFIX):
             continue
         if keep is None or topic in keep or cls.SUFFIX in keep:
             out[topic] = cls.SUFFIX

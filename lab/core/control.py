@@ -31,7 +31,7 @@ from numba import types
 
 NAME = re.compile(r"[a-z][a-z0-9_]*\Z")
 """What a controller's, a parameter's and a term's name may be: lowercase, digits, _."""
-RESERVED = frozenset({"stamp", "sample", "controller"})  # message fields, not telemetry terms
+RESERVED = frozenset({"stamp", "sample", "error"})  # telemetry message fields, not terms
 
 Value = float | bool | str
 
@@ -242,7 +242,7 @@ def declared(cls: Any) -> None:
         compiled = isinstance(step, numba.core.registry.CPUDispatcher) and KERNEL.args in (
             tuple(s) for s in step.signatures
         )
-        if not (compiled or (numba.config.DISABLE_JIT and callable(step))):
+        if not (compiled or (numba.config.DISABLE_JIT and callable(step))):  # type: ignore[attr-defined]
             raise ValueError(f"{cls.__name__}.kernel is not compiled with @lab.kernel")
     cls.check({p.name: p.default for p in cls.parameters})
 

@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-from collections.abc import Mapping, Sequence
+import functools
+from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, ClassVar, NamedTuple, Self, TypeVar
@@ -39,6 +40,7 @@ from lab.core.codec import (
 )
 from lab.core.codec import NS_PER_S as NS_PER_S
 from lab.core.codec import stamp_to_ns as stamp_to_ns
+from lab.core.control import Controller
 from lab.errors import MessageError as MessageError
 
 NAMESPACE = "lab"
@@ -114,24 +116,64 @@ class Command(Message):
     NAME: ClassVar[str] = "Command"
 
     duty: Pair = wire("float64[2]", "-1..1")
-    controller: int = wire("uint8", "0 pid, 1 fpid, 2 fn, 255 another")
 
 
-@dataclass(frozen=True, slots=True)
-class Telemetry(Message):
-    """Controller terms of sample k, from the controller."""
+TELEMETRY = "controller/telemetry/"
+"""The suffix of every controller's telemetry topic, before the controller's name."""
 
-    SUFFIX: ClassVar[str] = "controller/telemetry"
-    NAME: ClassVar[str] = "Telemetry"
 
-    controller: int = wire("uint8", "0 pid, 1 fpid, 2 fn, 255 another")
-    error: Pair = wire("float64[2]", "rad")
-    p: Pair = wire("float64[2]", "V, proportional part")
-    i: Pair = wire("float64[2]", "V, integral part")
-    d: Pair = wire("float64[2]", "V, derivative part")
-    fuzzy: Pair = wire("float64[2]", "normalised fuzzy output")
-    weights: tuple[float, ...] = wire("float64[6]", "NN weights w1..w3 boom, then arm")
-    voltage: Pair = wire("float64[2]", "V, command before PWM")
+@functools.cache
+def telemetry_type(controller: str, terms: tuple[tuple[str, str], ...]) -> type[Message]:
+    """The telemetry message of a controller: ``lab/<rig>/controller/telemetry/<controller>``
+    with the error of sample k (reference minus encoder, rad), then a [boom, arm] field per
+    declared term ``(name, unit)``, in their order. Registered, so its key parses."""
+    cls = dataclasses.make_dataclass(
+        "Telemetry" + "".join(w.capitalize() for w in controller.split("_")),
+        [("error", Pair, wire("float64[2]", "rad, reference - encoder"))]
+        + [(name, Pair, wire("float64[2]", unit)) for name, unit in terms],
+        bases=(Message,),
+        frozen=True,
+        slots=True,
+        namespace={"__doc__": f"Telemetry of controller {controller} for sample k."},
+    )
+    cls.SUFFIX, cls.NAME, cls.__module__ = TELEMETRY + controller, cls.__name__, __name__
+    register(cls)
+    return cls
+
+
+def telemetry_of(controller: type[Controller] | Controller) -> type[Message]:
+    """The :func:`telemetry_type` of a controller (class or instance), by its declaration."""
+    return telemetry_type(controller.name, tuple((t.name, t.unit) for t in controller.telemetry))
+
+
+def telemetry_values(error_rad: np.ndarray, terms: np.ndarray) -> np.ndarray:
+    """The body of a telemetry message, for :func:`encode_values`: the error [boom, arm]
+    (rad), then each term's [boom, arm] (``terms``: a controller's, shape (2, n))."""
+    return np.concatenate([np.asarray(error_rad, dtype=np.float64), np.asarray(terms).T.ravel()])
+
+
+def learn(topic: str, schema: bytes) -> type[Message] | None:
+    """The telemetry type of a recorded ``topic`` from its ros2msg ``schema`` text (as
+    :func:`telemetry_type` wrote it), registered; None for any other topic or text."""
+    ns, _, rest = str(topic).partition("/")
+    suffix = rest.partition("/")[2]
+    if ns != NAMESPACE or not suffix.startswith(TELEMETRY) or suffix in REGISTRY:
+        return REGISTRY.get(suffix) if ns == NAMESPACE else None
+    name = suffix[len(TELEMETRY) :]
+    fields = []
+    for line in schema.decode("utf-8", "replace").splitlines():
+        if line.startswith("="):
+            break
+        decl, _, unit = line.partition("#")
+        parts = decl.split()
+        if len(parts) == 2 and parts[0] == "float64[2]":
+            fields.append((parts[1], unit.strip()))
+    if not name.isidentifier() or not fields or fields[0][0] != "error":
+        return None
+    try:
+        return telemetry_type(name, tuple(fields[1:]))
+    except (TypeError, ValueError):  # a name a dataclass cannot hold: not ours
+        return None
 
 
 class EventKind(enum.StrEnum):
@@ -155,6 +197,8 @@ class EventKind(enum.StrEnum):
     SWITCH = "switch"  # a request to change the controller; detail: controller
     SWITCHED = "switched"  # the controller changed; detail: controller
     SWITCH_REFUSED = "switch_refused"  # a switch request named no controller; detail: error
+    FALLBACK = "fallback"  # the controller failed, the fallback runs from this sample on;
+    # detail: controller, reason, fallback
     MALFORMED = "malformed"  # payloads a daemon refused; detail: {topic: {publisher: count}}
 
 
@@ -187,8 +231,10 @@ class Notice(NamedTuple):
 DAEMONS = ("device", "controller", "trajectory", "recorder")
 """The daemons of a run, as they name themselves in ``Event.daemon`` and liveliness."""
 
-TYPES: tuple[type[Message], ...] = (RigState, RigTruth, Reference, Command, Telemetry, Event)
-REGISTRY: Mapping[str, type[Message]] = MappingProxyType({c.SUFFIX: c for c in TYPES})
+TYPES: tuple[type[Message], ...] = (RigState, RigTruth, Reference, Command, Event)
+"""The types of fixed topics; each controller adds its own :func:`telemetry_type`."""
+REGISTRY: dict[str, type[Message]] = {}
+"""Every known type by its suffix: ``TYPES`` and the telemetry types made so far."""
 
 TRUTH_VALUES: Mapping[str, slice] = MappingProxyType(
     {f.name: slice(2 * i, 2 * i + 2) for i, f in enumerate(dataclasses.fields(RigTruth)[2:])}
@@ -196,46 +242,23 @@ TRUTH_VALUES: Mapping[str, slice] = MappingProxyType(
 """Each field of :class:`RigTruth` and its [boom, arm] in the simulator's truth vector: the
 fields' order is the vector's."""
 
-CONTROLLER_CODES: Mapping[str, int] = MappingProxyType({"pid": 0, "fpid": 1, "fn": 2})
-"""The ``controller`` field of :class:`Command` and :class:`Telemetry` by controller name;
-any other controller is ``OTHER``."""
-OTHER = 255
-TELEMETRY_TERMS: Mapping[str, tuple[str, ...]] = MappingProxyType(
-    {
-        "p": ("p",),
-        "i": ("i",),
-        "d": ("d",),
-        "fuzzy": ("fuzzy",),
-        "weights": ("w1", "w2", "w3"),
-        "voltage": ("u",),
-    }
-)
-"""Each array field of :class:`Telemetry` after the error and the controller's telemetry
-terms it carries (0 where it declares none); the weights take three, boom's then arm's."""
-
-
-def telemetry_values(
-    name: str, terms: Sequence[str], values: np.ndarray, error_rad: np.ndarray
-) -> list[float]:
-    """The body of the :class:`Telemetry` of controller ``name`` whose terms named ``terms``
-    have ``values`` (shape (2, len(terms))), for :func:`encode_values`; error_rad: reference
-    minus encoder angle [boom, arm], rad."""
-    at = {t: i for i, t in enumerate(terms)}
-    out = [CONTROLLER_CODES.get(name, OTHER), float(error_rad[0]), float(error_rad[1])]
-    for names in TELEMETRY_TERMS.values():
-        for j in range(2):
-            out += [float(values[j, at[n]]) if n in at else 0.0 for n in names]
-    return out
-
 
 def _pick(where: Mapping[str, int | slice], values: np.ndarray) -> dict[str, tuple[Any, ...]]:
     """Field values taken from the last axis of ``values`` at ``where``, flattened."""
     return {name: tuple(values[..., at].ravel().tolist()) for name, at in where.items()}
 
 
-_CODECS: dict[type[Message], Cdr | Json] = {
-    c: (Json(c) if c.ENCODING == "json" else Cdr(c)) for c in TYPES
-}
+_CODECS: dict[type[Message], Cdr | Json] = {}
+
+
+def register(cls: type[Message]) -> None:
+    """Make ``cls`` known: its key parses, its payloads encode and decode."""
+    _CODECS[cls] = Json(cls) if cls.ENCODING == "json" else Cdr(cls)
+    REGISTRY[cls.SUFFIX] = cls
+
+
+for _cls in TYPES:
+    register(_cls)
 
 
 # ---- public interface -------------------------------------------------------------------
@@ -248,7 +271,7 @@ def encode(msg: Message) -> bytes:
 
 def encode_values(cls: type[Message], stamp: Time, sample: int, values: Any) -> bytes:
     """The payload of ``cls`` whose fields after stamp and sample are ``values``, flattened in
-    field order (a :class:`RigTruth`'s is the truth vector, a :class:`Telemetry`'s
+    field order (a :class:`RigTruth`'s is the truth vector, a telemetry's
     :func:`telemetry_values`), as :func:`encode` would give it; MessageError if they do not fit."""
     codec = _CODECS[cls]
     if not isinstance(codec, Cdr):

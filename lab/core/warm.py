@@ -29,7 +29,7 @@ def device(params: rig.RigParams, dt: float) -> None:
     state = msgs.RigState(stamp, 0, 0.0, tuple(angles), tuple(counts))
     msgs.decode(msgs.RigState, msgs.encode(state))
     msgs.encode_values(msgs.RigTruth, stamp, 0, plant.truth())
-    msgs.decode(msgs.Command, msgs.encode(msgs.Command(stamp, 0, (0.0, 0.0), 0)))
+    msgs.decode(msgs.Command, msgs.encode(msgs.Command(stamp, 0, (0.0, 0.0))))
     plant.step(np.zeros(2), dt)
     hold(angles, np.zeros(2), rig.soft_bounds(params), np.zeros(2))
     plant.output_off()
@@ -42,11 +42,9 @@ def controller(controllers: Iterable[Controller], dt: float) -> None:
     for c in controllers:
         c.reset(np.zeros(2))
         duty = c.step(np.zeros(2), np.zeros(2), dt)
-        code = msgs.CONTROLLER_CODES.get(c.name, msgs.OTHER)
-        msgs.encode(msgs.Command(stamp, 0, (float(duty[0]), float(duty[1])), code))
-        names = [t.name for t in c.telemetry]
-        values = msgs.telemetry_values(c.name, names, c.terms, np.zeros(2))
-        msgs.encode_values(msgs.Telemetry, stamp, 0, values)
+        msgs.encode(msgs.Command(stamp, 0, (float(duty[0]), float(duty[1]))))
+        values = msgs.telemetry_values(np.zeros(2), c.terms)
+        msgs.encode_values(msgs.telemetry_of(c), stamp, 0, values)
     state = msgs.RigState(stamp, 0, 0.0, (0.0, 0.0), (0, 0))
     msgs.decode(msgs.RigState, msgs.encode(state))
     reference = msgs.Reference(stamp, 0, (0.0, 0.0), (0.0, 0.0), 0.0, 0.0)

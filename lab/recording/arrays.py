@@ -20,7 +20,7 @@ import dataclasses
 import math
 import mmap
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,6 +70,15 @@ def fresh(shape: tuple[int, ...], dtype: Any) -> np.ndarray:
 def workers() -> ThreadPoolExecutor:
     """The pool of (at most two) threads that chunks and topics are read in."""
     return ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1))
+
+
+def learn(channels: Iterable[rec.Channel], schemas: Mapping[int, rec.Schema]) -> None:
+    """Make the telemetry types of a file's channels known from their schemas (a controller
+    need not be installed to read its recording: ``messages.learn``)."""
+    for c in channels:
+        schema = schemas.get(c.schema_id)
+        if schema is not None:
+            msgs.learn(c.topic, schema.data)
 
 
 def parse_topic(topic: str) -> tuple[str | None, type[msgs.Message] | None]:
@@ -254,6 +263,7 @@ def join_scans(scans: list[Scan]) -> Scan:
 def _assemble(out: Scan, records: list[_Kept], blocks: list[_Block]) -> None:
     """Fill ``out`` from the kept records and the message blocks, both in file order."""
     channels: dict[int, rec.Channel] = {}
+    schemas: dict[int, rec.Schema] = {}
     for opcode, at, body, chunked in records:
         try:
             item = scan.read_record(opcode, body)
@@ -262,10 +272,13 @@ def _assemble(out: Scan, records: list[_Kept], blocks: list[_Block]) -> None:
             continue
         if isinstance(item, rec.Channel):
             channels.setdefault(item.id, item)
+        elif isinstance(item, rec.Schema):
+            schemas.setdefault(item.id, item)
         elif isinstance(item, rec.Metadata):
             out.metadata[item.name] = item.metadata
         elif isinstance(item, rec.Attachment):
             out.attachments.append(item.name)
+    learn(channels.values(), schemas)
     by_topic: dict[str, list[_Block]] = {}
     orphans = malformed = 0
     for b in blocks:
@@ -405,7 +418,8 @@ def open_indexed(path: str | Path) -> Indexed | None:
     segments, records = framing.segments()
     if framing.problems or not framing.complete or not any(seg.indexed for seg in segments):
         return None
-    channels: dict[int, str] = {}
+    channels: dict[int, rec.Channel] = {}
+    schemas: dict[int, rec.Schema] = {}
     metadata: dict[str, dict[str, str]] = {}
     for opcode, _, body in records:
         try:
@@ -413,7 +427,11 @@ def open_indexed(path: str | Path) -> Indexed | None:
         except CORRUPT:
             return None
         if isinstance(item, rec.Channel):
-            channels.setdefault(item.id, item.topic)
+            channels.setdefault(item.id, item)
+        elif isinstance(item, rec.Schema):
+            schemas.setdefault(item.id, item)
         elif isinstance(item, rec.Metadata):
             metadata[item.name] = item.metadata
-    return Indexed(framing.path, metadata, channels, segments)
+    learn(channels.values(), schemas)
+    topics = {i: c.topic for i, c in channels.items()}
+    return Indexed(framing.path, metadata, topics, segments)

@@ -20,6 +20,7 @@ from mcap.reader import make_reader
 
 from lab.core import messages as msgs
 from lab.errors import MessageError
+from lab.recording.arrays import learn
 from lab.recording.scan import (
     AT_DATA,
     CORRUPT,
@@ -185,6 +186,8 @@ class Recording:
         counts: Mapping[str, int],
     ) -> None:
         """One ChannelInfo per topic; ``counts`` are per topic (channels on one topic add up)."""
+        channels = list(channels)
+        learn(channels, schemas)
         for c in channels:
             schema = schemas.get(c.schema_id)
             self.channels[c.topic] = ChannelInfo(

@@ -182,15 +182,15 @@ class Framing:
     def segments(self) -> tuple[list[Chunk], list[tuple[int, int, bytes]]]:
         """One walk: the data section's chunks and runs of top-level messages (each a
         :class:`Chunk`, in file order), and the (opcode, offset, body) of the other records
-        of :data:`RECORDS`, with the summary section's channels after them. A chunk whose
-        header is corrupt is a problem, left out.
+        of :data:`RECORDS`, with the summary section's schemas and channels after them. A
+        chunk whose header is corrupt is a problem, left out.
         """
         segments: list[Chunk] = []
         records: list[tuple[int, int, bytes]] = []
         loose, end, ended = -1, 0, False  # loose: the offset of a run of top-level messages
         for opcode, at, body in self.records(summary=True):
             if ended:
-                if opcode == OP_CHANNEL:
+                if opcode in (OP_SCHEMA, OP_CHANNEL):
                     records.append((opcode, at, body.tobytes()))
                 continue
             if opcode == OP_MESSAGE:

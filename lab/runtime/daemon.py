@@ -40,8 +40,12 @@ from lab.runtime import placement
 COMMAND_LINE_ENV = "LAB_COMMAND_LINE"  # the command that started the run, for the recording
 READY_TIMEOUT_S = 120.0  # a cold numba cache takes tens of seconds to compile on 2 cores
 MALFORMED_EVERY_S = 0.5  # how often a daemon that refused payloads says how many
-SCHEMAS = {c.SUFFIX: msgs.schema(c) for c in msgs.TYPES}
-"""What every daemon answers on ``lab/<rig>/schema/**``, so a viewer can decode without lab."""
+
+
+def schemas() -> dict[str, Any]:
+    """What every daemon answers on ``lab/<rig>/schema/**``, so a viewer can decode without
+    lab: every type known here (a run's plan makes its controllers' telemetry types)."""
+    return {suffix: msgs.schema(cls) for suffix, cls in msgs.REGISTRY.items()}
 
 
 class Stopped(LabError):
@@ -91,7 +95,7 @@ class Daemon:
             self.session, msgs.key(msgs.Event, self.rig), bus.Flow.EVENT, "application/json"
         )
         self._presence = bus.Presence(self.session, self.rig)
-        self._schemas = bus.serve_schemas(self.session, self.rig, SCHEMAS)
+        self._schemas = bus.serve_schemas(self.session, self.rig, schemas())
         self._started = threading.Event()
         self._token: Any = None
         self._previous: dict[int, Any] = {}

@@ -1,12 +1,14 @@
 """The Foxglove layout of a rig (docs/foxglove-layout.json is the default rig's).
 
-Panels: boom and arm angle against the reference, both joints' tracking error (the
-controller's telemetry), both PWM duties, the arm tip's x-y path against the reference path,
-and the events as a log. Plots are against the sample index (the reference is published up to
-a second ahead of the rig, so receive times do not line up). Two user scripts derive what no
-topic carries: the measured tip position (forward kinematics with the configured link
-lengths, m) and the events as ``foxglove.Log`` messages (their ``{sec, nsec}`` stamps as log
-times). Written in the layout file format that Foxglove exports and imports; panel configs
+Panels: boom and arm angle against the reference, both joints' tracking error, both PWM
+duties, the arm tip's x-y path against the reference path, and the events as a log. Plots
+are against the sample index (the reference is published up to a second ahead of the rig,
+so receive times do not line up). Three user scripts derive what no topic carries: the
+tracking error (reference minus encoder angle, deg, joined by sample, whichever controller
+runs), the measured tip position (forward kinematics with the configured link lengths, m)
+and the events as ``foxglove.Log`` messages (their ``{sec, nsec}`` stamps as log times).
+Each controller's own telemetry is its topic ``controller/telemetry/<name>``, whose schema
+names its terms. Written in the layout file format that Foxglove exports and imports; panel configs
 are built with foxglove-sdk's ``foxglove.layouts`` types.
 
     python -m lab.runtime.foxglove_layout [--rig NAME] [--config FILE] > layout.json
@@ -48,6 +50,34 @@ export default function script(event: Input<"{state}">): Tip {{
     x: L1 * Math.cos(q1) + L2 * Math.cos(q1 + q2),
     y: L1 * Math.sin(q1) + L2 * Math.sin(q1 + q2),
   }};
+}}
+"""
+
+ERROR_SCRIPT = """\
+// The tracking error (deg): reference minus encoder angle, {reference} and {state} by sample.
+import {{ Input }} from "./types.ts";
+
+export const inputs = ["{state}", "{reference}"];
+export const output = "{output}";
+
+const DEG = 180 / Math.PI;
+const references = new Map<number, number[]>(); // published ahead of the state
+
+type Error = {{ sample: number; boom: number; arm: number }};
+
+export default function script(
+  event: Input<"{state}"> | Input<"{reference}">,
+): Error | undefined {{
+  const sample = Number(event.message.sample);
+  if (event.topic === "{reference}") {{
+    references.set(sample, event.message.angle);
+    return undefined;
+  }}
+  const r = references.get(sample);
+  if (r === undefined) return undefined;
+  references.delete(sample);
+  const q = event.message.angle;
+  return {{ sample, boom: (r[0] - q[0]) * DEG, arm: (r[1] - q[1]) * DEG }};
 }}
 """
 
@@ -103,9 +133,9 @@ def _plot(title: str, y_label: str, x_label: str, *series: fl.PlotSeries, **kw: 
 def panels(rig: str, l1: float, l2: float) -> tuple[dict[str, Any], dict[str, fl.UserScript]]:
     """The panels (by id, in layout order) and user scripts of the layout of ``rig``."""
     state, ref = msgs.key(msgs.RigState, rig), msgs.key(msgs.Reference, rig)
-    telemetry, command = msgs.key(msgs.Telemetry, rig), msgs.key(msgs.Command, rig)
-    events = msgs.key(msgs.Event, rig)
+    command, events = msgs.key(msgs.Command, rig), msgs.key(msgs.Event, rig)
     tip, log = f"{SCRIPT_PREFIX}{rig}/tip", f"{SCRIPT_PREFIX}{rig}/log"
+    error = f"{SCRIPT_PREFIX}{rig}/error"
     sample = "sample (1 per sample time)"
     out: dict[str, Any] = {}
     for j, joint in enumerate(JOINTS):
@@ -117,10 +147,7 @@ def panels(rig: str, l1: float, l2: float) -> tuple[dict[str, Any], dict[str, fl
             _series(ref, f"angle[{j}]", f"{joint} reference"),
         )
     out["Plot!errors"] = _plot(
-        "tracking error",
-        "rad",
-        sample,
-        *(_series(telemetry, f"error[{j}]", joint) for j, joint in enumerate(JOINTS)),
+        "tracking error", "deg", sample, *(_series(error, joint, joint) for joint in JOINTS)
     )
     out["Plot!duties"] = _plot(
         "PWM duty",
@@ -141,6 +168,10 @@ def panels(rig: str, l1: float, l2: float) -> tuple[dict[str, Any], dict[str, fl
     )
     levels = json.dumps({str(k): v for k, v in LOG_LEVELS.items()})
     scripts = {
+        "error": fl.UserScript(
+            name="tracking error",
+            source_code=ERROR_SCRIPT.format(state=state, reference=ref, output=error),
+        ),
         "tip": fl.UserScript(
             name="arm tip", source_code=TIP_SCRIPT.format(state=state, output=tip, l1=l1, l2=l2)
         ),

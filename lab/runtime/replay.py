@@ -27,7 +27,7 @@ from lab import bus
 from lab.core import messages as msgs
 from lab.errors import BusError, ConfigError, LabError
 from lab.recording import Recording
-from lab.runtime.daemon import SCHEMAS
+from lab.runtime.daemon import schemas
 
 NAME = "replay"  # its liveliness token: lab/<rig>/alive/replay
 LISTENERS = frozenset({"recorder"})  # daemons that may be alive on the rig it plays into
@@ -64,7 +64,7 @@ def _open(cfg: bus.BusConfig) -> Any:
     """The hub on ``cfg.listen`` (with its relay to viewers); if that port is taken, a peer
     joining the hub there."""
     try:
-        return bus.Hub(cfg, SCHEMAS)
+        return bus.Hub(cfg, schemas())
     except BusError as hub_error:
         if "in use" not in str(hub_error):
             raise
@@ -99,7 +99,7 @@ def replay(
                     f"rig {target!r} has live daemons ({', '.join(sorted(live))}): "
                     "replay under another --rig"
                 )
-            schemas = bus.serve_schemas(session, target, SCHEMAS)
+            served = bus.serve_schemas(session, target, schemas())
             token = bus.declare_alive(session, target, NAME)
             publishers = {t: _publisher(session, target, cls) for t, cls in topics.items()}
             try:
@@ -113,7 +113,7 @@ def replay(
                 for publisher in publishers.values():
                     publisher.close()
                 token.undeclare()
-                schemas.undeclare()
+                served.undeclare()
     finally:
         signal.signal(signal.SIGTERM, previous)
 

@@ -37,7 +37,7 @@ from lab.errors import ConfigError, LabError
 from lab.recorder import RecordOptions
 from lab.runplan import RunOptions, RunPlan, summary
 from lab.runtime import placement, supervise
-from lab.runtime.daemon import READY_TIMEOUT_S, SCHEMAS
+from lab.runtime.daemon import READY_TIMEOUT_S, schemas
 
 POLL_S = 0.05  # how often lab up takes the states that came, while the run goes
 COMPILING_HINT_S = 3.0  # waiting this long for ready means kernels compile: say so
@@ -133,7 +133,7 @@ def _up(
     cpus = placement.allowed()  # before lab up places itself: its children place within these
     outcome.placement["up"] = placement.place("up", plan.config.run, cpus)
     with (
-        bus.Hub(hub, SCHEMAS) as session,
+        bus.Hub(hub, schemas()) as session,
         supervise.Elsewhere(session, hub.rig, set(expect) - set(local)) as elsewhere,
     ):
         events = bus.Fifo(session, msgs.key(msgs.Event, hub.rig))

@@ -30,6 +30,7 @@ from lab.config import load_section
 from lab.core import messages as msgs
 from lab.core.control import NAME
 from lab.errors import BusError, ConfigError, LabError, MessageError
+from lab.plugins import available
 
 POLL_S = 0.2  # how often echo wakes while no sample arrives (Ctrl-C is handled either way)
 SETTLE_S = 0.5  # status: at most this long for the daemons' links before the rate window
@@ -76,9 +77,12 @@ def resolve_key(text: str, rig: str) -> tuple[str, tuple[type[msgs.Message], ...
         expr = bus.key_expr(full)
     except BusError as exc:
         raise ViewerError(f"key {text!r}: {exc}") from None
-    types = tuple(c for c in msgs.TYPES if bus.intersects(expr, f"{msgs.NAMESPACE}/*/{c.SUFFIX}"))
+    for found in available().values():  # the telemetry of every controller found by name
+        msgs.telemetry_of(found.cls)
+    every = tuple(msgs.REGISTRY.values())
+    types = tuple(c for c in every if bus.intersects(expr, f"{msgs.NAMESPACE}/*/{c.SUFFIX}"))
     if not types:
-        known = ", ".join(c.SUFFIX for c in msgs.TYPES)
+        known = ", ".join(c.SUFFIX for c in every)
         raise ViewerError(f"key {text!r} ({expr}) matches no topic; topics are {known}")
     return expr, types
 
@@ -288,7 +292,7 @@ def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = CONFIRM_S) ->
     """
     if not NAME.match(controller):
         raise ViewerError(f"controller {controller!r}: a name is lowercase letters, digits, _")
-    name, code = controller, msgs.CONTROLLER_CODES.get(controller)
+    name = controller
 
     def confirms(reply: msgs.Event) -> str | None:
         if reply.kind == msgs.EventKind.SWITCHED and reply.detail.get("controller") == name:
@@ -297,17 +301,14 @@ def switch(cfg: bus.BusConfig, controller: str, timeout_s: float = CONFIRM_S) ->
             raise NotConfirmed(f"switch refused: {reply.detail.get('error', '')}")
         return None
 
+    running = msgs.rig_key(cfg.rig, msgs.TELEMETRY + name)  # telemetry comes from the active one
     with (
         _reaching(cfg, "controller") as (session, events, publisher),
-        bus.Latest(session, msgs.key(msgs.Command, cfg.rig)) as commands,
+        bus.Latest(session, running) as telemetry,
     ):
-        current = commands.get(ACTIVE_WAIT_S)
-        try:
-            command = None if current is None else msgs.decode(msgs.Command, current.payload)
-        except MessageError:
-            command = None  # not ours to judge: the controller still gets the switch
-        if command is not None and code is not None and command.controller == code:
-            return f"controller already {name} (sample {command.sample})"
+        current = telemetry.get(ACTIVE_WAIT_S)
+        if current is not None:
+            return f"controller already {name} (sample {current.seq})"
         event = msgs.Event.of("switch", msgs.EventKind.SWITCH, 0, time.time_ns(), controller=name)
         publisher.put(msgs.encode(event))
         confirmed = _reply(events, timeout_s, confirms)

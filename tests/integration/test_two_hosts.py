@@ -78,7 +78,7 @@ k = 0
 while not done.is_set():
     stamp = msgs.stamp_from_ns(time.time_ns())
     moves = [
-        (msgs.Command, msgs.Command(stamp, k % 501, (1.0, -1.0), 0)),
+        (msgs.Command, msgs.Command(stamp, k % 501, (1.0, -1.0))),
         (msgs.Event, msgs.Event.of("stranger", msgs.EventKind.STOP, k, time.time_ns())),
         (msgs.Event, msgs.Event.of("stranger", msgs.EventKind.SWITCH, k, time.time_ns(),
                                    controller="pid")),

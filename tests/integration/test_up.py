@@ -29,6 +29,7 @@ from lab.cli import app
 from lab.core import messages as msgs
 from lab.core.loop import simulate
 from lab.core.metrics import tracking
+from lab.plugins import resolve
 from lab.recording import Summary, is_unfinished
 from lab.runplan import plan, summary
 
@@ -63,6 +64,12 @@ LOOP_KEYS = {
     "path",
 }
 CDR_TYPES = tuple(c for c in msgs.TYPES if c.ENCODING == "cdr")
+
+
+def run_types(controller: str, cdr: bool = False) -> tuple[type[msgs.Message], ...]:
+    """The types of a run's topics: the fixed ones and its controller's telemetry."""
+    fixed = CDR_TYPES if cdr else msgs.TYPES
+    return (*fixed, msgs.telemetry_of(resolve(controller).cls))
 
 
 def up_argv(rig: str, endpoint: str, *args: str) -> list[str]:
@@ -323,7 +330,7 @@ def test_lockstep_summary_has_the_keys_of_lab_sim_and_the_loop(
     for joint in out["metrics"].values():
         assert set(joint) == METRIC_KEYS and all(np.isfinite(v) and v >= 0 for v in joint.values())
     assert out["record"] == str(run.path)
-    assert out["drops"] == {msgs.key(c, run.rig): 0 for c in CDR_TYPES}
+    assert out["drops"] == {msgs.key(c, run.rig): 0 for c in run_types(controller, cdr=True)}
     loop = out["loop"]
     assert loop.keys() == LOOP_KEYS
     assert (loop["samples"], loop["late_commands"], loop["missing_commands"]) == (n, 0, 0)
@@ -340,7 +347,7 @@ def test_lockstep_recording_has_six_topics_and_every_sample_once(
     assert not is_unfinished(run.path)
     recorded = read_recording(run.path)
     expected = {}
-    for cls in msgs.TYPES:
+    for cls in run_types(controller):
         s = msgs.schema(cls)
         expected[msgs.key(cls, run.rig)] = (s.message_encoding, s.name, s.encoding)
     assert recorded.schemas == expected
@@ -355,7 +362,7 @@ def test_lockstep_recording_has_six_topics_and_every_sample_once(
     np.testing.assert_array_equal(samples, np.arange(n))
     stats = recorded.summary()
     assert stats.rejected == {}
-    for cls in CDR_TYPES:
+    for cls in run_types(controller, cdr=True):
         topic = stats.topics[msgs.key(cls, run.rig)]
         assert (topic.missing, topic.gaps, topic.backwards, topic.malformed) == (0, 0, 0, 0), (
             cls.NAME
@@ -373,7 +380,7 @@ def test_lockstep_recording_decodes_with_mcap_ros2(
 ) -> None:
     """An independent decoder (mcap_ros2) reads every CDR message as lab wrote it."""
     run = lockstep(controller, trajectory)
-    cdr_topics = {msgs.key(c, run.rig): c for c in CDR_TYPES}
+    cdr_topics = {msgs.key(c, run.rig): c for c in run_types(controller, cdr=True)}
     counts = dict.fromkeys(cdr_topics, 0)
     with open(run.path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
@@ -381,7 +388,7 @@ def test_lockstep_recording_decodes_with_mcap_ros2(
             ours = msgs.decode(cdr_topics[channel.topic], message.data)
             assert decoded.sample == ours.sample == message.sequence
             assert (decoded.stamp.sec, decoded.stamp.nanosec) == ours.stamp
-            for field in ("angle", "duty", "counts"):
+            for field in ("angle", "duty", "counts", "error", "p", "i"):
                 if hasattr(ours, field):
                     assert tuple(getattr(decoded, field)) == getattr(ours, field)
             counts[channel.topic] += 1

@@ -22,6 +22,7 @@ from lab.bus import BusConfig, Fifo, Flow, Presence, Publisher, viewer_endpoints
 from lab.cli import app
 from lab.core import messages as msgs
 from lab.core.messages import rig_key
+from lab.plugins import available
 
 if TYPE_CHECKING:  # fixtures' types; tests/ is not a package
     from conftest import Child, Children, OpenBus
@@ -32,7 +33,6 @@ LAB = (sys.executable, "-m", "lab")
 OPERATORS = ("switch", "stop")  # commands that authenticate with the rig's credentials
 STARTUP_S = 90.0  # s: generous; daemons may compile numba kernels on a cold cache
 EXIT_S = 60.0  # s: a short run's end and its daemons' shutdown
-FPID, FN = 1, 2  # the Command.controller ids
 MAX_SWITCH_JUMP = 0.05  # duty: bumpless means no step larger than 5 % at the switch
 MAX_ERROR_DEG = 5.0  # bounded: a realtime run on a shared 2-core box, not a tuned figure
 LINE = re.compile(
@@ -138,10 +138,9 @@ def test_remote_echo_sees_rig_state_while_a_realtime_run_goes(
         "sample",
         "duty_boom",
         "duty_arm",
-        "controller",
     ]
     rows = [as_csv.expect(msgs.key(msgs.Command, hub.rig), EXIT_S).split(",") for _ in range(3)]
-    assert all(len(r) == len(header) and r[-1] == "1" for r in rows)  # fpid, the default
+    assert all(len(r) == len(header) and abs(float(r[-1])) <= 1.0 for r in rows)
     assert as_csv.proc.wait(timeout=EXIT_S) == 0
     summary = json.loads(up.expect('"controller"', EXIT_S))
     assert up.proc.wait(timeout=EXIT_S) == 0, summary.get("faults")
@@ -183,18 +182,25 @@ def test_switch_during_a_run_is_bumpless_and_the_run_completes(
         summary["metrics"]
     )
 
+    with record.open("rb") as f:  # which controller ran a sample: whose telemetry it has
+        ran = {
+            m.sequence: channel.topic.rsplit("/", 1)[1]
+            for _, channel, m in make_reader(f).iter_messages()
+            if channel.topic.startswith(rig_key(hub.rig, msgs.TELEMETRY))
+        }
+    samples = sorted(ran)
+    names = [ran[k] for k in samples]
+    changes = [i for i in range(1, len(names)) if names[i] != names[i - 1]]
+    assert names[0] == "fpid" and names[-1] == "fn" and len(changes) == 1, set(names)
     with record.open("rb") as f:
-        commands = [
-            msgs.decode(msgs.Command, m.data)
+        duty = {
+            m.sequence: msgs.decode(msgs.Command, m.data).duty
             for _, channel, m in make_reader(f).iter_messages()
             if channel.topic == msgs.key(msgs.Command, hub.rig)
-        ]
-    ids = np.array([c.controller for c in commands])
-    duty = np.array([c.duty for c in commands])
-    changes = np.flatnonzero(np.diff(ids))
-    assert ids[0] == FPID and ids[-1] == FN and len(changes) == 1, np.unique(ids)
-    at = changes[0]
-    jump = np.abs(duty[at + 1] - duty[at]).max()
+        }
+    at = samples[changes[0]]  # the first sample of fn
+    before = max(k for k in duty if k < at)  # realtime: a command may be missing
+    jump = np.abs(np.subtract(duty[min(k for k in duty if k >= at)], duty[before])).max()
     assert jump <= MAX_SWITCH_JUMP, f"duty jumps by {jump:.3f} at the switch"
 
 
@@ -210,8 +216,9 @@ def test_a_running_lab_answers_schema_queries(
     with Presence(viewer, hub.rig) as presence:  # a query reaches only the peers linked already
         assert not presence.wait_alive(("device", "controller", "trajectory"), STARTUP_S)
     found = fetch_schemas(viewer, hub.rig, 5.0)
-    assert set(found) == {c.SUFFIX for c in msgs.TYPES}
-    for cls in msgs.TYPES:
+    run_types = [*msgs.TYPES, *(msgs.telemetry_of(f.cls) for f in available().values())]
+    assert set(found) == {c.SUFFIX for c in run_types}  # a telemetry of each it may run
+    for cls in run_types:
         assert found[cls.SUFFIX] == msgs.schema(cls)  # name, encoding and text
     assert run.proc.wait(timeout=EXIT_S) == 0
 

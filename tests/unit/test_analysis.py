@@ -13,6 +13,7 @@ from mcap.writer import Writer
 
 from lab import analysis as la
 from lab import runplan
+from lab.analysis.frames import in_frame
 from lab.core import loop
 from lab.core import messages as m
 from lab.core.fuzzy_neural import FuzzyNeural
@@ -24,6 +25,7 @@ T0 = 1_700_000_000_000_000_000  # ns, wall clock of sample 0
 DT_NS = 1_000_000
 N = 600  # samples: 0.6 s of the circle
 T = {t.name: i for i, t in enumerate(FuzzyNeural.telemetry)}  # the run's terms by name
+TEL = m.telemetry_of(FuzzyNeural)
 
 
 @pytest.fixture(scope="module")
@@ -38,11 +40,8 @@ def messages_of(r: SimResult, k: int) -> list[m.Message]:
     pair = lambda a: (float(a[0]), float(a[1]))  # noqa: E731
     fields = {name: pair(truth[at]) for name, at in m.TRUTH_VALUES.items()}
     ref = r.reference
-    at = {t.name: i for i, t in enumerate(r.telemetry)}
-
-    def term(name: str) -> tuple[float, float]:  # the controller's term, 0 if it has none
-        return pair(terms[:, at[name]]) if name in at else (0.0, 0.0)
-
+    telemetry = m.telemetry_type(r.controller, tuple((t.name, t.unit) for t in r.telemetry))
+    named = {t.name: pair(terms[:, i]) for i, t in enumerate(r.telemetry)}
     return [
         m.RigState(
             stamp,
@@ -55,20 +54,8 @@ def messages_of(r: SimResult, k: int) -> list[m.Message]:
             stamp, k, pair(ref.angle[k]), pair(ref.rate[k]), float(ref.x[k]), float(ref.y[k])
         ),
         m.RigTruth(stamp, k, **fields),
-        m.Command(stamp, k, pair(r.duty[k]), m.CONTROLLER_CODES[r.controller]),
-        m.Telemetry(
-            stamp,
-            k,
-            m.CONTROLLER_CODES[r.controller],
-            pair(ref.angle[k] - r.measured[k]),
-            term("p"),
-            term("i"),
-            term("d"),
-            term("fuzzy"),
-            (*term("w1"), *term("w2"), *term("w3"))[0::2]
-            + (*term("w1"), *term("w2"), *term("w3"))[1::2],
-            term("u"),
-        ),
+        m.Command(stamp, k, pair(r.duty[k])),
+        telemetry(stamp, k, pair(ref.angle[k] - r.measured[k]), **named),
     ]
 
 
@@ -198,21 +185,21 @@ def test_load_and_frame_from_sim_agree(result: SimResult, recording: Path) -> No
 
 def test_the_scan_of_any_file_gives_the_same_frame(recording: Path) -> None:
     scan = la.scan_file(recording)  # the path of truncated and unindexed files
-    tables = {d.cls.SUFFIX: d.rows for d in scan.topics.values() if d.cls.SUFFIX in la.FRAME_TOPICS}
+    tables = {d.cls.SUFFIX: d.rows for d in scan.topics.values() if in_frame(d.cls.SUFFIX)}
     pd.testing.assert_frame_equal(la.frame(tables, 1e-3, la.default_links()), la.load(recording))
 
 
 def test_load_topics_keeps_times_and_fields_apart(result: SimResult, recording: Path) -> None:
     topics = la.load_topics(recording)
-    assert set(topics) == {m.key(c, RIG) for c in m.TYPES}
+    assert set(topics) == {m.key(c, RIG) for c in (*m.TYPES, TEL)}
     state = topics[m.key(m.RigState, RIG)]
     np.testing.assert_array_equal(state["log_time"], T0 + np.arange(N) * DT_NS + 100_000)
     np.testing.assert_array_equal(state["publish_time"], T0 + np.arange(N) * DT_NS)
     np.testing.assert_array_equal(state["sequence"], np.arange(N))
     np.testing.assert_array_equal(state["angle_arm_rad"], result.measured[:, 1])
-    tel = topics[m.key(m.Telemetry, RIG)]
-    np.testing.assert_array_equal(tel["weights_arm_3"], result.terms[:, 1, T["w3"]])
-    assert {"p_boom_v", "error_arm_rad", "controller"} <= set(tel.columns)
+    tel = topics[m.key(TEL, RIG)]
+    np.testing.assert_array_equal(tel["w3_arm"], result.terms[:, 1, T["w3"]])
+    assert {"p_boom_v", "error_arm_rad", "u_arm_v"} <= set(tel.columns)
     events = topics[m.key(m.Event, RIG)]
     assert list(events["kind"]) == ["started", "finished"] and list(events["sample"]) == [0, N - 1]
 
@@ -234,17 +221,16 @@ def test_samples_a_topic_lacks_are_nan_and_counted_as_gaps(
     result: SimResult, tmp_path: Path
 ) -> None:
     path = tmp_path / "gaps.mcap"
-    record(
-        path, result, skip={m.Telemetry.SUFFIX: range(100, 110), m.RigState.SUFFIX: range(N - 5, N)}
-    )
+    record(path, result, skip={TEL.SUFFIX: range(100, 110), m.RigState.SUFFIX: range(N - 5, N)})
     df = la.load(path)
     assert len(df) == N
     assert df["boom_p_v"].iloc[100:110].isna().all() and df["boom_p_v"].notna().sum() == N - 10
-    assert (df["controller"].iloc[100:110] == "fn").all()  # the command still says
+    assert df["controller"].iloc[100:110].isna().all()  # no telemetry: no controller known
+    assert (df["controller"].iloc[:100] == "fn").all()
     assert df["arm_deg"].iloc[-5:].isna().all() and df["arm_err_deg"].iloc[-5:].isna().all()
     np.testing.assert_array_equal(df["arm_duty"], result.duty[:, 1])
     topics = la.info(path)["topics"]
-    tel = topics[m.key(m.Telemetry, RIG)]
+    tel = topics[m.key(TEL, RIG)]
     assert (tel["count"], tel["gaps"], tel["missing"], tel["backwards"]) == (N - 10, 1, 10, 0)
     assert topics[m.key(m.RigState, RIG)]["last_sample"] == N - 6
 
@@ -261,7 +247,6 @@ def test_topics_narrow_the_frame(recording: Path) -> None:
         "y_m",
         "boom_duty",
         "arm_duty",
-        "controller",
     }
 
 
@@ -277,12 +262,12 @@ def test_an_unchunked_file_loads(tmp_path: Path) -> None:
             w.register_schema(schema.name, schema.encoding, schema.data),
         )
         for k in range(5):
-            msg = m.Command(m.stamp_from_ns(k), k, (0.1 * k, -0.1 * k), 1)
+            msg = m.Command(m.stamp_from_ns(k), k, (0.1 * k, -0.1 * k))
             w.add_message(channel, k, m.encode(msg), k, k)
         w.finish()
     df = la.load(path)
     np.testing.assert_allclose(df["arm_duty"], -0.1 * np.arange(5))
-    assert list(df["controller"]) == ["fpid"] * 5
+    assert "controller" not in df  # no telemetry, no controller known
 
 
 def test_a_file_of_two_rigs_needs_a_choice(tmp_path: Path) -> None:

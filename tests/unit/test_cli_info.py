@@ -11,6 +11,7 @@ from lab.core import messages as msgs
 from lab.recording import RecordingWriter
 
 RIG = "excavator-with-a-long-name"
+TEL = msgs.telemetry_type("a_controller_with_a_long_name", (("p", "V"),))
 
 
 def test_info_prints_every_topic_name_whole(tmp_path: Path) -> None:
@@ -20,12 +21,12 @@ def test_info_prints_every_topic_name_whole(tmp_path: Path) -> None:
         writer.start({"rig": RIG, "sample_time_s": "0.001"}, time_ns=1)
         for k in range(3):
             stamp = msgs.stamp_from_ns(1_000_000 * k)
-            command = msgs.Command(stamp, k, zero, 1)
-            telemetry = msgs.Telemetry(stamp, k, 1, zero, zero, zero, zero, zero, (0.0,) * 6, zero)
+            command = msgs.Command(stamp, k, zero)
+            telemetry = TEL(stamp, k, zero, zero)
             for message in (command, telemetry):
                 payload = msgs.encode(message)
                 writer.write(msgs.key(type(message), RIG), payload, 10 + k)
     result = CliRunner().invoke(app, ["info", str(path)])
     assert result.exit_code == 0, result.output
-    for cls in (msgs.Command, msgs.Telemetry):
+    for cls in (msgs.Command, TEL):
         assert msgs.key(cls, RIG) in result.stdout

@@ -36,7 +36,7 @@ RIG = "excavator"
 T0, DT = 1_700_000_000_000_000_000, 1_000_000  # ns
 PAYLOADS = [
     m.encode(m.RigState(m.stamp_from_ns(T0), 7, 0.007, (0.1, -0.2), (11, -22))),
-    m.encode(m.Command(m.stamp_from_ns(T0), 7, (0.5, -0.5), 1)),
+    m.encode(m.Command(m.stamp_from_ns(T0), 7, (0.5, -0.5))),
     m.encode(m.Event(m.stamp_from_ns(T0), 7, "device", "finished", {"samples": 8})),
 ]
 
@@ -96,9 +96,7 @@ def _recording(path: Path, compression: str) -> bytes:
                 m.encode(m.RigState(stamp, k, k * 1e-3, (0.01 * k, 0.0), (k, 0))),
                 T0 + k * DT,
             )
-            w.write(
-                m.key(m.Command, RIG), m.encode(m.Command(stamp, k, (0.1, 0.2), 1)), T0 + k * DT
-            )
+            w.write(m.key(m.Command, RIG), m.encode(m.Command(stamp, k, (0.1, 0.2))), T0 + k * DT)
             if k % 20 == 0:
                 event = m.Event(stamp, k, "device", "started", {"k": k})
                 w.write(m.key(m.Event, RIG), m.encode(event), T0 + k * DT)

@@ -107,15 +107,14 @@ def test_cdr_layout(cls: type[m.Message]) -> None:
 
 
 def test_known_layout() -> None:
-    """Command: header, stamp at 0, sample at 8, duty at 16, then a uint8, no end padding."""
-    msg = m.Command(m.Time(1, 2), 3, (0.5, -0.25), 2)
+    """Command: header, stamp at 0, sample at 8, duty at 16, no end padding."""
+    msg = m.Command(m.Time(1, 2), 3, (0.5, -0.25))
     expected = (
         b"\x00\x01\x00\x00"
         + (1).to_bytes(4, "little")
         + (2).to_bytes(4, "little")
         + (3).to_bytes(8, "little")
         + np.array([0.5, -0.25], "<f8").tobytes()
-        + b"\x02"
     )
     assert m.encode(msg) == expected
 
@@ -253,7 +252,7 @@ def test_bad_event_payloads(payload: bytes) -> None:
 
 def test_encode_refuses_bad_values() -> None:
     with pytest.raises(MessageError, match=r"^Command: cannot encode"):
-        m.encode(m.Command(m.Time(0, 0), -1, (0.0, 0.0), 0))
+        m.encode(m.Command(m.Time(0, 0), -1, (0.0, 0.0)))
     with pytest.raises(MessageError, match=r"^Event: cannot encode"):
         m.encode(m.Event(m.Time(0, 0), 0, "d", "k", {"x": float("nan")}))
 
@@ -357,20 +356,35 @@ def test_values_pack_any_body_in_field_order() -> None:
         m.encode_values(m.Reference, m.Time(0, 0), 0, np.zeros(5))  # one value short
 
 
-def test_telemetry_takes_the_controller_terms_by_name() -> None:
+def test_a_controllers_telemetry_is_its_declared_terms() -> None:
     from lab.core.fuzzy_neural import FuzzyNeural
 
     controller = FuzzyNeural()
     for _ in range(3):
-        controller.step(np.zeros(2), np.array([0.02, -0.01]), 1e-3)
-    terms, names = controller.terms, [t.name for t in FuzzyNeural.telemetry]
-    values = m.telemetry_values("fn", names, terms, np.array([0.02, -0.01]))
-    msg = m.decode(m.Telemetry, m.encode_values(m.Telemetry, m.Time(1, 2), 3, values))
-    at = {n: i for i, n in enumerate(names)}
-    assert (msg.sample, msg.controller) == (3, 2)
-    assert msg.error == (0.02, -0.01)  # reference - encoder, rad
-    assert msg.voltage == tuple(terms[:, at["u"]])
-    assert msg.weights == tuple(terms[j, at[f"w{i}"]] for j in range(2) for i in (1, 2, 3))
-    plain = m.telemetry_values("mine", ["p"], np.ones((2, 1)), np.zeros(2))
-    msg = m.decode(m.Telemetry, m.encode_values(m.Telemetry, m.Time(1, 2), 3, plain))
-    assert (msg.controller, msg.p, msg.i) == (m.OTHER, (1.0, 1.0), (0.0, 0.0))
+        controller.step(np.zeros(2), np.array([1.2, -0.6]), 1e-3)
+    cls = m.telemetry_of(controller)
+    assert cls is m.telemetry_of(FuzzyNeural) and m.parse_key(f"lab/r/{cls.SUFFIX}") == ("r", cls)
+    assert cls.SUFFIX == "controller/telemetry/fn" and cls.NAME == "TelemetryFn"
+    values = m.telemetry_values(np.array([0.02, -0.01]), controller.terms)
+    msg = m.decode(cls, m.encode_values(cls, m.Time(1, 2), 3, values))
+    assert msg.sample == 3 and msg.error == (0.02, -0.01)  # reference - encoder, rad
+    for i, term in enumerate(FuzzyNeural.telemetry):
+        assert getattr(msg, term.name) == tuple(controller.terms[:, i])
+    text = m.schema(cls).data.decode()
+    assert "float64[2] error  # rad, reference - encoder\nfloat64[2] p  # V\n" in text
+    assert "float64[2] w1\n" in text
+
+
+def test_a_recorded_telemetry_type_is_learnt_from_its_schema() -> None:
+    mine = m.telemetry_type("mine_x", (("s", "deg/s"), ("e", "")))
+    text = m.schema(mine).data
+    learnt = m.learn("lab/r/controller/telemetry/mine_y", text.replace(b"MineX", b"MineY"))
+    assert learnt is not None and learnt.SUFFIX == "controller/telemetry/mine_y"
+    assert [f.name for f in dataclasses.fields(learnt)] == ["stamp", "sample", "error", "s", "e"]
+    same = m.schema(learnt).data.replace(b"MineY", b"MineX").replace(b"mine_y", b"mine_x")
+    assert same == text  # the same schema
+    assert m.parse_key("lab/r/controller/telemetry/mine_y") == ("r", learnt)
+    assert m.learn("lab/r/rig/state", text) is m.RigState
+    assert m.learn("lab/r/controller/telemetry/bad", b"float64[2] nope\n") is None
+    with pytest.raises(m.MessageError, match="unknown topic"):
+        m.parse_key("lab/r/controller/telemetry/never_seen")

@@ -37,6 +37,10 @@ class Sent:
         return [x for x in self.messages if x[1] < log_time_ns]
 
 
+TEL = m.telemetry_type("fpid", (("p", "V"), ("i", "V"), ("fuzzy", ""), ("u", "V")))
+ALL = (*m.TYPES, TEL)  # every topic of a run of FPID
+
+
 def synthetic(k: int) -> list[m.Message]:
     """One message of every CDR type for sample k, plus an event every 500 samples."""
     stamp, a = m.stamp_from_ns(k * DT), 0.001 * k
@@ -55,19 +59,8 @@ def synthetic(k: int) -> list[m.Message]:
             (12.0, -12.0),
         ),
         m.Reference(stamp, k, (a, a), (0.0, 0.1), 1.5 + a, -0.5),
-        m.Command(stamp, k, (0.5, -0.5), k % 3),
-        m.Telemetry(
-            stamp,
-            k,
-            2,
-            (a, a),
-            (1.0, 1.0),
-            (2.0, 2.0),
-            (3.0, 3.0),
-            (0.1, -0.1),
-            (1.0, 2.0, 3.0, 4.0, 5.0, 6.0),
-            (6.0, -6.0),
-        ),
+        m.Command(stamp, k, (0.5, -0.5)),
+        TEL(stamp, k, (a, a), (1.0, 1.0), (2.0, 2.0), (0.1, -0.1), (6.0, -6.0)),
     ]
     if k % 500 == 0:
         msgs.append(m.Event(stamp, k, "device", "started" if k == 0 else "limit", {"k": k}))
@@ -111,7 +104,7 @@ def run(tmp_path: Path, config: Path) -> tuple[Path, Sent]:
 
 def test_plain_mcap_reader_sees_everything(run: tuple[Path, Sent]) -> None:
     path, sent = run
-    keys = {m.key(c, RIG) for c in m.TYPES}
+    keys = {m.key(c, RIG) for c in ALL}
     with open(path, "rb") as f:
         reader = make_reader(f)
         assert reader.get_header().profile == "lab"
@@ -119,13 +112,13 @@ def test_plain_mcap_reader_sees_everything(run: tuple[Path, Sent]) -> None:
         assert summary is not None and summary.statistics is not None
         channels = {c.topic: c for c in summary.channels.values()}
         assert set(channels) == keys
-        for cls in m.TYPES:
+        for cls in ALL:
             channel = channels[m.key(cls, RIG)]
             schema = summary.schemas[channel.schema_id]
             s = m.schema(cls)
             assert (schema.name, schema.encoding, schema.data) == (s.name, s.encoding, s.data)
             assert channel.message_encoding == s.message_encoding
-        assert len(summary.schemas) == len(m.TYPES)
+        assert len(summary.schemas) == len(ALL)
         counts = summary.statistics.channel_message_counts
         assert sum(counts.values()) == len(sent.messages)
         assert counts[channels[m.key(m.Event, RIG)].id] == 2
@@ -145,7 +138,7 @@ def test_plain_mcap_reader_sees_everything(run: tuple[Path, Sent]) -> None:
 
 def test_mcap_ros2_decodes_the_recording(run: tuple[Path, Sent]) -> None:
     path, _ = run
-    cdr = [m.key(c, RIG) for c in m.TYPES if c.ENCODING == "cdr"]
+    cdr = [m.key(c, RIG) for c in ALL if c.ENCODING == "cdr"]
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         n = 0
@@ -169,7 +162,7 @@ def test_recording_reader(run: tuple[Path, Sent]) -> None:
     rec = r.Recording(path)
     assert rec.finished and rec.profile == "lab"
     assert {t: (c.type, c.count) for t, c in rec.channels.items()} == {
-        m.key(c, RIG): (c, 2 if c is m.Event else 1000) for c in m.TYPES
+        m.key(c, RIG): (c, 2 if c is m.Event else 1000) for c in ALL
     }
     assert [(x.topic, x.log_time_ns, x.payload) for x in rec.messages()] == sent.messages
     assert rec.metadata["run"]["argv"] == "lab up --controller fn"
@@ -263,7 +256,7 @@ def test_recover_a_killed_recording(tmp_path: Path, config: Path) -> None:
     assert not report.complete and report.problems
     assert (report.messages, report.channels, report.metadata, report.attachments) == (
         len(intact),
-        len(m.TYPES),
+        len(ALL),
         1,
         1,
     )

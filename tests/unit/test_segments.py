@@ -37,7 +37,7 @@ def feed(writer: r.RecordingWriter | SegmentedWriter, samples: range) -> None:
             m.encode(m.Reference(stamp, k, (a, a), (0.0, 0.0), 1.0, 0.0)),
             now,
         )
-        writer.write(m.key(m.Command, RIG), m.encode(m.Command(stamp, k, (0.1, -0.1), 0)), now)
+        writer.write(m.key(m.Command, RIG), m.encode(m.Command(stamp, k, (0.1, -0.1))), now)
         writer.maybe_flush(now)
 
 
