@@ -189,6 +189,9 @@ class RunConfig:
     lockstep_timeout_s: float  # lockstep: a command this late is a fault
     cpus: Literal["auto", "none"] | tuple[int, ...]  # the loop pair's CPUs (lab.runtime.placement)
     realtime_priority: int  # SCHED_FIFO priority of the loop pair, 1..99; 0: the default policy
+    fallback: str  # what replaces a failing controller: hold, zero or a controller's name
+    step_budget: float  # realtime: a controller step longer than this fraction of T overruns
+    overruns: int  # overruns in a row that hand the run over to the fallback
 
     def __post_init__(self) -> None:
         if not 0 < self.sample_time_s <= 0.1:
@@ -201,6 +204,8 @@ class RunConfig:
             raise ValueError(f"cpus must be 'auto', 'none' or CPU numbers >= 0, got {self.cpus}")
         if not 0 <= self.realtime_priority <= 99:
             raise ValueError(f"realtime_priority must be in 0..99, got {self.realtime_priority}")
+        if not (self.step_budget > 0 and self.overruns >= 1):
+            raise ValueError("step_budget must be > 0 and overruns >= 1")
 
 
 @dataclass_frozen

@@ -9,6 +9,7 @@ controller between samples, bumpless (:class:`lab.core.switch.Switchable`), and 
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -17,6 +18,7 @@ from lab import bus
 from lab.core import messages as msgs
 from lab.core import warm
 from lab.core.durations import Durations
+from lab.core.fallback import FALLBACKS, Guarded
 from lab.core.join import ReferenceJoin
 from lab.core.switch import Switchable
 from lab.core.units import DEG_PER_RAD
@@ -32,11 +34,15 @@ def run(d: Daemon) -> None:
     states = bus.Latest(d.session, msgs.key(msgs.RigState, d.rig))
     references = bus.Tap(d.session, msgs.key(msgs.Reference, d.rig))
     command_pub = d.publisher(msgs.Command, bus.Flow.LOOP)
+    kinds = {**{n: c.found.cls for n, c in plan.controllers.items()}, **FALLBACKS}
     telemetry = {  # each controller's telemetry topic
-        n: (cls := msgs.telemetry_of(c.found.cls), d.publisher(cls, bus.Flow.TELEMETRY))
-        for n, c in plan.controllers.items()
+        n: (cls := msgs.telemetry_of(kind), d.publisher(cls, bus.Flow.TELEMETRY))
+        for n, kind in kinds.items()
     }
     active = Switchable({n: c.make for n, c in plan.controllers.items()}, plan.controller.name)
+    run = plan.config.run
+    budget_s = run.step_budget * plan.dt if d.run.mode == "realtime" else math.inf
+    guard = Guarded(active, run.fallback, budget_s, run.overruns)
     transport, compute = Durations(last + 1), Durations(last + 1)  # state in; state -> command
     join = ReferenceJoin(plan.config.run.lockstep_timeout_s)
 
@@ -77,7 +83,9 @@ def run(d: Daemon) -> None:
                     d.check_stop()
                     join.check(time.monotonic_ns())
             measured = np.array(state.angle)
-            duty = active.step(measured * DEG_PER_RAD, reference * DEG_PER_RAD, plan.dt)
+            began = time.perf_counter()
+            duty, failed = guard.step(k, measured * DEG_PER_RAD, reference * DEG_PER_RAD, plan.dt)
+            d.report(failed, guard.timed(k, time.perf_counter() - began))
             put_ns = time.time_ns()
             stamp = msgs.stamp_from_ns(put_ns)
             command_pub.put(msgs.encode(msgs.Command(stamp, k, tuple(duty))), k)

@@ -15,6 +15,7 @@ from lab.bus.config import override as bus_override
 from lab.core import messages as msgs
 from lab.core import rig, trajectory
 from lab.core.control import configure
+from lab.core.fallback import FALLBACKS
 from lab.core.metrics import JointMetrics
 from lab.core.trajectory import Trajectory
 from lab.errors import ConfigError
@@ -88,8 +89,11 @@ def plan_found(
             controllers[found.name] = Configured(found, configure(found.cls, table))
         except ValueError as exc:
             raise ConfigError(f"{found.name}.{exc}") from None
-    for c in controllers.values():
-        msgs.telemetry_of(c.found.cls)  # its key parses in every process of the run
+    if cfg.run.fallback not in FALLBACKS and cfg.run.fallback not in controllers:
+        choices = ", ".join([*FALLBACKS, *controllers])
+        raise ConfigError(f"run.fallback: {cfg.run.fallback!r} is not one of {choices}")
+    for cls in [*(c.found.cls for c in controllers.values()), *FALLBACKS.values()]:
+        msgs.telemetry_of(cls)  # its key parses in every process of the run
     if model is not None:
         cfg = dataclasses.replace(cfg, rig=dataclasses.replace(cfg.rig, model=model))
     if duration_s is not None and not duration_s > 0:

@@ -27,6 +27,13 @@ from lab.core.control import KERNEL, Controller, KernelController, Term
 from lab.core.limits import hold
 from lab.core.trajectory import Trajectory
 from lab.core.units import DEG_PER_RAD
+from lab.errors import LabError, one_line
+
+
+class ControllerError(LabError):
+    """A controller raised in the in-process loop; the run cannot go on."""
+
+    exit_code = 1
 
 
 @dataclass(frozen=True, slots=True)
@@ -174,7 +181,13 @@ class Run:
             applied, measured_deg = np.zeros(2), np.zeros(2)
             for k in range(k0, k1):
                 sense(self._x, self._prig, r.counts[k], r.measured[k], measured_deg, r.truth[k])
-                r.duty[k] = c.step(measured_deg.copy(), self._ref_deg[k], r.dt)
+                try:
+                    r.duty[k] = c.step(measured_deg.copy(), self._ref_deg[k], r.dt)
+                except Exception as exc:  # the controller's own failure, in one line
+                    raise ControllerError(
+                        f"controller {c.name} failed at sample {k}: {one_line(exc)}"
+                        " (lab up runs on with [run] fallback)"
+                    ) from None
                 r.terms[k] = c.terms
                 actuate(self._x, self._prig, r.measured[k], r.duty[k], self._bounds, applied, r.dt)
         self.done = max(k0, k1)

@@ -71,6 +71,7 @@ class _Outcome:
     recorded: dict[str, Any] | None = None
     estop: dict[str, Any] | None = None  # the device's first estopped event: sample, by
     faults: list[str] = field(default_factory=list)
+    fallbacks: list[str] = field(default_factory=list)  # controllers that failed; the run went on
     said: set[str] = field(default_factory=set)  # daemons that sent their last event
     restarts: list[dict[str, Any]] = field(default_factory=list)  # daemons replaced, and why
 
@@ -192,6 +193,7 @@ def _up(
     failed = outcome.faults or [
         f"{name} exited with {code}" for name, code in codes.items() if code != 0
     ]
+    failed = [*failed, *outcome.fallbacks]
     if view_port is not None:
         out["view"] = {"port": view_port, "exit": view_code}
         if view_code not in (0, -signal.SIGTERM):  # SIGTERM before it took the signal over: ok
@@ -265,6 +267,12 @@ def _take_events(events: bus.Fifo, outcome: _Outcome, timeout: float = 0) -> Non
             outcome.estop = {"sample": event.sample, **event.detail}
         elif event.kind == msgs.EventKind.FAULT:
             outcome.faults.append(f"{event.daemon}: {event.detail.get('error', 'fault')}")
+        elif event.kind == msgs.EventKind.FALLBACK:
+            d = event.detail
+            outcome.fallbacks.append(
+                f"controller {d.get('controller')} {d.get('reason')} at sample {event.sample}:"
+                f" {d.get('fallback')} ran from then on"
+            )
 
 
 def _take_states(states: bus.Tap, angles: np.ndarray, bar: _Progress | None) -> None:
