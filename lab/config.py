@@ -44,11 +44,13 @@ def read_toml(path: Path) -> dict[str, Any]:
 
 
 def dumps(table: Mapping[str, Any], header: str = "") -> str:
-    """A TOML override file of nested tables of numbers, strings and arrays (what ``lab
-    identify`` and ``lab tune`` write); ``header`` lines become comments. Floats keep every
-    digit (repr), so the file reads back to the same values."""
+    """A TOML override file of nested tables of numbers, bools, strings and arrays (what
+    ``lab identify``, ``lab tune`` and ``lab params save`` write); ``header`` lines become
+    comments. Floats keep every digit (repr), so the file reads back to the same values."""
 
     def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
         if isinstance(v, list | tuple):
             return "[" + ", ".join(value(x) for x in v) + "]"
         if isinstance(v, str):

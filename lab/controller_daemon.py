@@ -39,23 +39,34 @@ def run(d: Daemon) -> None:
         n: (cls := msgs.telemetry_of(kind), d.publisher(cls, bus.Flow.TELEMETRY))
         for n, kind in kinds.items()
     }
-    active = Switchable({n: c.make for n, c in plan.controllers.items()}, plan.controller.name)
-    run = plan.config.run
-    budget_s = run.step_budget * plan.dt if d.run.mode == "realtime" else math.inf
-    guard = Guarded(active, run.fallback, budget_s, run.overruns)
+    classes = {n: c.found.cls for n, c in plan.controllers.items()}
+    values = {n: c.values for n, c in plan.controllers.items()}
+    active = Switchable(classes, plan.controller.name, values)
+    timing = plan.config.run
+    budget_s = timing.step_budget * plan.dt if d.run.mode == "realtime" else math.inf
+    guard = Guarded(active, timing.fallback, budget_s, timing.overruns)
     transport, compute = Durations(last + 1), Durations(last + 1)  # state in; state -> command
     join = ReferenceJoin(plan.config.run.lockstep_timeout_s)
+
+    n = 0  # samples stepped
 
     def on_switch(event: msgs.Event) -> None:
         # bad input from the bus is refused, not a fault of the run (lab up fails on faults)
         d.report(active.request(event.detail.get("controller")))
 
+    def on_set(event: msgs.Event) -> None:
+        d.report(active.request_set(event.detail.get("tables")))
+
+    def on_get(event: msgs.Event) -> None:
+        d.emit(msgs.EventKind.PARAMS, n, values=active.values, active=active.name)
+
     d.handlers[msgs.EventKind.SWITCH] = on_switch
+    d.handlers[msgs.EventKind.SET] = on_set
+    d.handlers[msgs.EventKind.GET_PARAMS] = on_get
     try:
         warm.controller([c.make() for c in plan.controllers.values()], plan.dt)
         d.ready()
         d.wait_start()
-        n = 0  # samples stepped
         while not d.stop.is_set():
             received = states.get(STATE_WAIT_S)
             d.poll_events()
@@ -67,7 +78,7 @@ def run(d: Daemon) -> None:
                 d.refuse(received)  # malformed input on the bus moves nothing
                 continue
             k, arrived_ns = state.sample, received.received_ns
-            d.report(active.apply(k))
+            d.report(active.apply(k), active.apply_sets(k))
             join.due(k, time.monotonic_ns())
             while (reference := join.take(k)) is None:
                 batch = references.take()

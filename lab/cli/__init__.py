@@ -97,6 +97,8 @@ for command in (
     plugins.controllers,
 ):
     app.command()(command)
+app.command("set")(view.set_)
+app.add_typer(view.params, name="params")
 
 
 def main() -> None:

@@ -1,11 +1,12 @@
 """Viewing a running rig from anywhere, with no credentials: `lab echo`, `lab status`, `lab view`;
-operating it, with the rig's: `lab switch`, `lab stop`, `lab estop`."""
+operating it, with the rig's: `lab switch`, `lab set`, `lab params`, `lab stop`, `lab estop`."""
 
 from __future__ import annotations
 
 import json
 import sys
-from typing import Annotated
+from pathlib import Path
+from typing import Annotated, Any
 
 import typer
 
@@ -124,3 +125,133 @@ def estop(rig: RigOpt = None, connect: ConnectOpt = None, config: ConfigOpt = No
     from lab.runtime import viewer
 
     typer.echo(viewer.estop(viewer.joining_bus(rig, connect or (), config)))
+
+
+def _value(text: str) -> bool | float | str:
+    """A value as typed: true/false, a number, or else the text (a choice)."""
+    if text in ("true", "false"):
+        return text == "true"
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def set_(
+    assignments: Annotated[
+        list[str],
+        typer.Argument(
+            help="NAME=VALUE of a parameter (lab controllers lists them).", show_default=False
+        ),
+    ],
+    controller: Annotated[
+        str | None,
+        typer.Option(
+            "--controller", "-c", help="Whose (default: the one that runs).", show_default=False
+        ),
+    ] = None,
+    rig: RigOpt = None,
+    connect: ConnectOpt = None,
+    config: ConfigOpt = None,
+) -> None:
+    """Set parameters of the running controller, all at one sample; the controller confirms
+    with a params event (exit 2, nothing changed, if it refuses a value)."""
+    from lab.runtime import viewer
+
+    table = {}
+    for text in assignments:
+        name, sep, value = text.partition("=")
+        if not (sep and name and value):
+            raise typer.BadParameter(f"{text!r}: expected NAME=VALUE")
+        table[name] = _value(value)
+    cfg = viewer.joining_bus(rig, connect or (), config)
+    done = viewer.set_params(cfg, {controller or "": table})
+    for name, changed in done["changed"].items():
+        moves = ", ".join(f"{p} {c['old']!r} -> {c['new']!r}" for p, c in changed.items())
+        typer.echo(f"{name} at sample {done['sample']}: {moves or 'no change'}")
+
+
+params = typer.Typer(
+    help="The running controllers' parameter values: print them, save them as a config file, "
+    "or load one at one sample.",
+    invoke_without_command=True,
+    add_completion=False,
+)
+
+
+@params.callback()
+def _params(
+    ctx: typer.Context,
+    rig: RigOpt = None,
+    connect: ConnectOpt = None,
+    config: ConfigOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Print the live parameter values of the running controller (and of every controller
+    the run may switch to, with --json)."""
+    ctx.obj = (rig, connect, config)
+    if ctx.invoked_subcommand is not None:
+        return
+    from lab.runtime import viewer
+
+    live = viewer.live_params(viewer.joining_bus(rig, connect or (), config))
+    if json_out:
+        sys.stdout.write(json.dumps(live) + "\n")
+        return
+    typer.echo(f"{live['active']} (sample {live['sample']}):")
+    for name, value in live["values"].get(live["active"], {}).items():
+        typer.echo(f"  {name} = {value!r}")
+
+
+def _bus(
+    ctx: typer.Context, rig: str | None, connect: list[str] | None, config: Path | None
+) -> Any:
+    """The operator's bus of a ``params`` command: its own options, else the group's."""
+    from lab.runtime import viewer
+
+    group = ctx.obj or (None, None, None)
+    return viewer.joining_bus(rig or group[0], connect or group[1] or (), config or group[2])
+
+
+@params.command("save")
+def _save(
+    ctx: typer.Context,
+    path: Annotated[
+        Path, typer.Argument(help="TOML file to write (\\[controllers.<name>] tables).")
+    ],
+    rig: RigOpt = None,
+    connect: ConnectOpt = None,
+    config: ConfigOpt = None,
+) -> None:
+    """Write every controller's live values as a config file that --config takes."""
+    from lab import config as lab_config
+    from lab.runtime import viewer
+
+    live = viewer.live_params(_bus(ctx, rig, connect, config))
+    if path.exists():
+        raise typer.BadParameter(f"{path} exists: choose another file")
+    header = (
+        f"lab params save: the live values at sample {live['sample']} ({live['active']} running)"
+    )
+    path.write_text(lab_config.dumps({"controllers": live["values"]}, header))
+    typer.echo(str(path))
+
+
+@params.command("load")
+def _load(
+    ctx: typer.Context,
+    path: Annotated[Path, typer.Argument(help="TOML file with \\[controllers.<name>] tables.")],
+    rig: RigOpt = None,
+    connect: ConnectOpt = None,
+    config: ConfigOpt = None,
+) -> None:
+    """Apply a file's \\[controllers.<name>] tables to the running controllers at one sample."""
+    from lab import config as lab_config
+    from lab.runtime import viewer
+
+    tables = lab_config.read_toml(path).get("controllers", {})
+    if not isinstance(tables, dict) or not tables:
+        raise typer.BadParameter(f"{path}: no [controllers.<name>] table")
+    done = viewer.set_params(_bus(ctx, rig, connect, config), tables)
+    changed = sum(len(c) for c in done["changed"].values())
+    typer.echo(f"loaded {path} at sample {done['sample']}: {changed} values changed")

@@ -144,6 +144,11 @@ class Controller:
         """Clear the state: the next step outputs ``duty0`` [boom, arm] (in [-1, 1])."""
         raise NotImplementedError
 
+    def set(self, params: Mapping[str, Value]) -> None:
+        """Take new parameter values (all of them, checked) between two samples, the state
+        kept (``lab set``); override if the controller keeps values derived from them."""
+        self.params = dict(params)
+
     def step(self, measured_deg: np.ndarray, reference_deg: np.ndarray, dt: float) -> np.ndarray:
         """The duties [boom, arm] in [-1, 1] from the encoder and reference angles (deg) of
         this sample; dt, the sample time, s. Fills ``self.terms``."""
@@ -196,6 +201,10 @@ class KernelController(Controller):
         self.p = self.vector(self.params)
         self.state = np.zeros((2, self.state_size))
         self.duty = np.zeros(2)
+
+    def set(self, params: Mapping[str, Value]) -> None:
+        super().set(params)
+        self.p[:] = self.vector(self.params)  # in place: the loop holds the vector
 
     @classmethod
     def vector(cls, values: Mapping[str, Value]) -> np.ndarray:

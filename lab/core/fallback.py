@@ -12,7 +12,7 @@ the reason. Duties a controller returns outside [-1, 1] are clipped to it.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -58,8 +58,8 @@ class Guarded:
         overruns: int = 1,
     ) -> None:
         """``fallback``: hold, zero or a controller ``active`` may switch to."""
-        if fallback not in FALLBACKS and fallback not in active.makers:
-            choices = ", ".join([*FALLBACKS, *active.makers])
+        if fallback not in FALLBACKS and fallback not in active.classes:
+            choices = ", ".join([*FALLBACKS, *active.classes])
             raise ValueError(f"fallback {fallback!r} is not one of {choices}")
         self.active, self.fallback = active, fallback
         self.budget_s, self.overruns = budget_s, overruns
@@ -96,10 +96,8 @@ class Guarded:
     def _fall(self, k: int, reason: str) -> Notice:
         active, name = self.active, self.active.name
         self.failed, self._late = name, 0
-        make: Callable[[], Controller] = (
-            FALLBACKS.get(self.fallback) or active.makers[self.fallback]
-        )
-        active.controller = make()
+        kind = FALLBACKS.get(self.fallback)
+        active.controller = kind() if kind is not None else active.make(self.fallback)
         active.controller.reset(active.duty)
         active.name = self.fallback
         detail = {"controller": name, "reason": reason, "fallback": self.fallback}

@@ -197,6 +197,11 @@ class EventKind(enum.StrEnum):
     SWITCH = "switch"  # a request to change the controller; detail: controller
     SWITCHED = "switched"  # the controller changed; detail: controller
     SWITCH_REFUSED = "switch_refused"  # a switch request named no controller; detail: error
+    SET = "set"  # a request for parameter values; detail: tables {controller or "": {name: value}}
+    PARAMS = "params"  # values taken at this sample; detail: changed {controller: {name: {old,
+    # new}}}, or (the answer to get_params) values {controller: {name: value}}, active
+    SET_REFUSED = "set_refused"  # a set the controller could not take; detail: error
+    GET_PARAMS = "get_params"  # a request for the live parameter values
     FALLBACK = "fallback"  # the controller failed, the fallback runs from this sample on;
     # detail: controller, reason, fallback
     MALFORMED = "malformed"  # payloads a daemon refused; detail: {topic: {publisher: count}}

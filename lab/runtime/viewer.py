@@ -353,16 +353,74 @@ def stop(cfg: bus.BusConfig, timeout_s: float = CONFIRM_S) -> str:
 def _ask_device(
     cfg: bus.BusConfig,
     kind: msgs.EventKind,
-    confirms: Callable[[msgs.Event], str | None],
+    confirms: Callable[[msgs.Event], Any],
     timeout_s: float,
     unconfirmed: str,
-) -> str:
-    """Emit an operator's event of ``kind`` (named after it) to the device of ``cfg.rig`` and
-    return the line ``confirms`` makes of its reply; NotConfirmed with ``unconfirmed`` if none
-    comes within ``timeout_s``."""
-    with _reaching(cfg, "device") as (_, events, publisher):
-        publisher.put(msgs.encode(msgs.Event.of(kind.value, kind, 0, time.time_ns())))
+    daemon: str = "device",
+    **detail: Any,
+) -> Any:
+    """Emit an operator's event of ``kind`` (named after it, with ``detail``) to ``daemon``
+    of ``cfg.rig`` and return what ``confirms`` makes of its reply; NotConfirmed with
+    ``unconfirmed`` if none comes within ``timeout_s``."""
+    with _reaching(cfg, daemon) as (_, events, publisher):
+        event = msgs.Event.of(kind.value, kind, 0, time.time_ns(), **detail)
+        publisher.put(msgs.encode(event))
         confirmed = _reply(events, timeout_s, confirms)
     if confirmed is None:
         raise NotConfirmed(f"{unconfirmed} within {timeout_s:g} s")
     return confirmed
+
+
+class Refused(LabError):
+    """The controller refused a set: nothing changed."""
+
+
+def set_params(
+    cfg: bus.BusConfig, tables: dict[str, dict[str, Any]], timeout_s: float = CONFIRM_S
+) -> dict[str, Any]:
+    """Ask the controller of ``cfg.rig`` to take ``tables`` ({controller or "": {parameter:
+    value}}, "" the one that runs) at its next sample; return its ``params`` event's detail
+    and sample (``changed``: old and new by controller). Refused (exit 2) with its reason if
+    it refuses; NotConfirmed if no controller answers."""
+
+    def confirms(reply: msgs.Event) -> dict[str, Any] | None:
+        if reply.daemon != "controller":
+            return None
+        if reply.kind == msgs.EventKind.SET_REFUSED:
+            raise Refused(f"set refused: {reply.detail.get('error', '')}")
+        if reply.kind == msgs.EventKind.PARAMS and "changed" in reply.detail:
+            return {"sample": reply.sample, **reply.detail}
+        return None
+
+    return _ask_device(
+        cfg,
+        msgs.EventKind.SET,
+        confirms,
+        timeout_s,
+        "no controller confirmed the set",
+        daemon="controller",
+        tables=tables,
+    )
+
+
+def live_params(cfg: bus.BusConfig, timeout_s: float = CONFIRM_S) -> dict[str, Any]:
+    """The live parameter values of every controller of ``cfg.rig``'s run, as the controller
+    answers: ``active`` (the one that runs), ``values`` {controller: {parameter: value}} and
+    ``sample`` (those stepped so far)."""
+
+    def confirms(reply: msgs.Event) -> dict[str, Any] | None:
+        answer = reply.daemon == "controller" and reply.kind == msgs.EventKind.PARAMS
+        return (
+            {"sample": reply.sample, **reply.detail}
+            if answer and "values" in reply.detail
+            else None
+        )
+
+    return _ask_device(
+        cfg,
+        msgs.EventKind.GET_PARAMS,
+        confirms,
+        timeout_s,
+        "no controller answered",
+        daemon="controller",
+    )

@@ -385,6 +385,6 @@ def test_a_recorded_telemetry_type_is_learnt_from_its_schema() -> None:
     assert same == text  # the same schema
     assert m.parse_key("lab/r/controller/telemetry/mine_y") == ("r", learnt)
     assert m.learn("lab/r/rig/state", text) is m.RigState
-    assert m.learn("lab/r/controller/telemetry/bad", b"float64[2] nope\n") is None
+    assert m.learn("lab/r/controller/telemetry/no_error_field", b"float64[2] nope\n") is None
     with pytest.raises(m.MessageError, match="unknown topic"):
         m.parse_key("lab/r/controller/telemetry/never_seen")

@@ -67,3 +67,55 @@ def test_a_switch_is_bumpless(before: str, after: str) -> None:
     active.apply(200)
     duty = active.step(np.zeros(2), np.array([2.0, -1.0]), DT)
     np.testing.assert_allclose(duty, last, atol=1e-12)
+
+
+def test_a_set_takes_every_value_at_the_next_sample_state_kept() -> None:
+    active = running("pid", 100)
+    state = active.controller.state.copy()
+    assert active.request_set({"": {"kp_v_per_deg": 2.0}}) is None
+    assert active.request_set({"pid": {"ti_s": 0.5}}) is None  # merged: one sample takes both
+    assert active.controller.params["kp_v_per_deg"] == 1.0  # nothing within the sample
+    notice = active.apply_sets(100)
+    assert notice == Notice(
+        EventKind.PARAMS,
+        100,
+        {
+            "changed": {
+                "pid": {"kp_v_per_deg": {"old": 1.0, "new": 2.0}, "ti_s": {"old": 1.0, "new": 0.5}}
+            }
+        },
+    )
+    np.testing.assert_array_equal(active.controller.state, state)  # the state kept
+    assert active.controller.p[1] == 2.0 and active.values["pid"]["kp_v_per_deg"] == 2.0
+    assert active.apply_sets(101) is None
+
+
+def test_a_set_of_another_controller_is_what_a_switch_to_it_starts_with() -> None:
+    active = running("fpid", 5)
+    assert active.request_set({"fn": {"eta": 0.5}}) is None
+    active.apply_sets(5)
+    active.request("fn")
+    active.apply(6)
+    assert active.controller.params["eta"] == 0.5
+
+
+@pytest.mark.parametrize(
+    ("tables", "error"),
+    [
+        ({"": {"kp_v_per_deg": 5000.0}}, "pid.kp_v_per_deg = 5000 is outside [-1000, 1000]"),
+        ({"": {"kp": 1.0}}, "pid.kp: unknown parameter"),
+        ({"nope": {"kp": 1.0}}, "unknown controller 'nope'"),
+        ({"pid": {}}, "pid: expected a table of values"),
+        ({}, "a set needs a table"),
+        ({"": {"kp_v_per_deg": 2.0}, "fpid": {"alpha": -1.0}}, "fpid.alpha = -1 is outside"),
+    ],
+)
+def test_a_set_that_cannot_be_taken_is_refused_and_changes_nothing(
+    tables: dict, error: str
+) -> None:
+    active = running("pid", 5)
+    before = {n: dict(v) for n, v in active.values.items()}
+    refused = active.request_set(tables)
+    assert refused is not None and refused.kind == EventKind.SET_REFUSED
+    assert error in refused.detail["error"]
+    assert active.apply_sets(5) is None and active.values == before
