@@ -72,8 +72,28 @@ def _print_info(out: dict[str, Any]) -> None:
             console.print(f"  {daemon} refused malformed {key}: {counts}", highlight=False)
     for line in loop_lines(out["loop"]) if out.get("loop") else ():
         console.print(line, highlight=False, soft_wrap=True)
+    for line in _operator_lines(out.get("events", [])):
+        console.print(line, highlight=False, soft_wrap=True)
     if out.get("metrics"):
         console.print(metrics_table(out["metrics"]))
+
+
+def _operator_lines(events: list[dict[str, Any]]) -> list[str]:
+    """A line per switch, set of parameters and fallback of the run, at its sim time."""
+    lines = []
+    for e in events:
+        d, at = e["detail"], f"  at {e['t_s']:.3f} s"
+        if e["kind"] == "switched":
+            lines.append(f"{at}: switched to {d.get('controller')}")
+        elif e["kind"] == "params" and "changed" in d:
+            moves = "; ".join(
+                f"{c} " + ", ".join(f"{p} {v['old']!r} -> {v['new']!r}" for p, v in ps.items())
+                for c, ps in d["changed"].items()
+            )
+            lines.append(f"{at}: params {moves}")
+        elif e["kind"] == "fallback":
+            lines.append(f"{at}: {d.get('controller')} {d.get('reason')}: {d.get('fallback')}")
+    return lines
 
 
 def report(

@@ -26,7 +26,11 @@ def test_info_prints_every_topic_name_whole(tmp_path: Path) -> None:
             for message in (command, telemetry):
                 payload = msgs.encode(message)
                 writer.write(msgs.key(type(message), RIG), payload, 10 + k)
+        changed = {"pid": {"kp_v_per_deg": {"old": 1.0, "new": 3.0}}}
+        event = msgs.Event.of("controller", msgs.EventKind.PARAMS, 2, 5, changed=changed)
+        writer.write(msgs.key(msgs.Event, RIG), msgs.encode(event), 20)
     result = CliRunner().invoke(app, ["info", str(path)])
     assert result.exit_code == 0, result.output
+    assert "at 0.002 s: params pid kp_v_per_deg 1.0 -> 3.0" in result.stdout
     for cls in (msgs.Command, TEL):
         assert msgs.key(cls, RIG) in result.stdout
