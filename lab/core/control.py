@@ -254,39 +254,3 @@ def declared(cls: Any) -> None:
         if not (compiled or (numba.config.DISABLE_JIT and callable(step))):  # type: ignore[attr-defined]
             raise ValueError(f"{cls.__name__}.kernel is not compiled with @lab.kernel")
     cls.check({p.name: p.default for p in cls.parameters})
-
-
-# ---- what the built-ins' kernels share --------------------------------------------------
-
-
-@numba.njit(cache=True)
-def sat(v: float, limit: float) -> float:
-    """v clamped to [-limit, limit]."""
-    return min(max(v, -limit), limit)
-
-
-@numba.njit(cache=True)
-def clamp_integral(integral: float, rest: float, gain: float, umax: float) -> float:
-    """Anti-windup: the integral at most what brings gain * integral + rest to +-umax."""
-    return min(max(integral, (-umax - rest) / gain), (umax - rest) / gain)
-
-
-S_PRIMED, S_E1, S_ED, S_START = range(4)
-"""The first state entries per joint of every built-in: stepped since the reset (0/1), the
-last error (deg), its filtered rate (deg/s), the output to start from (V)."""
-
-
-@numba.njit(cache=True)
-def filtered_error(
-    s: np.ndarray, measured_deg: float, reference_deg: float, dt: float, tau_s: float
-) -> tuple[float, float, bool]:
-    """(e, ed, first): the error (deg), its rate filtered at time constant tau_s (deg/s),
-    and whether this is the first step since the reset. Updates nothing but S_PRIMED and,
-    on the first step, S_E1; the caller stores e and ed once the step is done."""
-    e = reference_deg - measured_deg
-    first = s[S_PRIMED] == 0.0
-    if first:
-        s[S_E1] = e
-        s[S_PRIMED] = 1.0
-    ed = s[S_ED] + dt / (tau_s + dt) * ((e - s[S_E1]) / dt - s[S_ED])
-    return e, ed, first

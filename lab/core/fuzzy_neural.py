@@ -18,20 +18,19 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from lab.core.control import (
+from lab.core.control import Parameter, Term, Value, kernel
+from lab.core.fuzzy import infer
+from lab.core.paper import (
+    RATE_FILTER,
     S_E1,
     S_ED,
     S_START,
-    KernelController,
-    Parameter,
-    Term,
-    Value,
+    U_MAX,
+    PaperController,
     clamp_integral,
     filtered_error,
-    kernel,
     sat,
 )
-from lab.core.fuzzy import infer
 
 
 def _gain(name: str, unit: str, default: float, doc: str, tune: tuple[float, float] | bool = False):
@@ -39,7 +38,7 @@ def _gain(name: str, unit: str, default: float, doc: str, tune: tuple[float, flo
 
 
 PARAMETERS = (
-    Parameter("u_max_v", "V", 12.0, (0.1, 100.0), doc="paper: DC 12 V supply"),
+    U_MAX,
     Parameter(
         "form",
         default="recommended",
@@ -60,7 +59,7 @@ PARAMETERS = (
     _gain("kpd_v_per_deg", "V/deg", 1.0, "assumed: PD tuning block, P", (0.0, 5.0)),
     _gain("kdd_v_s_per_deg", "V s/deg", 0.0, "assumed: PD tuning block, D"),
     _gain("dead_zone_deg", "deg", 0.05, "assumed: no learning while |e| is below this"),
-    Parameter("derivative_filter_s", "s", 0.02, (0.0, 10.0), doc="assumed"),
+    RATE_FILTER,
 )
 _AT = {p.name: i for i, p in enumerate(PARAMETERS)}  # the kernel's parameter vector
 UMAX, LITERAL, DCH, K1, K2, W0 = (
@@ -113,7 +112,7 @@ def _step(p, s, measured_deg, reference_deg, dt, duty, terms):
         duty[j] = u / umax
 
 
-class FuzzyNeural(KernelController):
+class FuzzyNeural(PaperController):
     """Fuzzy self-tuning with a single-node neural network and a PD tuning block (FN)."""
 
     name = "fn"
@@ -142,6 +141,5 @@ class FuzzyNeural(KernelController):
             raise ValueError(f"w0_2, the initial integral weight, must be > 0, got {w0[1]}")
 
     def reset(self, duty0: np.ndarray) -> None:
-        self.state[:] = 0.0
-        self.state[:, S_START] = np.clip(duty0, -1, 1) * self.p[UMAX]
+        super().reset(duty0)
         self.state[:, S_W : S_W + 3] = self.p[W0 : W0 + 3]

@@ -7,21 +7,19 @@ ed its filtered rate (deg/s), u in V.
 
 from __future__ import annotations
 
-import numpy as np
-
-from lab.core.control import (
+from lab.core.control import Parameter, Term, kernel
+from lab.core.fuzzy import infer
+from lab.core.paper import (
+    RATE_FILTER,
     S_E1,
     S_ED,
     S_START,
-    KernelController,
-    Parameter,
-    Term,
+    U_MAX,
+    PaperController,
     clamp_integral,
     filtered_error,
-    kernel,
     sat,
 )
-from lab.core.fuzzy import infer
 
 UMAX, K1, K2, ALPHA, BETA, TAU = range(6)  # the parameter vector: declaration order
 S_I = S_START + 1
@@ -43,12 +41,12 @@ def _step(p, s, measured_deg, reference_deg, dt, duty, terms):
         duty[j] = u / umax
 
 
-class FuzzyPid(KernelController):
+class FuzzyPid(PaperController):
     """Fuzzy PID of eq. 17: the Table 2 fuzzy block with a PI block on its output."""
 
     name = "fpid"
     parameters = (
-        Parameter("u_max_v", "V", 12.0, (0.1, 100.0), doc="paper: DC 12 V supply"),
+        U_MAX,
         Parameter(
             "k1_per_deg",
             "1/deg",
@@ -67,12 +65,8 @@ class FuzzyPid(KernelController):
         ),
         Parameter("alpha", "V/s", 6.0, (1e-6, 1e3), (0.5, 100.0), doc="assumed: integral gain"),
         Parameter("beta", "V", 5.4, (0.0, 1e3), (0.5, 12.0), doc="assumed: proportional gain"),
-        Parameter("derivative_filter_s", "s", 0.02, (0.0, 10.0), doc="assumed"),
+        RATE_FILTER,
     )
     telemetry = (Term("p", "V"), Term("i", "V"), Term("fuzzy"), Term("u", "V"))
     kernel = _step
     state_size = S_I + 1
-
-    def reset(self, duty0: np.ndarray) -> None:
-        self.state[:] = 0.0
-        self.state[:, S_START] = np.clip(duty0, -1, 1) * self.p[UMAX]

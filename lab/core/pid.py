@@ -9,18 +9,15 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-import numpy as np
-
-from lab.core.control import (
+from lab.core.control import Parameter, Term, Value, kernel
+from lab.core.paper import (
+    RATE_FILTER,
     S_E1,
     S_ED,
     S_START,
-    KernelController,
-    Parameter,
-    Term,
-    Value,
+    U_MAX,
+    PaperController,
     filtered_error,
-    kernel,
     sat,
 )
 
@@ -44,12 +41,12 @@ def _step(p, s, measured_deg, reference_deg, dt, duty, terms):
         duty[j] = u / p[UMAX]
 
 
-class Pid(KernelController):
+class Pid(PaperController):
     """Incremental (velocity-form) PID with saturation anti-windup."""
 
     name = "pid"
     parameters = (
-        Parameter("u_max_v", "V", 12.0, (0.1, 100.0), doc="paper: DC 12 V supply"),
+        U_MAX,
         Parameter(
             "kp_v_per_deg",
             "V/deg",
@@ -60,7 +57,7 @@ class Pid(KernelController):
         ),
         Parameter("ti_s", "s", 1.0, (1e-3, 1e3), (0.02, 20.0), doc="assumed"),
         Parameter("td_s", "s", 0.0, (0.0, 10.0), (0.0, 0.1), doc="assumed (D off)"),
-        Parameter("derivative_filter_s", "s", 0.02, (0.0, 10.0), doc="assumed"),
+        RATE_FILTER,
     )
     telemetry = (Term("p", "V"), Term("i", "V"), Term("d", "V"), Term("u", "V"))
     kernel = _step
@@ -70,7 +67,3 @@ class Pid(KernelController):
     def check(cls, params: Mapping[str, Value]) -> None:
         if params["kp_v_per_deg"] == 0:
             raise ValueError("kp_v_per_deg must be non-zero")
-
-    def reset(self, duty0: np.ndarray) -> None:
-        self.state[:] = 0.0
-        self.state[:, S_START] = np.clip(duty0, -1, 1) * self.p[UMAX]
