@@ -21,6 +21,7 @@ from typer.testing import CliRunner
 from lab.bus import BusConfig, Fifo, Flow, Presence, Publisher, viewer_endpoints, watcher
 from lab.cli import app
 from lab.core import messages as msgs
+from lab.core.fallback import FALLBACKS
 from lab.core.messages import rig_key
 from lab.plugins import available
 
@@ -216,7 +217,8 @@ def test_a_running_lab_answers_schema_queries(
     with Presence(viewer, hub.rig) as presence:  # a query reaches only the peers linked already
         assert not presence.wait_alive(("device", "controller", "trajectory"), STARTUP_S)
     found = fetch_schemas(viewer, hub.rig, 5.0)
-    run_types = [*msgs.TYPES, *(msgs.telemetry_of(f.cls) for f in available().values())]
+    may_run = [*(f.cls for f in available().values()), *FALLBACKS.values()]
+    run_types = [*msgs.TYPES, *(msgs.telemetry_of(c) for c in may_run)]
     assert set(found) == {c.SUFFIX for c in run_types}  # a telemetry of each it may run
     for cls in run_types:
         assert found[cls.SUFFIX] == msgs.schema(cls)  # name, encoding and text
