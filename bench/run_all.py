@@ -35,6 +35,14 @@ SCRIPTS = {  # name: (full-size arguments, tiny arguments)
     "fuzzy_speed": ([], ["--points", "5", "--repeats", "1"]),
     "sim_speed": ([], ["--repeats", "1", "--duration", "1", "--baseline-s", "0.02"]),
     "load_speed": ([], ["--minutes", "0.05", "--repeats", "1"]),
+    "controller_speed": (
+        [],
+        [
+            *("--repeats", "1", "--inner", "1", "--min-s", "0", "--quiet-wait-s", "0"),
+            *("--duration", "0.2"),
+            *("--python-duration", "0.2", "--controllers", "pid", "--models", "reduced"),
+        ],
+    ),
 }
 
 

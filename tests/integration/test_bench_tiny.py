@@ -80,6 +80,7 @@ def test_run_all_writes_every_table_between_its_markers(children: Children, tmp_
         "fuzzy_speed",
         "sim_speed",
         "load_speed",
+        "controller_speed",
     }
     assert all(line.count(" | ") == 4 for line in table)  # script, figure, lab, baseline, ratio
 
