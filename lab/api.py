@@ -23,6 +23,7 @@ from lab.core.control import Controller, Value
 from lab.core.loop import SimResult
 from lab.errors import ConfigError
 from lab.plugins import Found, PluginError, of_class, resolve
+from lab.recording.operations import recorded_operations
 
 ControllerLike = str | type[Controller] | Controller
 """What ``lab.sim`` runs: a name ("fpid"), a spec ("FILE.py:Class", "package.module:Class"),
@@ -50,6 +51,7 @@ def sim(
     model: str | None = None,
     config: str | os.PathLike[str] | None = None,
     duration: float | None = None,
+    events: str | os.PathLike[str] | None = None,
     **parameters: Value,
 ) -> Simulation:
     """Run the closed loop at the configured sample time (1 ms by default) in process, as
@@ -61,11 +63,14 @@ def sim(
     checked as the table is. An instance runs as it is, reset to output zero first: no
     ``parameters`` then. ``trajectory``: steps, circle, prbs, chirp, a CSV or a recording;
     ``model``: "full" or "reduced" (default: the config's); ``config``: a TOML file merged
-    over the defaults (``--config``); ``duration``: s (default: the trajectory's).
+    over the defaults (``--config``); ``duration``: s (default: the trajectory's);
+    ``events``: a recording whose switches and parameter sets the run takes at their
+    recorded samples (``--events``).
 
     Raises a LabError with a one-line message: ConfigError for a bad parameter
     (``pid.kp_v_per_deg = 5000 is outside [-1000, 1000]``), option or file, PluginError
-    for a controller that cannot be found or used, TrajectoryError, Unreachable.
+    for a controller that cannot be found or used, TrajectoryError, Unreachable,
+    OperationError for a recorded switch or set this run cannot take.
     """
     instance = controller if isinstance(controller, Controller) else None
     if instance is not None and parameters:
@@ -86,7 +91,8 @@ def sim(
     if instance is not None:
         instance.reset(np.zeros(2))
     c = p.controller.make() if instance is None else instance
-    result, frame = simulated(p, c)
+    ops = () if events is None else recorded_operations(Path(events), p.dt)
+    result, frame = simulated(p, c, ops)
     return Simulation(
         c.name, p.trajectory, p.model, dict(c.params), frame, analysis.metrics(frame), result
     )

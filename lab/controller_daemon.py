@@ -20,7 +20,6 @@ from lab.core import warm
 from lab.core.durations import Durations
 from lab.core.fallback import FALLBACKS, Guarded
 from lab.core.join import ReferenceJoin
-from lab.core.switch import Switchable
 from lab.core.units import DEG_PER_RAD
 from lab.runtime.daemon import Daemon
 
@@ -39,9 +38,7 @@ def run(d: Daemon) -> None:
         n: (cls := msgs.telemetry_of(kind), d.publisher(cls, bus.Flow.TELEMETRY))
         for n, kind in kinds.items()
     }
-    classes = {n: c.found.cls for n, c in plan.controllers.items()}
-    values = {n: c.values for n, c in plan.controllers.items()}
-    active = Switchable(classes, plan.controller.name, values)
+    active = plan.switchable()
     timing = plan.config.run
     budget_s = timing.step_budget * plan.dt if d.run.mode == "realtime" else math.inf
     guard = Guarded(active, timing.fallback, budget_s, timing.overruns)

@@ -17,6 +17,7 @@ from lab.core import rig, trajectory
 from lab.core.control import configure
 from lab.core.fallback import FALLBACKS
 from lab.core.metrics import JointMetrics
+from lab.core.switch import Switchable
 from lab.core.trajectory import Trajectory
 from lab.errors import ConfigError
 from lab.plugins import Configured, Found, catalogue, resolve
@@ -47,6 +48,12 @@ class RunPlan:
     @property
     def model(self) -> str:
         return self.config.rig.model
+
+    def switchable(self) -> Switchable:
+        """The run's controller as it starts, switchable to every other of the run."""
+        classes = {n: c.found.cls for n, c in self.controllers.items()}
+        values = {n: c.values for n, c in self.controllers.items()}
+        return Switchable(classes, self.controller.name, values)
 
 
 def plan(

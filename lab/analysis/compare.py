@@ -25,6 +25,7 @@ from lab.analysis import report
 from lab.core import JOINTS, loop
 from lab.core import metrics as core_metrics
 from lab.core.control import Controller
+from lab.core.operator import Operation, replay
 from lab.errors import LabError
 from lab.plugins import resolve
 
@@ -82,13 +83,20 @@ def sim_runner(
 
 
 def simulated(
-    p: runplan.RunPlan, controller: Controller | None = None
+    p: runplan.RunPlan,
+    controller: Controller | None = None,
+    ops: Sequence[Operation] = (),
 ) -> tuple[loop.SimResult, pd.DataFrame]:
-    """The in-process run of ``p`` (loop.simulate) and its frame (analysis.frame_from_sim,
-    the FK with the plan's link lengths; ``attrs["model"]``, the plan's model).
-    ``controller``: the one to run, as it is (default: a fresh one of the plan's)."""
-    c = p.controller.make() if controller is None else controller
-    result = loop.simulate(p.config.rig, c, p.reference, p.dt)
+    """The in-process run of ``p`` and its frame (analysis.frame_from_sim, the FK with the
+    plan's link lengths; ``attrs["model"]``, the plan's model). ``controller``: the one to
+    start with, as it is (default: a fresh one of the plan's); ``ops``: switches and sets
+    taken at their samples (``lab.core.operator.replay``)."""
+    active = p.switchable()
+    if controller is not None:
+        active.controller = controller
+    run = loop.Run(p.config.rig, active.controller, p.reference, p.dt)
+    replay(run, active, ops)
+    result = run.result
     links = p.config.rig.links
     df = la.frame_from_sim(result, (links.boom_length_m, links.arm_length_m))
     df.attrs["model"] = p.model

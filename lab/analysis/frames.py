@@ -247,12 +247,15 @@ def frame(tables: Mapping[str, ma.Payloads], dt: float, links: tuple[float, floa
 def sim_tables(result: SimResult) -> dict[str, np.ndarray]:
     """The messages of an in-process run as structured arrays of ``messages.dtype``, by topic
     suffix; each row is a valid CDR payload (``row.tobytes()``) with its stamp left zero.
+    Each controller's telemetry has the rows of the samples it stepped.
     """
     n = len(result.measured)
-    telemetry = msgs.telemetry_type(
-        result.controller, tuple((t.name, t.unit) for t in result.telemetry)
-    )
-    types = [msgs.REGISTRY[s] for s in FRAME_TOPICS] + [telemetry]
+    telemetry = {
+        msgs.telemetry_type(t.controller, tuple((term.name, term.unit) for term in t.terms)): t
+        for t in result.telemetry
+        if t.stepped.any()
+    }
+    types = [msgs.REGISTRY[s] for s in FRAME_TOPICS] + list(telemetry)
     tables = {c.SUFFIX: np.zeros(n, msgs.dtype(c)) for c in types}
     for t in tables.values():
         t.view(np.uint8).reshape(n, -1)[:, : len(msgs.CDR_LE)] = np.frombuffer(
@@ -260,14 +263,18 @@ def sim_tables(result: SimResult) -> dict[str, np.ndarray]:
         )
         t["sample"] = np.arange(n)
     ref = result.reference
-    state, truth, r, tel = tables[_STATE], tables[_TRUTH], tables[_REF], tables[telemetry.SUFFIX]
+    state, truth, r = tables[_STATE], tables[_TRUTH], tables[_REF]
     state["sim_time"], state["angle"], state["counts"] = ref.t, result.measured, result.counts
     for name, at in msgs.TRUTH_VALUES.items():
         truth[name] = result.truth[:, at]
     r["angle"], r["rate"], r["x"], r["y"] = ref.angle, ref.rate, ref.x, ref.y
-    tables[_CMD]["duty"], tel["error"] = result.duty, ref.angle - result.measured
-    for i, t in enumerate(result.telemetry):
-        tel[t.name] = result.terms[:, :, i]
+    tables[_CMD]["duty"] = result.duty
+    for cls, t in telemetry.items():
+        tel = tables[cls.SUFFIX]
+        tel["error"] = ref.angle - result.measured
+        for i, term in enumerate(t.terms):
+            tel[term.name] = t.values[:, :, i]
+        tables[cls.SUFFIX] = tel[t.stepped]
     return tables
 
 

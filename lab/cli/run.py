@@ -38,20 +38,44 @@ def sim(
     model: ModelOpt = None,
     duration: DurationOpt = None,
     config: ConfigOpt = None,
+    events: Annotated[
+        Path | None,
+        typer.Option(
+            "--events",
+            help="A recording whose switches and parameter sets the run takes at their samples"
+            " (give the recorded run's options: lab info prints its command line).",
+            show_default=False,
+        ),
+    ] = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Run the closed loop at T = 1 ms in one process (no zenoh) and print the metrics."""
-    from lab.core.loop import simulate, warm_up
+    from lab.core.loop import Run, warm_up
     from lab.core.metrics import tracking
+    from lab.core.operator import replay
     from lab.runplan import plan, summary
 
     p = plan(controller, trajectory, model.value if model else None, duration, config)
-    c = p.controller.make()
-    warm_up(p.config.rig, c)
+    ops = []
+    if events is not None:
+        from lab.recording.operations import recorded_operations
+
+        ops = recorded_operations(events, p.dt)
+    active = p.switchable()
+    for c in [active.controller, *(active.make(n) for n in p.controllers if ops)]:
+        warm_up(p.config.rig, c)
     t0 = time.perf_counter()
-    result = simulate(p.config.rig, c, p.reference, p.dt)
+    run = Run(p.config.rig, active.controller, p.reference, p.dt)
+    replay(run, active, ops)
     wall = time.perf_counter() - t0
-    out = summary(p, "sim", tracking(result.error_deg, p.dt), wall)
+    out = summary(p, "sim", tracking(run.result.error_deg, p.dt), wall)
+    if events is not None:
+        taken = [op for op in ops if op.sample < len(p.reference)]
+        out["events"] = {
+            "path": str(events),
+            "switches": sum(op.switch is not None for op in taken),
+            "sets": sum(len(op.sets) > 0 for op in taken),
+        }
     if json_out:
         sys.stdout.write(json.dumps(out) + "\n")
     else:

@@ -37,6 +37,14 @@ def print_run(summary: Mapping[str, Any]) -> None:
     )
     console = Console()
     console.print(title, highlight=False, soft_wrap=True)
+    if "events" in summary:
+        e = summary["events"]
+        console.print(
+            f"with {e['switches']} switches and {e['sets']} parameter sets of {e['path']},"
+            " each at its recorded sample",
+            highlight=False,
+            soft_wrap=True,
+        )
     console.print(metrics_table(summary["metrics"]))
 
 

@@ -170,6 +170,15 @@ def configure(cls: type[Controller], table: Mapping[str, Any]) -> dict[str, Valu
     return values
 
 
+def checked_duty(duty: object) -> np.ndarray:
+    """``duty`` as two float64 duties clipped to [-1, 1]; ValueError if it is not two finite
+    numbers (what a controller's step returned)."""
+    out = np.asarray(duty, dtype=np.float64)
+    if out.shape != (2,) or not np.all(np.isfinite(out)):
+        raise ValueError(f"returned {duty!r}, not two finite duties")
+    return np.clip(out, -1.0, 1.0)
+
+
 KERNEL = types.void(
     types.float64[::1],  # p: the parameter vector, as KernelController.vector gives it
     types.float64[:, ::1],  # s: the state, (2, STATE) per joint, kept between samples

@@ -16,7 +16,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from lab.core.control import Controller
+from lab.core.control import Controller, checked_duty
 from lab.core.messages import EventKind, Notice
 from lab.core.switch import Switchable
 from lab.errors import one_line
@@ -72,17 +72,18 @@ class Guarded:
         """The duty of sample ``k`` and a ``fallback`` event if the controller failed on it."""
         active = self.active
         try:
-            duty = np.asarray(active.controller.step(measured_deg, reference_deg, dt), float)
-            if duty.shape != (2,) or not np.all(np.isfinite(duty)):
-                raise _NotADuty(f"returned {duty!r}, not two finite duties")
+            returned = active.controller.step(measured_deg, reference_deg, dt)
         except Exception as exc:  # a controller's failure is the run's to survive
-            reason = str(exc) if isinstance(exc, _NotADuty) else f"raised {one_line(exc)}"
-            notice = self._fall(k, reason)
-            duty = np.asarray(active.controller.step(measured_deg, reference_deg, dt), float)
-            active.duty = duty
-            return duty, notice
-        active.duty = np.clip(duty, -1.0, 1.0)
-        return active.duty, None
+            reason = f"raised {one_line(exc)}"
+        else:
+            try:
+                active.duty = checked_duty(returned)
+                return active.duty, None
+            except ValueError as exc:
+                reason = str(exc)
+        notice = self._fall(k, reason)
+        active.duty = np.asarray(active.controller.step(measured_deg, reference_deg, dt), float)
+        return active.duty, notice
 
     def timed(self, k: int, spent_s: float) -> Notice | None:
         """After sample ``k``'s step took ``spent_s``: a ``fallback`` event if that made
@@ -102,7 +103,3 @@ class Guarded:
         active.name = self.fallback
         detail = {"controller": name, "reason": reason, "fallback": self.fallback}
         return Notice(EventKind.FALLBACK, k, detail)
-
-
-class _NotADuty(ValueError):
-    pass

@@ -23,7 +23,7 @@ import numpy as np
 from numba import types
 
 from lab.core import rig
-from lab.core.control import KERNEL, Controller, KernelController, Term
+from lab.core.control import KERNEL, Controller, KernelController, Term, checked_duty
 from lab.core.limits import hold
 from lab.core.trajectory import Trajectory
 from lab.core.units import DEG_PER_RAD
@@ -37,17 +37,26 @@ class ControllerError(LabError):
 
 
 @dataclass(frozen=True, slots=True)
+class Telemetry:
+    """One controller's telemetry over a run: its terms on the samples it stepped."""
+
+    controller: str  # its name
+    terms: tuple[Term, ...]  # what values[:, :, i] is
+    values: np.ndarray  # (n, 2, len(terms)); zero on the samples it did not step
+    stepped: np.ndarray  # (n,) bool, the samples it stepped
+
+
+@dataclass(frozen=True, slots=True)
 class SimResult:
     """Every sample of a run: arrays of length n (samples) along axis 0, [boom, arm] last."""
 
     dt: float
-    controller: str  # its name
-    telemetry: tuple[Term, ...]  # what terms[:, :, i] is
+    controller: str  # the name of the one the run started with
+    telemetry: tuple[Telemetry, ...]  # of each controller that stepped, the first one's first
     reference: Trajectory
     counts: np.ndarray  # (n, 2) int64 encoder counts
     measured: np.ndarray  # (n, 2) rad, encoder angles
     duty: np.ndarray  # (n, 2) command, -1..1 (the rig holds it less the soft limits: truth)
-    terms: np.ndarray  # (n, 2, len(telemetry)) controller telemetry
     truth: np.ndarray  # (n, NTRUTH) simulator ground truth before the step
 
     @property
@@ -123,7 +132,8 @@ def _loop() -> Any:
 
 class Run:
     """A run advanced span by span: the rig and controller state carry over, so any split
-    into spans gives the samples of one :func:`simulate` call bit for bit."""
+    into spans gives the samples of one :func:`simulate` call bit for bit; between two spans
+    another controller may take over (:meth:`switch`)."""
 
     def __init__(
         self,
@@ -140,27 +150,52 @@ class Run:
         q0 = (float(reference.angle[0, 0]), float(reference.angle[0, 1]))
         self._x = rig.initial_state(rig_params, q0)
         self._prig = rig.pack(rig_params)
-        self._controller = controller
         self._ref_deg = np.ascontiguousarray(reference.angle * DEG_PER_RAD, dtype=np.float64)
         self._bounds = rig.soft_bounds(rig_params)
+        self._telemetry: dict[str, Telemetry] = {}
         self.done = 0  # samples run so far
-        nt = len(controller.telemetry)
-        self.result = SimResult(  # filled up to ``done``
-            dt,
-            controller.name,
-            controller.telemetry,
-            reference,
-            np.zeros((n, 2), dtype=np.int64),
-            np.zeros((n, 2)),
-            np.zeros((n, 2)),
-            np.zeros((n, 2, nt)),
-            np.zeros((n, rig.NTRUTH)),
+        self._dt, self._first, self._reference = dt, controller.name, reference
+        self._counts = np.zeros((n, 2), dtype=np.int64)
+        self._measured, self._duty = np.zeros((n, 2)), np.zeros((n, 2))
+        self._truth = np.zeros((n, rig.NTRUTH))
+        self.switch(controller)
+
+    @property
+    def result(self) -> SimResult:
+        """The samples, filled up to ``done``."""
+        return SimResult(
+            self._dt,
+            self._first,
+            tuple(self._telemetry.values()),
+            self._reference,
+            self._counts,
+            self._measured,
+            self._duty,
+            self._truth,
         )
 
+    def switch(self, controller: Controller) -> None:
+        """Step ``controller`` (as it is: reset it first for a bumpless switch) from sample
+        ``done`` on."""
+        self.controller = controller
+        if controller.name not in self._telemetry:
+            n, nt = len(self._ref_deg), len(controller.telemetry)
+            self._telemetry[controller.name] = Telemetry(
+                controller.name,
+                controller.telemetry,
+                np.zeros((n, 2, nt)),
+                np.zeros(n, dtype=bool),
+            )
+
     def advance(self, until: int) -> None:
-        """Run the samples from ``done`` up to ``until`` (at most the reference's length)."""
+        """Run the samples from ``done`` up to ``until`` (at most the reference's length).
+
+        ControllerError if the controller raises or returns anything but two finite duties
+        (they are clipped to [-1, 1])."""
         k0, k1 = self.done, min(until, len(self._ref_deg))
-        r, c = self.result, self._controller
+        c, dt, tel = self.controller, self._dt, self._telemetry[self.controller.name]
+        counts, measured, duty, truth = self._counts, self._measured, self._duty, self._truth
+        tel.stepped[k0:k1] = True
         if isinstance(c, KernelController):
             _loop()(
                 self._x,
@@ -169,28 +204,39 @@ class Run:
                 c.p,
                 c.state,
                 self._ref_deg[k0:k1],
-                r.dt,
+                dt,
                 self._bounds,
-                r.counts[k0:k1],
-                r.measured[k0:k1],
-                r.duty[k0:k1],
-                r.terms[k0:k1],
-                r.truth[k0:k1],
+                counts[k0:k1],
+                measured[k0:k1],
+                duty[k0:k1],
+                tel.values[k0:k1],
+                truth[k0:k1],
             )
+            bad = np.flatnonzero(~np.isfinite(duty[k0:k1]).all(axis=1))
+            if len(bad):
+                k = k0 + int(bad[0])
+                raise _failed(c, k, f"returned {duty[k]!r}, not two finite duties")
         else:
             applied, measured_deg = np.zeros(2), np.zeros(2)
             for k in range(k0, k1):
-                sense(self._x, self._prig, r.counts[k], r.measured[k], measured_deg, r.truth[k])
+                sense(self._x, self._prig, counts[k], measured[k], measured_deg, truth[k])
                 try:
-                    r.duty[k] = c.step(measured_deg.copy(), self._ref_deg[k], r.dt)
+                    returned = c.step(measured_deg.copy(), self._ref_deg[k], dt)
                 except Exception as exc:  # the controller's own failure, in one line
-                    raise ControllerError(
-                        f"controller {c.name} failed at sample {k}: {one_line(exc)}"
-                        " (lab up runs on with [run] fallback)"
-                    ) from None
-                r.terms[k] = c.terms
-                actuate(self._x, self._prig, r.measured[k], r.duty[k], self._bounds, applied, r.dt)
+                    raise _failed(c, k, one_line(exc)) from None
+                try:
+                    duty[k] = checked_duty(returned)
+                except ValueError as exc:
+                    raise _failed(c, k, str(exc)) from None
+                tel.values[k] = c.terms
+                actuate(self._x, self._prig, measured[k], duty[k], self._bounds, applied, dt)
         self.done = max(k0, k1)
+
+
+def _failed(c: Controller, k: int, why: str) -> ControllerError:
+    return ControllerError(
+        f"controller {c.name} failed at sample {k}: {why} (lab up runs on with [run] fallback)"
+    )
 
 
 def simulate(

@@ -74,8 +74,8 @@ def test_lockstep_equals_lab_sim_and_records_its_telemetry_by_name(
     p = plan(spec, "circle", None, DURATION_S)
     sim = simulate(p.config.rig, p.controller.make(), p.reference, p.dt)
     df = analysis.load(path)
-    np.testing.assert_array_equal(df["boom_p"], sim.terms[:, 0, 0])
-    np.testing.assert_array_equal(df["arm_i"], sim.terms[:, 1, 1])
+    np.testing.assert_array_equal(df["boom_p"], sim.telemetry[0].values[:, 0, 0])
+    np.testing.assert_array_equal(df["arm_i"], sim.telemetry[0].values[:, 1, 1])
     assert (df["controller"] == "my_pi").all()
     topic = msgs.rig_key(hub.rig, msgs.TELEMETRY + "my_pi")
     channel = Recording(path).channels[topic]

@@ -36,12 +36,14 @@ def result() -> SimResult:
 
 def messages_of(r: SimResult, k: int) -> list[m.Message]:
     """Sample k of a run as the daemons publish it, field by field."""
-    stamp, terms, truth = m.stamp_from_ns(T0 + k * DT_NS), r.terms[k], r.truth[k]
+    stamp, terms, truth = m.stamp_from_ns(T0 + k * DT_NS), r.telemetry[0].values[k], r.truth[k]
     pair = lambda a: (float(a[0]), float(a[1]))  # noqa: E731
     fields = {name: pair(truth[at]) for name, at in m.TRUTH_VALUES.items()}
     ref = r.reference
-    telemetry = m.telemetry_type(r.controller, tuple((t.name, t.unit) for t in r.telemetry))
-    named = {t.name: pair(terms[:, i]) for i, t in enumerate(r.telemetry)}
+    telemetry = m.telemetry_type(
+        r.controller, tuple((t.name, t.unit) for t in r.telemetry[0].terms)
+    )
+    named = {t.name: pair(terms[:, i]) for i, t in enumerate(r.telemetry[0].terms)}
     return [
         m.RigState(
             stamp,
@@ -167,8 +169,8 @@ def test_load_gives_the_published_values_in_named_units(
         df[["boom_pressure_a_mpa", "arm_pressure_a_mpa"]], result.truth[:, 6:8] / 1e6, **ok
     )
     np.testing.assert_allclose(df["arm_motor_rpm"], result.truth[:, 11] * 60 / (2 * math.pi), **ok)
-    np.testing.assert_array_equal(df["arm_w2"], result.terms[:, 1, T["w2"]])
-    np.testing.assert_array_equal(df["boom_u_v"], result.terms[:, 0, T["u"]])
+    np.testing.assert_array_equal(df["arm_w2"], result.telemetry[0].values[:, 1, T["w2"]])
+    np.testing.assert_array_equal(df["boom_u_v"], result.telemetry[0].values[:, 0, T["u"]])
     np.testing.assert_array_equal(df["ref_x_m"], result.reference.x)
     assert (df["controller"] == "fn").all() and isinstance(
         df["controller"].dtype, pd.CategoricalDtype
@@ -198,7 +200,7 @@ def test_load_topics_keeps_times_and_fields_apart(result: SimResult, recording: 
     np.testing.assert_array_equal(state["sequence"], np.arange(N))
     np.testing.assert_array_equal(state["angle_arm_rad"], result.measured[:, 1])
     tel = topics[m.key(TEL, RIG)]
-    np.testing.assert_array_equal(tel["w3_arm"], result.terms[:, 1, T["w3"]])
+    np.testing.assert_array_equal(tel["w3_arm"], result.telemetry[0].values[:, 1, T["w3"]])
     assert {"p_boom_v", "error_arm_rad", "u_arm_v"} <= set(tel.columns)
     events = topics[m.key(m.Event, RIG)]
     assert list(events["kind"]) == ["started", "finished"] and list(events["sample"]) == [0, N - 1]

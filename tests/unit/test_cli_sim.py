@@ -98,3 +98,39 @@ def test_config_override_changes_the_run(tmp_path: Path) -> None:
     )
     a, b = json.loads(base.stdout)["metrics"], json.loads(changed.stdout)["metrics"]
     assert b["arm"]["max_abs_error_deg"] > a["arm"]["max_abs_error_deg"]
+
+
+def _events(path: Path, *events: tuple[int, str, dict]) -> Path:
+    """A recording of the controller daemon's ``events`` (sample, kind, detail)."""
+    from lab.core import messages as msgs
+    from lab.recording import RecordingWriter
+
+    with RecordingWriter(path) as writer:
+        writer.start({"sample_time_s": repr(1e-3)}, time_ns=1)
+        for k, kind, detail in events:
+            event = msgs.Event(msgs.stamp_from_ns(10 + k), k, "controller", kind, detail)
+            writer.write(msgs.key(msgs.Event, "r"), msgs.encode(event), 10 + k)
+    return path
+
+
+def test_events_are_taken_at_their_samples(tmp_path: Path) -> None:
+    path = _events(
+        tmp_path / "session.mcap",
+        (200, "params", {"changed": {"pid": {"kp_v_per_deg": {"old": 1.0, "new": 4.0}}}}),
+        (600, "switched", {"controller": "fn"}),
+    )
+    base = ["sim", "-c", "pid", "-t", "circle", "--duration", "1"]
+    plain = runner.invoke(app, [*base, "--json"])
+    replayed = runner.invoke(app, [*base, "--events", str(path), "--json"])
+    assert plain.exit_code == replayed.exit_code == 0, replayed.output
+    out = json.loads(replayed.stdout)
+    assert out["events"] == {"path": str(path), "switches": 1, "sets": 1}
+    assert out["metrics"] != json.loads(plain.stdout)["metrics"]
+    table = runner.invoke(app, [*base, "--events", str(path)])
+    assert f"with 1 switches and 1 parameter sets of {path}" in table.stdout
+
+
+def test_events_the_run_cannot_take(tmp_path: Path) -> None:
+    _one_line_error(["sim", "--events", str(tmp_path / "no.mcap")], "no.mcap: recording not found")
+    path = _events(tmp_path / "s.mcap", (40, "switched", {"controller": "lqr"}))
+    _one_line_error(["sim", "--events", str(path)], "sample 40: unknown controller 'lqr'")

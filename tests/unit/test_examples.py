@@ -26,7 +26,7 @@ def test_an_example_tracks_the_circle(name: str) -> None:
     assert p.controller.name == name
     r = simulate(p.config.rig, p.controller.make(), p.reference, p.dt)
     assert np.abs(r.error_deg).max() < 1.0
-    assert np.all(np.abs(r.duty) <= 1.0) and r.terms.shape[2] == len(
+    assert np.all(np.abs(r.duty) <= 1.0) and r.telemetry[0].values.shape[2] == len(
         p.controller.found.cls.telemetry
     )
 
@@ -40,7 +40,7 @@ def test_the_numba_example_is_a_kernel_that_equals_its_steps() -> None:
     for k in range(len(p.reference)):
         duty = c.step(batch.measured[k] * DEG_PER_RAD, p.reference.angle[k] * DEG_PER_RAD, p.dt)
         np.testing.assert_array_equal(duty, batch.duty[k])
-        np.testing.assert_array_equal(c.terms, batch.terms[k])
+        np.testing.assert_array_equal(c.terms, batch.telemetry[0].values[k])
 
 
 @pytest.mark.parametrize("name", SPECS)

@@ -48,7 +48,7 @@ def test_stepwise_equals_batch(name: str, model: str) -> None:
             plant.angles() * DEG_PER_RAD, p.reference.angle[k] * DEG_PER_RAD, p.dt
         )
         np.testing.assert_array_equal(duty, batch.duty[k])
-        np.testing.assert_array_equal(controller.terms, batch.terms[k])
+        np.testing.assert_array_equal(controller.terms, batch.telemetry[0].values[k])
         plant.step(duty, p.dt)
 
 
@@ -67,5 +67,6 @@ def test_a_run_in_spans_equals_one_call(name: str) -> None:
     for until in (1, 1, 137, 138, 400, 10**9):
         run.advance(until)
         assert run.done == min(until, len(p.reference))
-    for field in ("counts", "measured", "duty", "terms", "truth"):
+    for field in ("counts", "measured", "duty", "truth"):
         np.testing.assert_array_equal(getattr(run.result, field), getattr(whole, field))
+    np.testing.assert_array_equal(run.result.telemetry[0].values, whole.telemetry[0].values)
