@@ -15,7 +15,8 @@ the quiet processes alone: those during whose timed runs other processes used le
 of a CPU (/proc/stat; on a 2-CPU machine a busy other CPU makes a run 1.4x slower, so each
 process first waits up to ``--quiet-wait-s`` for a quiet moment). The verdict takes the quiet
 ratio when each side has 3 quiet processes or more, else the ratio of all the medians.
-Without a baseline checkout it prints this checkout's figures alone.
+``--span N`` times the runs in ``Run.advance`` calls of N samples instead (lab tune's Scorer
+advances 1000 at a time). Without a baseline checkout it prints this checkout's figures alone.
 
 Plain Python: the Python loop over the jitted rig steps (``Run.advance`` for a plain
 ``lab.Controller``) with a trivial proportional controller (bench/plain_controller.py) and
@@ -26,11 +27,14 @@ cost); and each step() alone, in us per call, on the inputs of a pid run.
 Realtime (``--realtime N``): N rounds of `lab up --mode realtime --no-record` per controller
 of ``--realtime-controllers`` (fpid, SlidingMode, the proportional one), interleaved, and the
 proportional one spinning each ``--spin-us`` in its step: late commands (over the device's
-0.8 ms deadline) per sample, median over the rounds.
+0.8 ms deadline) per sample, median over the rounds. A step over ``[run] step_budget`` (0.5 ms)
+``overruns`` (5) times in a row hands the run over to ``[run] fallback``: such runs are marked
+and left out of the medians while a round without one is there.
 
     python bench/controller_speed.py [--baseline-checkout PATH] [--repeats 5] [--inner 3]
-        [--min-s 0.5] [--duration S] [--controllers pid,fpid,fn] [--models full,reduced]
-        [--python-duration 10] [--realtime 0] [--spin-us 100,300] [--json]
+        [--min-s 0.5] [--quiet-wait-s 5] [--trajectory circle] [--duration S] [--span N]
+        [--controllers pid,fpid,fn] [--models full,reduced] [--python-duration 10]
+        [--realtime 0] [--realtime-duration 10] [--spin-us 100,300] [--json]
 """
 
 from __future__ import annotations
@@ -44,6 +48,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from harness import ROOT, emit, lab_env, row
 
@@ -104,35 +109,53 @@ def _worker_kernel(args: argparse.Namespace) -> dict:
 
     p = runplan.plan(args.controller, args.trajectory, args.model, args.duration, None)
     rig_params, n = p.config.rig, len(p.reference)
-    if hasattr(p, "kind"):  # the shared kernel (602c9a9): simulate(rig, controllers, kind, ...)
+    old = hasattr(p, "kind")  # the shared kernel (602c9a9): Run(rig, controllers, kind, ...)
+    loop.warm_up(rig_params, p.config.controllers if old else p.controller.make())
+    span = args.span or n
 
-        def prepared():
-            return lambda: loop.simulate(
-                rig_params, p.config.controllers, p.kind, p.reference, p.dt
-            )
+    def timed() -> tuple[float, Any]:
+        """One run timed as `lab sim` times simulate (a Run, then one advance; the new API's
+        controller made before the clock, as `lab sim` does), or in advances of ``--span``
+        samples (as lab tune's Scorer)."""
+        c = None if old else p.controller.make()
+        t1 = time.perf_counter()
+        if old:
+            run = loop.Run(rig_params, p.config.controllers, p.kind, p.reference, p.dt)
+        else:
+            run = loop.Run(rig_params, c, p.reference, p.dt)
+        while run.done < n:
+            run.advance(run.done + span)
+        return time.perf_counter() - t1, run.result
 
-        loop.warm_up(rig_params, p.config.controllers)
-    else:  # the controller API: simulate(rig, controller, ...), a fresh controller each run
-
-        def prepared():
-            c = p.controller.make()
-            return lambda: loop.simulate(rig_params, c, p.reference, p.dt)
-
-        loop.warm_up(rig_params, p.controller.make())
-    prepared()()  # untimed: the first call's dispatch, page faults
+    timed()  # untimed: the first call's dispatch, page faults
     _wait_quiet(args.quiet_wait_s)
     us = []
     b0, c0, t0 = _busy_s(), time.process_time(), time.perf_counter()
     while len(us) < args.inner or sum(us) * n * 1e-6 < args.min_s:
-        run = prepared()
-        t1 = time.perf_counter()
-        result = run()
-        us.append((time.perf_counter() - t1) / n * 1e6)
+        seconds, result = timed()
+        us.append(seconds / n * 1e6)
     wall, own = time.perf_counter() - t0, time.process_time() - c0
     # the CPUs other processes kept busy meanwhile (None: too short for /proc/stat's ticks)
     others = max(0.0, _busy_s() - b0 - own) / wall if wall >= 0.25 else None
     err = np.abs(result.error_deg).max(axis=0)
-    return {"us": us, "others": others, "samples": n, "max_error_deg": [float(e) for e in err]}
+    # what one Run.advance costs on top of its samples: advances of none
+    run = loop.Run(
+        *((rig_params, p.config.controllers, p.kind) if old else (rig_params, p.controller.make())),
+        p.reference,
+        p.dt,
+    )
+    calls = []
+    for _ in range(300):
+        t1 = time.perf_counter()
+        run.advance(0)
+        calls.append(time.perf_counter() - t1)
+    return {
+        "us": us,
+        "others": others,
+        "samples": n,
+        "max_error_deg": [float(e) for e in err],
+        "call_us": statistics.median(calls) * 1e6,
+    }
 
 
 def _worker_python(args: argparse.Namespace) -> dict:
@@ -218,7 +241,8 @@ def _worker(args: argparse.Namespace) -> None:
 def _spawn(checkout: Path, args: argparse.Namespace, *extra: str) -> dict:
     cmd = [sys.executable, str(Path(__file__).resolve()), "--checkout", str(checkout)]
     cmd += ["--trajectory", args.trajectory, "--inner", str(args.inner)]
-    cmd += ["--min-s", str(args.min_s), "--quiet-wait-s", str(args.quiet_wait_s), *extra]
+    cmd += ["--min-s", str(args.min_s), "--quiet-wait-s", str(args.quiet_wait_s)]
+    cmd += ["--span", str(args.span), *extra]
     env = lab_env()
     paths = [str(checkout), *os.environ.get("PYTHONPATH", "").split(os.pathsep)]
     env["PYTHONPATH"] = os.pathsep.join(p for p in paths if p)
@@ -240,6 +264,7 @@ def kernels(args: argparse.Namespace) -> list[dict]:
             if args.duration is not None:
                 extra += ["--duration", str(args.duration)]
             runs: dict[str, list[float]] = {side: [] for side in sides}
+            calls: dict[str, list[float]] = {side: [] for side in sides}
             others: dict[str, list[float | None]] = {side: [] for side in sides}
             errs: dict[str, list[float]] = {}
             for _ in range(args.repeats):  # A B A B
@@ -247,6 +272,7 @@ def kernels(args: argparse.Namespace) -> list[dict]:
                     got = _spawn(checkout, args, *extra)
                     runs[side].append(statistics.median(got["us"]))
                     others[side].append(got["others"])
+                    calls[side].append(got["call_us"])
                     errs[side], samples = got["max_error_deg"], got["samples"]
                     print(
                         f"  {name} {model} {side}: {runs[side][-1]:.3f} us, "
@@ -269,6 +295,7 @@ def kernels(args: argparse.Namespace) -> list[dict]:
                     "us": {side: statistics.median(v) for side, v in runs.items()},
                     "quiet_us": {s: statistics.median(v) if v else None for s, v in quiet.items()},
                     "quiet_runs": {side: len(v) for side, v in quiet.items()},
+                    "call_us": {side: statistics.median(v) for side, v in calls.items()},
                     "runs": runs,
                     "others": others,
                     "max_error_deg": errs,
@@ -331,14 +358,16 @@ def realtime(args: argparse.Namespace, tmp: Path) -> dict[str, dict]:
         for name, (spec, config) in cases.items():
             runs[name].append(_lab_up(spec, args, config))
             print(f"  lab up {name}: late {runs[name][-1]['late']:.2%}", file=sys.stderr)
-    return {
-        name: {
-            **{k: statistics.median(r[k] for r in rs) for k in rs[0] if k != "faults"},
+    out = {}
+    for name, rs in runs.items():
+        clean = [r for r in rs if not r["faults"]] or rs  # a fallback's run is another's after
+        out[name] = {
+            **{k: statistics.median(r[k] for r in clean) for k in rs[0] if k != "faults"},
             "late_runs": [r["late"] for r in rs],
+            "fell_back": [bool(r["faults"]) for r in rs],
             "faults": [f for r in rs for f in r["faults"]],
         }
-        for name, rs in runs.items()
-    }
+    return out
 
 
 def _quiet_ratio(r: dict) -> float | None:
@@ -357,7 +386,7 @@ def _rtf(us: float) -> float:
     return 1e3 / us  # 1 ms samples
 
 
-def rows(k: list[dict], py: dict, rt: dict, baseline: Path | None) -> list[dict[str, str]]:
+def rows(k: list[dict], py: dict, rt: dict) -> list[dict[str, str]]:
     out = []
     for r in k:
         new, old = r["us"]["new"], r["us"].get("old")
@@ -388,7 +417,8 @@ def rows(k: list[dict], py: dict, rt: dict, baseline: Path | None) -> list[dict[
             out.append(
                 row(
                     f"lab up -c {name}, realtime: commands over 0.8 ms",
-                    f"{r['late']:.1%}",
+                    f"{r['late']:.1%}"
+                    + (f" ({sum(r['fell_back'])} fell back)" if any(r["fell_back"]) else ""),
                     "" if fpid is None else f"fpid {fpid['late']:.1%}",
                     "" if not fpid or not fpid["late"] else f"{r['late'] / fpid['late']:.2f}x",
                 )
@@ -400,7 +430,9 @@ def report(args: argparse.Namespace, k: list[dict], py: dict, rt: dict) -> None:
     if k:
         dur = "whole" if args.duration is None else f"{args.duration:g} s of the"
         print(
-            f"kernels: loop.simulate as `lab sim` times it, {dur} {args.trajectory}, median of "
+            "kernels: loop.simulate as `lab sim` times it"
+            + (f" (in Run.advance spans of {args.span} samples)" if args.span else "")
+            + f", {dur} {args.trajectory}, median of "
             f"{args.repeats} processes per checkout (each the median of >= {args.inner} runs "
             f"and >= {args.min_s:g} s)"
         )
@@ -408,19 +440,24 @@ def report(args: argparse.Namespace, k: list[dict], py: dict, rt: dict) -> None:
             print(f"new: {ROOT}; old: {args.baseline_checkout}; interleaved A B A B")
         print(
             f"quiet: the processes during whose runs the others used < {QUIET:g} of a CPU "
-            "(the two CPUs slow each other down)"
+            "(the two CPUs slow each other down); call us: one Run.advance of no samples, "
+            "new/old"
         )
         print(
             f"{'controller':10} {'model':8} {'new us':>8} {'old us':>8} {'new RTF':>9} "
             f"{'old RTF':>9} {'new/old':>8} {'pairs: median, min..max':>24} "
-            f"{'quiet: n, new/old':>18}  verdict"
+            f"{'quiet: n, new/old':>18} {'call us':>11}  verdict"
         )
         for r in k:
             new, old = r["us"]["new"], r["us"].get("old")
             line = f"{r['controller']:10} {r['model']:8} {new:8.3f} "
             if old is None:
-                print(line + f"{'':>8} {_rtf(new):8.1f}x")
+                print(
+                    line
+                    + f"{'':>8} {_rtf(new):8.1f}x  (advance() call {r['call_us']['new']:.0f} us)"
+                )
                 continue
+            call = f"{r['call_us']['new']:.0f}/{r['call_us']['old']:.0f}"
             pairs = [o / n for n, o in zip(r["runs"]["new"], r["runs"]["old"], strict=True)]
             ratio, quiet = old / new, _quiet_ratio(r)
             counts = f"{r['quiet_runs']['new']}/{r['quiet_runs']['old']}"
@@ -434,7 +471,7 @@ def report(args: argparse.Namespace, k: list[dict], py: dict, rt: dict) -> None:
             print(
                 line + f"{old:8.3f} {_rtf(new):8.1f}x {_rtf(old):8.1f}x {ratio:8.3f} "
                 f"{statistics.median(pairs):11.3f}, {min(pairs):5.3f}..{max(pairs):5.3f} "
-                f"{counts:>11}, {quiet_s:>5}  {verdict}{same}"
+                f"{counts:>11}, {quiet_s:>5} {call:>11}  {verdict}{same}"
             )
     if py:
         print(
@@ -456,14 +493,18 @@ def report(args: argparse.Namespace, k: list[dict], py: dict, rt: dict) -> None:
     if rt:
         print(
             f"\nrealtime: lab up --mode realtime --duration {args.realtime_duration:g} "
-            f"--no-record, median of {args.realtime} rounds"
+            f"--no-record, median of {args.realtime} rounds (of those without a fallback, if "
+            "any: * ran into one, which then ran the rest)"
         )
         print(
             f"{'controller':28} {'late':>7} {'missing':>8} {'p50 us':>7} {'p99 us':>7} "
             f"{'ctl p50':>8} {'ctl p99':>8}  late per run"
         )
         for name, r in rt.items():
-            runs = " ".join(f"{x:.1%}" for x in r["late_runs"])
+            runs = " ".join(
+                f"{x:.1%}" + ("*" if fell else "")
+                for x, fell in zip(r["late_runs"], r["fell_back"], strict=True)
+            )
             print(
                 f"{name:28} {r['late']:7.1%} {r['missing']:8.1%} {r['p50_us']:7.0f} "
                 f"{r['p99_us']:7.0f} {r['controller_p50_us']:8.0f} {r['controller_p99_us']:8.0f}"
@@ -496,6 +537,12 @@ def main() -> None:
         help="each process waits up to this long for a quiet moment before timing (0: none)",
     )
     parser.add_argument("--trajectory", default="circle")
+    parser.add_argument(
+        "--span",
+        type=int,
+        default=0,
+        help="kernels: samples per Run.advance (lab tune's Scorer: 1000); 0: one, as lab sim",
+    )
     parser.add_argument("--duration", type=float, default=None, help="sim s (default: all)")
     parser.add_argument("--controllers", type=_names, default=list(BUILTINS))
     parser.add_argument("--models", type=_names, default=list(MODELS))
@@ -531,7 +578,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="lab-bench-cs-") as tmp:
         rt = realtime(args, Path(tmp)) if args.realtime > 0 else {}
     if args.json:
-        emit(rows(k, py, rt, args.baseline_checkout), kernels=k, python=py, realtime=rt)
+        emit(rows(k, py, rt), kernels=k, python=py, realtime=rt)
         return
     report(args, k, py, rt)
 

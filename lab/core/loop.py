@@ -21,6 +21,8 @@ from typing import Any
 import numba
 import numpy as np
 from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from lab.core import rig
 from lab.core.control import KERNEL, Controller, KernelController, Term, checked_duty
@@ -98,12 +100,33 @@ def actuate(
     rig.step(x, applied, dt, prig)
 
 
-def _loop_py(x, prig, kernel, pc, sc, ref_deg, dt, bounds, counts, measured, duty, terms, truth):
+@intrinsic
+def _call_kernel(typingctx, address, p, s, measured_deg, reference_deg, dt, duty, terms):
+    """Call the controller kernel at ``address`` (its numba entry point, :func:`_address`)."""
+    sig = types.void(types.intp, *KERNEL.args)
+
+    def codegen(context, builder, signature, args):
+        fnty = context.call_conv.get_function_type(types.void, KERNEL.args).as_pointer()
+        fn = builder.inttoptr(args[0], fnty)
+        status, _ = context.call_conv.call_function(builder, fn, types.void, KERNEL.args, args[1:])
+        with cgutils.if_unlikely(builder, status.is_error):
+            context.call_conv.return_status_propagate(builder, status)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+def _loop_py(x, prig, address, pc, sc, ref_deg, dt, bounds, counts, measured, duty, terms, truth):
     applied, measured_deg = np.zeros(2), np.zeros(2)
     for k in range(ref_deg.shape[0]):
         sense(x, prig, counts[k], measured[k], measured_deg, truth[k])
-        kernel(pc, sc, measured_deg, ref_deg[k], dt, duty[k], terms[k])
+        _call_kernel(address, pc, sc, measured_deg, ref_deg[k], dt, duty[k], terms[k])
+        for j in range(2):
+            if not np.isfinite(duty[k, j]):
+                return k  # the rig does not take it
+            duty[k, j] = min(max(duty[k, j], -1.0), 1.0)
         actuate(x, prig, measured[k], duty[k], bounds, applied, dt)
+    return -1
 
 
 _F1, _F2, _F3 = types.float64[::1], types.float64[:, ::1], types.float64[:, :, ::1]
@@ -111,11 +134,12 @@ _F1, _F2, _F3 = types.float64[::1], types.float64[:, ::1], types.float64[:, :, :
 
 @functools.cache
 def _loop() -> Any:
-    """The jitted loop of a kernel controller (compiled, or loaded from the cache, on first use)."""
-    signature = types.void(
+    """The jitted loop of a kernel controller (compiled, or loaded from the cache, on first use):
+    the samples of a span, until the first whose duty is not finite (its index; -1: none)."""
+    signature = types.int64(
         _F1,
         _F1,
-        types.FunctionType(KERNEL),
+        types.intp,
         _F1,
         _F2,
         _F2,
@@ -128,6 +152,14 @@ def _loop() -> Any:
         _F2,
     )
     return numba.njit(signature, cache=True)(_loop_py)
+
+
+@functools.cache
+def _address(kernel: Any) -> int:
+    """The entry point of a compiled controller kernel, which the loop calls directly (passing
+    the kernel itself would cost numba's slow argument typing, ~0.1 ms a call)."""
+    compiled = kernel.get_compile_result(KERNEL)
+    return int(compiled.library.get_pointer_to_function(compiled.fndesc.llvm_func_name))
 
 
 class Run:
@@ -197,25 +229,27 @@ class Run:
         counts, measured, duty, truth = self._counts, self._measured, self._duty, self._truth
         tel.stepped[k0:k1] = True
         if isinstance(c, KernelController):
-            _loop()(
-                self._x,
-                self._prig,
-                type(c).kernel,
-                c.p,
-                c.state,
-                self._ref_deg[k0:k1],
-                dt,
-                self._bounds,
-                counts[k0:k1],
-                measured[k0:k1],
-                duty[k0:k1],
-                tel.values[k0:k1],
-                truth[k0:k1],
-            )
-            bad = np.flatnonzero(~np.isfinite(duty[k0:k1]).all(axis=1))
-            if len(bad):
-                k = k0 + int(bad[0])
-                raise _failed(c, k, f"returned {duty[k]!r}, not two finite duties")
+            try:
+                bad = _loop()(
+                    self._x,
+                    self._prig,
+                    _address(type(c).kernel),
+                    c.p,
+                    c.state,
+                    self._ref_deg[k0:k1],
+                    dt,
+                    self._bounds,
+                    counts[k0:k1],
+                    measured[k0:k1],
+                    duty[k0:k1],
+                    tel.values[k0:k1],
+                    truth[k0:k1],
+                )
+            except Exception as exc:  # a kernel that raises (numba's ZeroDivisionError...)
+                raise _failed(c, k0, one_line(exc)) from None
+            if bad >= 0:
+                self.done = k0 + bad
+                raise _failed(c, k0 + bad, f"returned {duty[k0 + bad]!r}, not two finite duties")
         else:
             applied, measured_deg = np.zeros(2), np.zeros(2)
             for k in range(k0, k1):

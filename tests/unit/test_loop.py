@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from lab.core import rig
-from lab.core.control import Controller, Parameter, Term
-from lab.core.loop import Run, simulate
+from lab.core.control import Controller, KernelController, Parameter, Term, kernel
+from lab.core.loop import ControllerError, Run, simulate
 from lab.core.units import DEG_PER_RAD
 from lab.runplan import plan
 
@@ -70,3 +70,35 @@ def test_a_run_in_spans_equals_one_call(name: str) -> None:
     for field in ("counts", "measured", "duty", "truth"):
         np.testing.assert_array_equal(getattr(run.result, field), getattr(whole, field))
     np.testing.assert_array_equal(run.result.telemetry[0].values, whole.telemetry[0].values)
+
+
+@kernel
+def _overdriven(p, s, measured_deg, reference_deg, dt, duty, terms):
+    """Duty 1.5 on both joints, then NaN from sample p[0] on (s counts the samples)."""
+    s[0, 0] += 1.0
+    for j in range(2):
+        duty[j] = np.nan if s[0, 0] > p[0] else 1.5
+        terms[j, 0] = s[0, 0]
+
+
+class Overdriven(KernelController):
+    name = "overdriven"
+    parameters = (Parameter("nan_after", "", 50.0, (0.0, 1e9)),)
+    telemetry = (Term("n"),)
+    kernel = _overdriven
+    state_size = 1
+
+    def reset(self, duty0: np.ndarray) -> None:
+        self.state[:] = 0.0
+
+
+def test_a_kernel_s_duties_are_clipped_and_a_non_finite_one_stops_the_run() -> None:
+    p = plan("pid", "steps", "reduced", duration_s=0.2)
+    run = Run(p.config.rig, Overdriven(), p.reference, p.dt)
+    with pytest.raises(ControllerError, match="overdriven failed at sample 50: returned"):
+        run.advance(len(p.reference))
+    assert run.done == 50
+    np.testing.assert_array_equal(run.result.duty[:50], 1.0)
+    clipped = Run(p.config.rig, Overdriven({"nan_after": 1e9}), p.reference, p.dt)
+    clipped.advance(len(p.reference))
+    np.testing.assert_array_equal(clipped.result.duty, 1.0)
