@@ -258,9 +258,6 @@ def sim_tables(result: SimResult) -> dict[str, np.ndarray]:
     types = [msgs.REGISTRY[s] for s in FRAME_TOPICS] + list(telemetry)
     tables = {c.SUFFIX: np.zeros(n, msgs.dtype(c)) for c in types}
     for t in tables.values():
-        t.view(np.uint8).reshape(n, -1)[:, : len(msgs.CDR_LE)] = np.frombuffer(
-            msgs.CDR_LE, np.uint8
-        )
         t["sample"] = np.arange(n)
     ref = result.reference
     state, truth, r = tables[_STATE], tables[_TRUTH], tables[_REF]
@@ -275,6 +272,10 @@ def sim_tables(result: SimResult) -> dict[str, np.ndarray]:
         for i, term in enumerate(t.terms):
             tel[term.name] = t.values[:, :, i]
         tables[cls.SUFFIX] = tel[t.stepped]
+    for t in tables.values():  # last: a copy of rows need not keep the bytes between fields
+        t.view(np.uint8).reshape(len(t), -1)[:, : len(msgs.CDR_LE)] = np.frombuffer(
+            msgs.CDR_LE, np.uint8
+        )
     return tables
 
 

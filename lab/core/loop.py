@@ -116,6 +116,12 @@ def _call_kernel(typingctx, address, p, s, measured_deg, reference_deg, dt, duty
     return sig, codegen
 
 
+if numba.config.DISABLE_JIT:  # interpreted (bench/sim_speed.py's baseline): a plain call
+
+    def _call_kernel(kernel, p, s, measured_deg, reference_deg, dt, duty, terms):
+        kernel(p, s, measured_deg, reference_deg, dt, duty, terms)
+
+
 def _loop_py(x, prig, address, pc, sc, ref_deg, dt, bounds, counts, measured, duty, terms, truth):
     applied, measured_deg = np.zeros(2), np.zeros(2)
     for k in range(ref_deg.shape[0]):
@@ -158,6 +164,8 @@ def _loop() -> Any:
 def _address(kernel: Any) -> int:
     """The entry point of a compiled controller kernel, which the loop calls directly (passing
     the kernel itself would cost numba's slow argument typing, ~0.1 ms a call)."""
+    if numba.config.DISABLE_JIT:
+        return kernel  # what the interpreted _call_kernel takes
     compiled = kernel.get_compile_result(KERNEL)
     return int(compiled.library.get_pointer_to_function(compiled.fndesc.llvm_func_name))
 
