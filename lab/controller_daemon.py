@@ -34,8 +34,9 @@ def run(d: Daemon) -> None:
     references = bus.Tap(d.session, msgs.key(msgs.Reference, d.rig))
     command_pub = d.publisher(msgs.Command, bus.Flow.LOOP)
     kinds = {**{n: c.found.cls for n, c in plan.controllers.items()}, **FALLBACKS}
-    telemetry = {  # each controller's telemetry topic
-        n: (cls := msgs.telemetry_of(kind), d.publisher(cls, bus.Flow.TELEMETRY))
+    block = plan.config.run.telemetry_block
+    telemetry = {  # each controller's telemetry topic, in blocks
+        n: (cls := msgs.telemetry_of(kind), d.publisher(cls, bus.Flow.TELEMETRY, block))
         for n, kind in kinds.items()
     }
     active = plan.switchable()
@@ -46,6 +47,7 @@ def run(d: Daemon) -> None:
     join = ReferenceJoin(plan.config.run.lockstep_timeout_s)
 
     n = 0  # samples stepped
+    stepped = active.name  # the controller whose telemetry went last
 
     def on_switch(event: msgs.Event) -> None:
         # bad input from the bus is refused, not a fault of the run (lab up fails on faults)
@@ -97,7 +99,10 @@ def run(d: Daemon) -> None:
             put_ns = time.time_ns()
             stamp = msgs.stamp_from_ns(put_ns)
             command_pub.put(msgs.encode(msgs.Command(stamp, k, tuple(duty))), k)
-            cls, telemetry_pub = telemetry[active.name]
+            if active.name != stepped:  # the last one's block goes now, not at the end
+                telemetry[stepped][1].flush()
+                stepped = active.name
+            cls, telemetry_pub = telemetry[stepped]
             terms = msgs.telemetry_values(reference - measured, active.controller.terms)
             telemetry_pub.put(msgs.encode_values(cls, stamp, k, terms), k)
             transport.record(k, arrived_ns - msgs.stamp_to_ns(state.stamp))

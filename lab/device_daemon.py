@@ -1,6 +1,7 @@
 """The device: the simulated rig (MMP dynamics, encoder, PWM) as a process on the bus.
 
-Each sample k it publishes the encoder state k (and the simulator's truth), takes command k
+Each sample k it publishes the encoder state k (and the simulator's truth, in blocks of
+``[run] telemetry_block`` samples), takes command k
 and holds it for T (zero-order hold) within the soft limits, the same order as
 ``lab.core.loop``. Lockstep waits for each command, so the run equals ``lab sim`` bit for
 bit; realtime ticks at 1/T on the wall clock. Events are handled every sample, just before
@@ -38,7 +39,7 @@ def run(d: Daemon) -> None:
         bounds=rig.soft_bounds(plan.config.rig),
     )
     state_pub = d.publisher(msgs.RigState, bus.Flow.LOOP)
-    truth_pub = d.publisher(msgs.RigTruth, bus.Flow.TELEMETRY)
+    truth_pub = d.publisher(msgs.RigTruth, bus.Flow.TELEMETRY, run_cfg.telemetry_block)
     commands = bus.Latest(d.session, msgs.key(msgs.Command, d.rig))
     d.handlers[msgs.EventKind.ESTOP] = lambda event: d.report(loop.estop(event.daemon))
     try:

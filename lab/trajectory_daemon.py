@@ -5,7 +5,8 @@ at the start, then every ``POLL_S`` it looks at the newest state k and publishes
 reference up to k + WINDOW. The controller joins state and reference by sample index, so the
 trajectory adds no hop to the loop's critical path (device -> controller -> device), and by
 polling rather than waking on each state it leaves the loop's CPU to the loop. WINDOW /
-POLL_S bounds the loop rate it keeps ahead of: 50 kHz.
+POLL_S bounds the loop rate it keeps ahead of: 50 kHz. They travel in blocks of up to BLOCK
+samples a message.
 """
 
 from __future__ import annotations
@@ -18,13 +19,14 @@ from lab.runtime.daemon import Daemon
 
 WINDOW = 1000  # samples published ahead of the rig's latest state
 POLL_S = 0.02  # how often it looks at the rig's progress
+BLOCK = 100  # references a message at most (each look sends what it owes in blocks)
 
 
 def run(d: Daemon) -> None:
     ref = d.run.plan.reference
     n = len(ref)
     states = bus.Latest(d.session, msgs.key(msgs.RigState, d.rig))
-    pub = d.publisher(msgs.Reference, bus.Flow.LOOP)
+    pub = d.publisher(msgs.Reference, bus.Flow.LOOP, BLOCK)
     sent = 0
 
     def publish_to(last: int) -> None:
@@ -37,6 +39,7 @@ def run(d: Daemon) -> None:
             )
             pub.put(msgs.encode(message), k)
             sent += 1
+        pub.flush()
 
     try:
         d.ready()

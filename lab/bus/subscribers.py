@@ -7,6 +7,12 @@ under congestion they lose samples (the recorder counts gaps) but never delay th
 The sample index travels as an 8-byte little-endian attachment (the recorder needs no
 decoding for ``sequence``); every put carries zenoh's HLC timestamp.
 
+Blocks: a publisher of ``block`` > 1 samples puts them ``block`` at a time, as one zenoh
+message (attachment :data:`_BLOCK`; payload, for each sample: its index and put time as two
+little-endian uint64, its length as a uint32, its bytes), so the loop's processes put only
+state and command every sample. Every subscriber here hands a block over as the samples it
+holds, each with its own index and put time: a consumer sees one sample per sample.
+
 Subscribers: ``Latest`` (the loop) blocks in zenoh's own channel with the GIL released,
 with timeouts added by a watchdog; ``Fifo`` (the recorder) is a direct callback on zenoh's
 network thread (``indirect=False``: no Python thread, so an unclosed one never keeps the
@@ -16,8 +22,10 @@ interpreter alive) into an unbounded queue.
 from __future__ import annotations
 
 import queue
+import struct
 import threading
 import time
+from collections.abc import Iterator
 from enum import Enum
 from typing import NamedTuple
 
@@ -35,9 +43,13 @@ class Flow(Enum):
 
 
 class Publisher(Declared):
-    """Puts bytes on one key; ``seq`` (the sample index) travels as the attachment."""
+    """Puts bytes on one key; ``seq`` (the sample index) travels as the attachment. With
+    ``block`` > 1 the samples wait until ``block`` of them go as one message (or ``flush``,
+    or ``close``)."""
 
-    def __init__(self, session: zenoh.Session, key_expr: str, flow: Flow, encoding: str) -> None:
+    def __init__(
+        self, session: zenoh.Session, key_expr: str, flow: Flow, encoding: str, block: int = 1
+    ) -> None:
         congestion, priority = flow.value
         self.key = key_expr
         self._pub = session.declare_publisher(
@@ -46,11 +58,29 @@ class Publisher(Declared):
             congestion_control=congestion,
             priority=priority,
         )
+        self._block = block
+        self._held: list[bytes] = []
         super().__init__(self._pub)
 
     def put(self, payload: bytes, seq: int | None = None) -> None:
-        """Publish ``payload``; ``seq`` must be in 0 .. 2**64 - 1."""
-        self._pub.put(payload, attachment=None if seq is None else seq.to_bytes(8, "little"))
+        """Publish ``payload``; ``seq`` must be in 0 .. 2**64 - 1 (in a block: given)."""
+        if self._block == 1:
+            self._pub.put(payload, attachment=None if seq is None else seq.to_bytes(8, "little"))
+            return
+        self._held.append(_ENTRY.pack(seq, time.time_ns(), len(payload)) + payload)
+        if len(self._held) >= self._block:
+            self.flush()
+
+    def flush(self) -> None:
+        """Put the samples a block holds now, if any, as one message."""
+        if self._held:
+            self._pub.put(b"".join(self._held), attachment=_BLOCK)
+            self._held = []
+
+    def close(self) -> None:
+        if self._open:
+            self.flush()
+        super().close()
 
     def wait_matched(self, timeout: float) -> bool:
         """Wait up to ``timeout`` s until a subscriber matches (puts before that are lost)."""
@@ -85,20 +115,43 @@ class Received(NamedTuple):
         return "unknown" if self.timestamp is None else str(self.timestamp.get_id())
 
 
-def _received(sample: zenoh.Sample) -> Received:
+def _received(sample: zenoh.Sample) -> list[Received]:
+    """The samples a zenoh sample holds: itself, or each of a block's."""
     now = time.time_ns()
     attachment = sample.attachment
     stamp = sample.timestamp
-    return Received(
-        str(sample.key_expr),
-        sample.payload.to_bytes(),
-        None if attachment is None else int.from_bytes(attachment.to_bytes(), "little"),
-        None if stamp is None else stamp.get_time_as_ntp64().as_nanos(),
-        now,
-        stamp,
-    )
+    key, payload = str(sample.key_expr), sample.payload.to_bytes()
+    raw = None if attachment is None else attachment.to_bytes()
+    if raw == _BLOCK:
+        return list(_unpacked(key, payload, now, stamp))
+    return [
+        Received(
+            key,
+            payload,
+            None if raw is None else int.from_bytes(raw, "little"),
+            None if stamp is None else stamp.get_time_as_ntp64().as_nanos(),
+            now,
+            stamp,
+        )
+    ]
 
 
+def _unpacked(
+    key: str, block: bytes, now: int, stamp: zenoh.Timestamp | None
+) -> Iterator[Received]:
+    """A block's samples, up to the first that is cut short (a stranger's bytes: no error)."""
+    at = 0
+    while at + _ENTRY.size <= len(block):
+        seq, sent_ns, size = _ENTRY.unpack_from(block, at)
+        at += _ENTRY.size
+        if at + size > len(block):
+            return
+        yield Received(key, block[at : at + size], seq, sent_ns, now, stamp)
+        at += size
+
+
+_BLOCK = b"\x00block"  # the attachment of a block of samples
+_ENTRY = struct.Struct("<QQI")  # a block's sample: index, put time (ns since the epoch), length
 _WAKE = b"\x00wake"  # attachment of the session-local samples that end a Latest.get at its timeout
 
 
@@ -128,7 +181,8 @@ class Fifo(Declared):
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         if _wake_ticket(sample) is None:  # a Latest of this session may wake itself on a key we see
-            self._queue.put(_received(sample))
+            for r in _received(sample):
+                self._queue.put(r)
 
     def get(self, timeout: float | None) -> Received | None:
         """The next sample, waiting up to ``timeout`` s (None: forever); None on timeout."""
@@ -165,7 +219,7 @@ class Tap(Declared):
         out = []
         while (sample := self._sub.try_recv()) is not None:
             if _wake_ticket(sample) is None:
-                out.append(_received(sample))
+                out.extend(_received(sample))
         return out
 
 
@@ -208,7 +262,8 @@ class Latest(Declared):
             sample = self._wait(timeout)
             if sample is not None:
                 sample = self._drain() or sample
-        return None if sample is None else _received(sample)
+        got = [] if sample is None else _received(sample)
+        return got[-1] if got else None
 
     def _drain(self) -> zenoh.Sample | None:
         newest = None

@@ -126,9 +126,10 @@ class Daemon:
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         self.stop.set()
 
-    def publisher(self, cls: type[msgs.Message], flow: bus.Flow) -> bus.Publisher:
+    def publisher(self, cls: type[msgs.Message], flow: bus.Flow, block: int = 1) -> bus.Publisher:
+        """A publisher of ``cls`` on this rig, ``block`` samples a message."""
         encoding = "application/json" if cls.ENCODING == "json" else "application/cdr"
-        return bus.Publisher(self.session, msgs.key(cls, self.rig), flow, encoding)
+        return bus.Publisher(self.session, msgs.key(cls, self.rig), flow, encoding, block)
 
     def emit(self, kind: msgs.EventKind, sample: int = 0, **detail: Any) -> None:
         """Publish an event of this daemon, stamped now."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import socket
+import struct
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -26,6 +27,7 @@ from lab.bus import (
     Presence,
     Publisher,
     Relay,
+    Tap,
     TlsConfig,
     alive,
     credentials,
@@ -106,6 +108,53 @@ def test_fifo_receives_a_burst_without_loss_in_order(hub: BusConfig, sessions: O
     first = got[0]
     assert first is not None and first.sent_ns is not None
     assert abs(first.received_ns - first.sent_ns) < 5e9  # both UNIX-epoch ns on one clock
+
+
+def test_a_block_arrives_as_its_samples_at_every_subscriber(
+    hub: BusConfig, sessions: OpenBus
+) -> None:
+    a, b = sessions(hub), sessions(joiner(hub))
+    key = rig_key(hub.rig, "rig/truth")
+    with (
+        Fifo(b, rig_key(hub.rig, "**")) as fifo,
+        Tap(b, key) as tap,
+        Latest(b, key) as latest,
+        Publisher(a, key, Flow.TELEMETRY, CDR, block=20) as pub,
+        Publisher(a, rig_key(hub.rig, "fence"), Flow.TELEMETRY, CDR) as fence_pub,
+    ):
+        assert pub.wait_matched(WAIT) and fence_pub.wait_matched(WAIT)
+        before = time.time_ns()
+        for i in range(50):  # two whole blocks; ten samples wait for a flush
+            pub.put(payload(i) * (i % 3 + 1), seq=i)
+        fence_pub.put(b"")  # same link and priority: arrives after both blocks
+        got = [fifo.get(WAIT) for _ in range(41)]
+        assert got[-1] is not None and got[-1].key == rig_key(hub.rig, "fence")
+        newest = latest.poll()
+        assert newest is not None and newest.seq == 39
+        pub.close()  # flushes the ten
+        rest = [fifo.get(WAIT) for _ in range(10)]
+        assert fifo.get(0) is None
+        taken, deadline = tap.take(), time.monotonic() + WAIT
+        while len(taken) < 50 and time.monotonic() < deadline:  # zenoh queued them with the rest
+            taken += tap.take()
+    samples = [r for r in got[:-1] + rest if r is not None]
+    assert [r.seq for r in samples] == list(range(50)) == [r.seq for r in taken]
+    assert all(r.payload == payload(r.seq) * (r.seq % 3 + 1) for r in samples if r.seq is not None)
+    stamps = [r.sent_ns for r in samples if r.sent_ns is not None]
+    assert len(stamps) == 50 and stamps == sorted(stamps) and before <= stamps[0]
+
+
+def test_a_cut_block_gives_the_samples_it_holds_whole(hub: BusConfig, sessions: OpenBus) -> None:
+    a, b = sessions(hub), sessions(joiner(hub))
+    key = rig_key(hub.rig, "rig/truth")
+    whole = struct.pack("<QQI", 7, 1, 3) + b"abc"
+    with Fifo(b, key) as fifo, Publisher(a, key, Flow.TELEMETRY, CDR) as pub:
+        assert pub.wait_matched(WAIT)
+        pub._pub.put(whole + struct.pack("<QQI", 8, 1, 99) + b"de", attachment=b"\x00block")
+        pub.put(b"after", seq=9)
+        first, after = fifo.get(WAIT), fifo.get(WAIT)
+    assert first is not None and (first.seq, first.payload) == (7, b"abc")
+    assert after is not None and (after.seq, after.payload) == (9, b"after")
 
 
 def test_latest_in_lockstep_round_trips_loses_nothing(hub: BusConfig, sessions: OpenBus) -> None:
