@@ -14,10 +14,11 @@ it ends, it leaves the PWM at 0 V.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 from lab import bus
+from lab.core import host, rig, warm
 from lab.core import messages as msgs
-from lab.core import rig, warm
 from lab.core.device import DeviceLoop
 from lab.runtime.daemon import Daemon
 
@@ -47,6 +48,7 @@ def run(d: Daemon) -> None:
         d.ready()
         d.wait_start()
         loop.start(time.monotonic_ns(), time.time_ns())
+        before = _cpu_times()
         for k in range(n):
             counts, angles = plant.encoder()
             now = time.time_ns()
@@ -78,9 +80,18 @@ def run(d: Daemon) -> None:
                 break
             if realtime and (pause := loop.tick_ns(k + 1) - time.monotonic_ns()) > 0:
                 time.sleep(pause / 1e9)
-        d.report(loop.finished())
+        finished = loop.finished()
+        steal = host.steal_share(before, _cpu_times())
+        d.report(finished._replace(detail={**finished.detail, "host_steal": steal}))
     finally:
         plant.output_off()
         commands.close()
         state_pub.close()
         truth_pub.close()
+
+
+def _cpu_times() -> host.CpuTimes | None:
+    try:
+        return host.cpu_times(Path("/proc/stat").read_text())
+    except OSError:
+        return None

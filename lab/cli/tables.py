@@ -9,7 +9,7 @@ from rich.console import Console
 from rich.measure import Measurement
 from rich.table import Table
 
-from lab.core import durations
+from lab.core import durations, host
 from lab.core.metrics import LABELS
 
 
@@ -60,6 +60,16 @@ def loop_lines(loop: Mapping[str, Any]) -> list[str]:
         f"{loop['missing_commands']} missing commands, state->command latency "
         f"p50 {_us(loop['latency_p50_us'])} p99 {_us(loop['latency_p99_us'])}"
     ]
+    steal = loop.get("host_steal")
+    if steal is not None:
+        lines.append(
+            f"host steal {steal:.1%} of the CPUs' time over the run"
+            + (
+                ": the host machine, not the lab, took that time (late commands are likely its)"
+                if steal > host.HIGH_STEAL
+                else ""
+            )
+        )
     path = loop.get("path") or {}
     stages = dict(zip(("state in", "controller", "command back"), durations.PATH))
     if any(v is not None for v in path.values()):

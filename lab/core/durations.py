@@ -54,7 +54,14 @@ def path(*details: Mapping[str, Any]) -> dict[str, Any]:
     return {key: next((d[key] for d in details if key in d), None) for key in keys}
 
 
-LOOP_KEYS = ("samples", "late_commands", "missing_commands", "latency_p50_us", "latency_p99_us")
+LOOP_KEYS = (
+    "samples",
+    "late_commands",
+    "missing_commands",
+    "latency_p50_us",
+    "latency_p99_us",
+    "host_steal",
+)
 """What the device's ``finished`` event says of the loop."""
 
 

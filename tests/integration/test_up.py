@@ -61,6 +61,7 @@ LOOP_KEYS = {
     "missing_commands",
     "latency_p50_us",
     "latency_p99_us",
+    "host_steal",
     "path",
 }
 CDR_TYPES = tuple(c for c in msgs.TYPES if c.ENCODING == "cdr")
@@ -335,6 +336,7 @@ def test_lockstep_summary_has_the_keys_of_lab_sim_and_the_loop(
     assert loop.keys() == LOOP_KEYS
     assert (loop["samples"], loop["late_commands"], loop["missing_commands"]) == (n, 0, 0)
     assert 0 < loop["latency_p50_us"] <= loop["latency_p99_us"]
+    assert 0 <= loop["host_steal"] < 1  # of the CPUs' time over the run (/proc/stat)
     assert "faults" not in out
 
 
