@@ -32,7 +32,9 @@ import time
 from pathlib import Path
 
 from harness import ROOT, emit, lab_env, row
-from pingpong import OVER_NS, cpu_list, free_port, measure
+from pingpong import cpu_list, free_port, measure
+
+from lab.runtime.latency import tick
 
 TICK = os.sysconf("SC_CLK_TCK")
 DAEMONS = ("device", "controller")  # the loop pair
@@ -131,32 +133,6 @@ def _shares(samples, names, wall_s: float, step: float) -> dict[str, float | Non
     return {names.get(pid, str(pid)): (end[pid] - start[1][pid]) / TICK / span for pid in end}
 
 
-def tick(seconds: float, cpus: list[int] | None) -> dict:
-    """The bare 1 kHz Python loop, in a spawned process pinned to ``cpus``."""
-    argv = [sys.executable, __file__, "--tick", str(seconds)]
-    argv += ["--loop-cpus", ",".join(map(str, cpus)) if cpus else "none"]
-    return json.loads(subprocess.run(argv, check=True, stdout=subprocess.PIPE, text=True).stdout)
-
-
-def _tick_child(seconds: float) -> dict:
-    import numpy as np
-
-    period, late = 1_000_000, []
-    t0 = time.monotonic_ns() + period
-    t_end, cpu0 = t0 + int(seconds * 1e9), time.process_time_ns()
-    k = 0
-    while (deadline := t0 + k * period) < t_end:
-        if (pause := deadline - time.monotonic_ns()) > 0:
-            time.sleep(pause / 1e9)
-        late.append(time.monotonic_ns() - deadline)
-        k += 1
-    cpu = (time.process_time_ns() - cpu0) / (time.monotonic_ns() - t0 + period)
-    lat = np.asarray(late, dtype=np.float64)
-    p50, p99 = np.percentile(lat, [50, 99]) / 1e3
-    over = float((lat > OVER_NS).mean())
-    return {"wakes": k, "p50_us": p50, "p99_us": p99, "over_0p8ms": over, "cpu_share": cpu}
-
-
 def repeat(args: argparse.Namespace) -> dict:
     """One lab run, then the two baselines on the CPUs its loop pair ran on."""
     with tempfile.TemporaryDirectory(prefix="loop-rt-") as tmp:
@@ -206,13 +182,7 @@ def main() -> None:
     parser.add_argument("--rig", default=f"bench-rt-{os.getpid()}")
     parser.add_argument("--sample-s", type=float, default=0.25, help="/proc sampling period")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--tick", type=float, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if args.tick is not None:  # the child of tick(): pin, then loop
-        if cpus := _cpus(args.loop_cpus):
-            os.sched_setaffinity(0, cpus)
-        sys.stdout.write(json.dumps(_tick_child(args.tick)) + "\n")
-        return
     runs = [repeat(args) for _ in range(args.repeats)]
     flats = [_flat(r) for r in runs]
     keys = dict.fromkeys(k for f in flats for k in f)  # in order, every repeat's numbers
@@ -248,7 +218,7 @@ def rows(args: argparse.Namespace, s: dict) -> list[dict[str, str]]:
         row(
             f"{run}: commands over 0.8 ms",
             _fmt(s.get("lab.late_fraction"), "%"),
-            f"ping-pong {_fmt(s.get('pingpong.over_0p8ms'), '%')}",
+            f"ping-pong {_fmt(s.get('pingpong.over_deadline'), '%')}",
             "",
         )
     ]
@@ -281,7 +251,7 @@ def report(args: argparse.Namespace, s: dict) -> None:
     )
     print(f"baselines on CPUs {s['loop_cpus'] or 'any (not pinned)'}; lab placement: {placement}")
     print(f"{'':18}{'lab state->cmd':>15}{'ping-pong RTT':>14}{'lab/bare':>9}{'tick late':>10}")
-    late = ("lab.late_fraction", "pingpong.over_0p8ms", "tick.over_0p8ms")
+    late = ("lab.late_fraction", "pingpong.over_deadline", "tick.over_deadline")
     late = [_fmt(s.get(k), "%") for k in late]
     print(f"{'over 0.8 ms':18}{late[0]:>15}{late[1]:>14}{'':>9}{late[2]:>10}")
     for q in ("p50", "p99"):

@@ -1,12 +1,12 @@
 """The `lab` command line (typer), one module per verb group.
 
-``run`` (sim, up, daemon), ``view`` (echo, status, switch, stop, estop, view), ``recordings``
-(info, report, compare, recover, replay), ``model`` (identify, tune), ``security``
-(certificates); ``options`` holds the
-option types they share and ``tables`` the metrics table. Every error a user can cause ends
-in one line on stderr naming the problem and exit code 2; a run that fails ends with exit
-code 1, an e-stopped run with 3 (``lab.runtime.up.ESTOP_EXIT``), Ctrl-C with 130, SIGTERM
-with 143. Commands import what they need when they run, so that `lab sim` never loads zenoh.
+``run`` (sim, up, daemon, latency), ``view`` (echo, status, switch, stop, estop, view),
+``recordings`` (info, report, compare, recover, replay), ``model`` (identify, tune),
+``security`` (certificates); ``options`` holds the option types they share and ``tables``
+the metrics table. Every error a user can cause ends in one line on stderr naming the
+problem and exit code 2; a run that fails ends with exit code 1, an e-stopped run with 3
+(``lab.runtime.up.ESTOP_EXIT``), Ctrl-C with 130, SIGTERM with 143. Commands import what
+they need when they run, so that `lab sim` never loads zenoh.
 """
 
 from __future__ import annotations
@@ -80,6 +80,7 @@ for command in (
     run.sim,
     run.up,
     run.daemon,
+    run.latency,
     view.echo,
     view.status,
     view.switch,

@@ -232,3 +232,42 @@ def daemon(
         return serve(name.value, run, lambda d: recorder.run(d, options, standby=standby))
     module = importlib.import_module(f"lab.{name.value}_daemon")
     return serve(name.value, run, module.run)
+
+
+def latency(
+    duration: Annotated[
+        float, typer.Option("--duration", min=0.1, help="Seconds of each measurement.")
+    ] = 5.0,
+    config: ConfigOpt = None,
+    json_out: JsonOpt = False,
+) -> int:
+    """Can this host hold the loop? The bare tick and zenoh ping-pong at T on the loop's CPUs.
+
+    Exit code 0 when it holds T with margin, 1 when it does not (the reasons printed).
+    """
+    from lab import config as lab_config
+    from lab.runtime.latency import host_check
+
+    out = host_check(lab_config.load(config), duration)
+    if json_out:
+        sys.stdout.write(json.dumps(out) + "\n")
+        return 0 if out["holds"] else 1
+    t_ms, tk, pp = out["sample_time_s"] * 1e3, out["tick"], out["pingpong"]
+    where = f"CPUs {out['loop_cpus']}" if out["loop_cpus"] else "unplaced"
+    typer.echo(
+        f"tick every {t_ms:g} ms ({where}): {tk['wakes']} wakes, late p50 {tk['p50_us']:.0f} us,"
+        f" p99 {tk['p99_us']:.0f} us, max {tk['max_us']:.0f} us"
+    )
+    if pp["round_trips"]:
+        typer.echo(
+            f"zenoh ping-pong every {t_ms:g} ms ({where}): {pp['round_trips']} round trips, "
+            f"p50 {pp['p50_us']:.0f} us, p99 {pp['p99_us']:.0f} us, max {pp['max_us']:.0f} us, "
+            f"{pp['over_deadline']:.2%} over the {out['deadline_us']:.0f} us deadline"
+        )
+    if out["host_steal"] is not None:
+        typer.echo(f"host steal {out['host_steal']:.1%} of the CPUs' time")
+    if out["holds"]:
+        typer.echo(f"this host holds T = {t_ms:g} ms with margin")
+        return 0
+    typer.echo(f"this host does not hold T = {t_ms:g} ms with margin: {'; '.join(out['reasons'])}")
+    return 1

@@ -1,0 +1,320 @@
+"""`lab latency`: can this host hold the loop? The bare tick and the bare zenoh ping-pong.
+
+Two measurements with the run's placement (``[run] cpus``, ``realtime_priority``: the loop
+pair's CPUs) and sample time T, each in fresh interpreters (``python -m
+lab.runtime.latency --role ...``, never forked), and the host's steal over them:
+
+- the tick: one process sleeping to absolute deadlines every T, as the device does, and how
+  late it wakes (the scheduling limit);
+- the ping-pong: two zenoh peers over tcp/127.0.0.1 (multicast scouting off), the "device"
+  putting a 56-byte ping every T (or back to back) and the "controller" answering it, both
+  with CongestionControl.BLOCK and Priority.REAL_TIME, read with a RingChannel and a blocking
+  ``recv()``: the loop's path with none of its work (the transport limit).
+
+The host holds T with margin when the ping-pong's round trips over the device's deadline
+(``[run] command_deadline`` of T) are at most :data:`MARGIN_LATE`, the tick's p99 lateness
+at most a quarter of T, and the host stole at most ``lab.core.host.HIGH_STEAL``.
+``bench/pingpong.py`` and ``bench/loop_realtime.py`` measure with these functions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lab import config
+from lab.core import host
+from lab.runtime import placement
+
+PING = struct.Struct("<Bxxxxxxxq40x")  # phase, sequence number: 56 bytes
+WARM, MEASURE, STOP = 0, 1, 2
+WARMUP_ROUND_TRIPS = 200
+KEY_PING, KEY_PONG = "bench/pingpong/ping", "bench/pingpong/pong"
+READY_TIMEOUT_S = 20.0
+MARGIN_LATE = 0.005  # the bare round trips over the deadline a host with margin allows
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing uses now, nor the next one (a lab hub's viewers
+    listen there)."""
+    while True:
+        with socket.socket() as s, socket.socket() as after:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+            try:
+                after.bind(("127.0.0.1", port + 1))
+            except OSError:
+                continue
+            return port
+
+
+def _session(port: int, listen: bool, credentials: str | None = None, auth: bool = False) -> Any:
+    """A bare zenoh peer, or (``credentials`` given) one as lab opens it, authenticated or not."""
+    import zenoh
+
+    endpoint = f"tcp/127.0.0.1:{port}"
+    if credentials is None:
+        endpoints = {"listen" if listen else "connect": {"endpoints": [endpoint]}}
+        conf: dict[str, Any] = {"mode": "peer", "scouting": {"multicast": {"enabled": False}}}
+        conf |= endpoints
+        if not listen:  # a peer's default listener is tcp/[::]:0, every interface
+            conf["listen"] = {"endpoints": ["tcp/127.0.0.1:0"]}
+    else:
+        from lab.bus import BusConfig, TlsConfig, zenoh_config
+        from lab.bus.credentials import load
+
+        listen_at = (endpoint,) if listen else ("tcp/127.0.0.1:0",)
+        connect = () if listen else (endpoint,)
+        cfg = BusConfig("bench", listen_at, connect, credentials, "auto", TlsConfig("", "", ""))
+        conf = zenoh_config(cfg, load(credentials, "bench"))
+        if not auth:
+            del conf["transport"], conf["access_control"]
+    return zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
+
+
+def _publisher(session: Any, key: str) -> Any:
+    import zenoh
+
+    return session.declare_publisher(
+        key, congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.REAL_TIME
+    )
+
+
+def _wait_matching(pub: Any) -> None:
+    deadline = time.monotonic() + READY_TIMEOUT_S
+    while not pub.matching_status.matching:
+        if time.monotonic() > deadline:
+            sys.exit("latency: the other process never subscribed")
+        time.sleep(0.005)
+
+
+def _controller(port: int, credentials: str | None, auth: bool) -> dict[str, Any]:
+    import zenoh
+
+    with _session(port, True, credentials, auth) as session:
+        pub = _publisher(session, KEY_PONG)
+        _wait_matching(pub)  # the device reads pongs before we take pings
+        sub = session.declare_subscriber(KEY_PING, zenoh.handlers.RingChannel(1))
+        cpu0 = wall0 = None
+        while True:
+            ping = sub.recv().payload.to_bytes()
+            if ping[0] == MEASURE and cpu0 is None:
+                cpu0, wall0 = time.process_time_ns(), time.monotonic_ns()
+            pub.put(ping)
+            if ping[0] == STOP:  # answered too: the device closes only once we have it
+                break
+        cpu, wall = time.process_time_ns(), time.monotonic_ns()
+        sub.undeclare()
+        pub.undeclare()
+    return {"cpu_share": (cpu - cpu0) / (wall - wall0) if cpu0 is not None and wall0 else None}
+
+
+def _device(
+    port: int, seconds: float, rate: float, credentials: str | None, auth: bool
+) -> dict[str, Any]:
+    import zenoh
+
+    period = round(1e9 / rate) if rate > 0 else 0
+    with _session(port, False, credentials, auth) as session:
+        sub = session.declare_subscriber(KEY_PONG, zenoh.handlers.RingChannel(1))
+        pub = _publisher(session, KEY_PING)
+        _wait_matching(pub)
+        rtts: list[int] = []
+        k = -WARMUP_ROUND_TRIPS
+        t0 = time.monotonic_ns() + WARMUP_ROUND_TRIPS * period
+        t_end = cpu0 = wall0 = None
+        while True:
+            if k == 0:  # re-anchor the deadlines after the warm-up
+                cpu0, t0 = time.process_time_ns(), time.monotonic_ns()
+                wall0, t_end = t0, t0 + int(seconds * 1e9)
+            if period and (pause := t0 + k * period - time.monotonic_ns()) > 0:
+                time.sleep(pause / 1e9)
+            sent = time.monotonic_ns()
+            if t_end is not None and sent >= t_end:
+                break
+            pub.put(PING.pack(MEASURE if k >= 0 else WARM, k))
+            pong = sub.recv().payload.to_bytes()
+            if k >= 0:
+                rtts.append(time.monotonic_ns() - sent)
+            if PING.unpack(pong)[1] != k:
+                sys.exit(f"latency: pong {PING.unpack(pong)[1]} answered ping {k}")
+            k += 1
+        cpu, wall = time.process_time_ns(), time.monotonic_ns()
+        pub.put(PING.pack(STOP, k))
+        sub.recv()
+        sub.undeclare()
+        pub.undeclare()
+    assert cpu0 is not None and wall0 is not None
+    return {"rtt_ns": rtts, "wall_ns": wall - wall0, "cpu_share": (cpu - cpu0) / (wall - wall0)}
+
+
+def _tick(seconds: float, period_ns: int) -> dict[str, Any]:
+    late = []
+    t0 = time.monotonic_ns() + period_ns
+    t_end, cpu0 = t0 + int(seconds * 1e9), time.process_time_ns()
+    k = 0
+    while (deadline := t0 + k * period_ns) < t_end:
+        if (pause := deadline - time.monotonic_ns()) > 0:
+            time.sleep(pause / 1e9)
+        late.append(time.monotonic_ns() - deadline)
+        k += 1
+    cpu = (time.process_time_ns() - cpu0) / (time.monotonic_ns() - t0 + period_ns)
+    return {"late_ns": late, "cpu_share": cpu}
+
+
+def _children(roles: dict[str, list[str]], cpus: list[int] | None, timeout: float) -> dict:
+    """Run ``python -m lab.runtime.latency --role R ARGS`` for each role at once, pinned to
+    ``cpus``; their JSON outputs by role. RuntimeError naming one that failed."""
+    argv = [sys.executable, "-m", "lab.runtime.latency"]
+    if cpus:
+        argv += ["--cpus", ",".join(map(str, cpus))]
+    procs = {}
+    try:
+        for role, extra in roles.items():
+            procs[role] = subprocess.Popen(
+                [*argv, "--role", role, *extra], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE
+            )
+        outs = {}
+        for role in reversed(list(roles)):
+            stdout, _ = procs[role].communicate(timeout=timeout)
+            if procs[role].returncode != 0:
+                raise RuntimeError(f"latency {role} exited with {procs[role].returncode}")
+            outs[role] = json.loads(stdout)
+        return outs
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+
+def _percentiles(ns: list[int], over_ns: float) -> dict[str, float | None]:
+    x = np.asarray(ns, dtype=np.float64)
+    if not len(x):
+        return {"p50_us": None, "p99_us": None, "max_us": None, "over_deadline": None}
+    p50, p99 = np.percentile(x, [50, 99]) / 1e3
+    return {
+        "p50_us": float(p50),
+        "p99_us": float(p99),
+        "max_us": float(x.max()) / 1e3,
+        "over_deadline": float((x > over_ns).mean()),
+    }
+
+
+def measure(
+    seconds: float,
+    rate: float = 1000.0,
+    loop_cpus: list[int] | None = None,
+    credentials: str | None = None,
+    auth: bool = False,
+    deadline_s: float = 0.8e-3,
+) -> dict[str, Any]:
+    """The ping-pong for ``seconds`` (after a warm-up) at ``rate`` Hz (0: back to back): round
+    trips, their percentiles (us) and share over ``deadline_s``, and each process's CPU share
+    of one core; with a ``credentials`` file, between sessions as lab opens them."""
+    keys = [] if credentials is None else ["--credentials", credentials]
+    keys += ["--port", str(free_port()), *(["--authenticated"] if auth else [])]
+    roles = {"controller": keys, "device": [*keys, "--seconds", str(seconds), "--rate", str(rate)]}
+    outs = _children(roles, loop_cpus, seconds + 2 * READY_TIMEOUT_S + 10)
+    rtt, wall_ns = outs["device"]["rtt_ns"], outs["device"]["wall_ns"]
+    return {
+        "rate_hz": rate,
+        "seconds": seconds,
+        "loop_cpus": loop_cpus,
+        "round_trips": len(rtt),
+        **_percentiles(rtt, deadline_s * 1e9),
+        "round_trips_per_s": len(rtt) / (wall_ns / 1e9),
+        "cpu_share": {role: out["cpu_share"] for role, out in outs.items()},
+    }
+
+
+def tick(seconds: float, cpus: list[int] | None, period_s: float = 1e-3) -> dict[str, Any]:
+    """The bare tick every ``period_s`` for ``seconds``, pinned to ``cpus``: how late it woke
+    (us; the share over 0.8 of the period) and its CPU share of one core."""
+    args = ["--seconds", str(seconds), "--period", repr(period_s)]
+    out = _children({"tick": args}, cpus, seconds + 10)["tick"]
+    return {
+        "wakes": len(out["late_ns"]),
+        **_percentiles(out["late_ns"], 0.8 * period_s * 1e9),
+        "cpu_share": out["cpu_share"],
+    }
+
+
+def host_check(cfg: config.LabConfig, seconds: float) -> dict[str, Any]:
+    """The tick and the ping-pong at the run's T on the loop pair's CPUs, the host's steal
+    over both, and the verdict: ``holds`` and the ``reasons`` it does not."""
+    cpus = placement.allowed()
+    parts = None if cpus is None else placement.split(cfg.run.cpus, cpus)
+    loop_cpus = sorted(parts[0]) if parts else None
+    period = cfg.run.sample_time_s
+    before = _cpu_times()
+    tk = tick(seconds, loop_cpus, period)
+    pp = measure(seconds, 1 / period, loop_cpus, deadline_s=cfg.run.command_deadline * period)
+    steal = host.steal_share(before, _cpu_times())
+    reasons = []
+    if pp["over_deadline"] is None or pp["over_deadline"] > MARGIN_LATE:
+        reasons.append(
+            f"{pp['over_deadline']:.1%} of the bare round trips over the deadline"
+            if pp["over_deadline"] is not None
+            else "no round trip"
+        )
+    if tk["p99_us"] is None or tk["p99_us"] > period * 1e6 / 4:
+        reasons.append(f"the tick wakes up to {tk['p99_us']:.0f} us late (p99)")
+    if steal is not None and steal > host.HIGH_STEAL:
+        reasons.append(f"the host stole {steal:.1%} of the CPUs' time")
+    return {
+        "sample_time_s": period,
+        "deadline_us": cfg.run.command_deadline * period * 1e6,
+        "loop_cpus": loop_cpus,
+        "tick": tk,
+        "pingpong": pp,
+        "host_steal": steal,
+        "holds": not reasons,
+        "reasons": reasons,
+    }
+
+
+def _cpu_times() -> host.CpuTimes | None:
+    try:
+        return host.cpu_times(Path("/proc/stat").read_text())
+    except OSError:
+        return None
+
+
+def _child() -> None:
+    """A measuring process: pin (before zenoh starts its threads), measure, print JSON."""
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--role", choices=("device", "controller", "tick"), required=True)
+    ap.add_argument("--cpus", default="")
+    ap.add_argument("--port", type=int)
+    ap.add_argument("--seconds", type=float, default=1.0)
+    ap.add_argument("--rate", type=float, default=1000.0)
+    ap.add_argument("--period", type=float, default=1e-3)
+    ap.add_argument("--credentials")
+    ap.add_argument("--authenticated", action="store_true")
+    args = ap.parse_args()
+    if args.cpus:
+        import os
+
+        os.sched_setaffinity(0, [int(c) for c in args.cpus.split(",")])
+    keys = (args.credentials, args.authenticated)
+    if args.role == "tick":
+        out = _tick(args.seconds, round(args.period * 1e9))
+    elif args.role == "controller":
+        out = _controller(args.port, *keys)
+    else:
+        out = _device(args.port, args.seconds, args.rate, *keys)
+    sys.stdout.write(json.dumps(out) + "\n")
+
+
+if __name__ == "__main__":
+    _child()
