@@ -32,7 +32,8 @@ import secrets
 import sys
 from pathlib import Path
 
-from lab.runtime.latency import free_port, measure
+from lab.bus.pingpong import free_port
+from lab.runtime.latency import measure
 
 __all__ = ["cpu_list", "free_port", "measure"]
 
