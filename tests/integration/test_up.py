@@ -411,10 +411,16 @@ def test_lockstep_up_equals_lab_sim_bit_for_bit(
 
 
 def assert_equals_lab_sim(
-    path: Path, rig: str, controller: str, trajectory: str, duration_s: float, out: dict[str, Any]
+    path: Path,
+    rig: str,
+    controller: str,
+    trajectory: str,
+    duration_s: float,
+    out: dict[str, Any],
+    config: Path | None = None,
 ) -> None:
     """The recording at ``path`` and the summary ``out`` of a lockstep run are `lab sim`'s."""
-    p = plan(controller, trajectory, None, duration_s)
+    p = plan(controller, trajectory, None, duration_s, config)
     sim = simulate(p.config.rig, p.controller.make(), p.reference, p.dt)
     recorded = read_recording(path)
     state = msgs.decode_many(msgs.RigState, recorded.payloads[msgs.key(msgs.RigState, rig)])
