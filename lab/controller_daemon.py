@@ -44,6 +44,7 @@ def run(d: Daemon) -> None:
     budget_s = timing.step_budget * plan.dt if d.run.mode == "realtime" else math.inf
     guard = Guarded(active, timing.fallback, budget_s, timing.overruns)
     transport, compute = Durations(last + 1), Durations(last + 1)  # state in; state -> command
+    steps = Durations(last + 1)  # the step alone
     join = ReferenceJoin(plan.config.run.lockstep_timeout_s)
 
     n = 0  # samples stepped
@@ -95,7 +96,9 @@ def run(d: Daemon) -> None:
             measured = np.array(state.angle)
             began = time.perf_counter()
             duty, failed = guard.step(k, measured * DEG_PER_RAD, reference * DEG_PER_RAD, plan.dt)
-            d.report(failed, guard.timed(k, time.perf_counter() - began))
+            spent = time.perf_counter() - began
+            steps.record(k, round(spent * 1e9))
+            d.report(failed, guard.timed(k, spent))
             put_ns = time.time_ns()
             stamp = msgs.stamp_from_ns(put_ns)
             command_pub.put(msgs.encode(msgs.Command(stamp, k, tuple(duty))), k)
@@ -111,6 +114,7 @@ def run(d: Daemon) -> None:
             if k == last:
                 break
         path = {**transport.summary("state_transport", n), **compute.summary("controller", n)}
+        path |= {**steps.summary("step", n), "histograms": {"step": steps.histogram(n)}}
         d.report(msgs.Notice(msgs.EventKind.FINISHED, max(n - 1, 0), {"samples": n, **path}))
     finally:
         states.close()

@@ -50,6 +50,8 @@ def run(d: Daemon) -> None:
         loop.start(time.monotonic_ns(), time.time_ns())
         before = _cpu_times()
         for k in range(n):
+            if realtime:
+                loop.woke(k, time.monotonic_ns())
             counts, angles = plant.encoder()
             now = time.time_ns()
             stamp = msgs.stamp_from_ns(now)

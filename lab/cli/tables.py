@@ -70,6 +70,17 @@ def loop_lines(loop: Mapping[str, Any]) -> list[str]:
                 else ""
             )
         )
+    cycle = loop.get("cycle") or {}
+    named = dict(zip(("wake-up late", "period", "controller step"), durations.CYCLE[1:]))
+    if any(cycle.get(f"{n}_p50_us") is not None for n in named.values()):
+        lines.append(
+            "cycle p50 / p99 / max: "
+            + ", ".join(
+                f"{label} {' / '.join(_us(cycle[f'{n}_{q}_us']) for q in ('p50', 'p99', 'max'))}"
+                for label, n in named.items()
+                if cycle.get(f"{n}_p50_us") is not None
+            )
+        )
     path = loop.get("path") or {}
     stages = dict(zip(("state in", "controller", "command back"), durations.PATH))
     if any(v is not None for v in path.values()):

@@ -76,6 +76,9 @@ class DeviceLoop:
         self._sent_ns = np.zeros(samples, dtype=np.int64)
         self._latency = Durations(samples)
         self._transport = Durations(samples)
+        self._wake = Durations(samples)  # realtime: how late each tick woke the device
+        self._period = Durations(samples)  # realtime: tick to tick
+        self._woke_ns: int | None = None
         self._t0_ns = 0
         self._last_command_ns = 0
         self._fresh = 0  # the sample of the last fresh command (the start counts as one)
@@ -90,6 +93,13 @@ class DeviceLoop:
     def tick_ns(self, k: int) -> int:
         """When sample ``k`` starts in realtime (steady clock, ns)."""
         return self._t0_ns + k * self.period_ns
+
+    def woke(self, k: int, now_ns: int) -> None:
+        """Realtime: the device woke for sample ``k`` at ``now_ns`` (steady clock)."""
+        self._wake.record(k, now_ns - self.tick_ns(k))
+        if self._woke_ns is not None:
+            self._period.record(k, now_ns - self._woke_ns)
+        self._woke_ns = now_ns
 
     def sent(self, k: int, now_ns: int, wall_ns: int) -> int:
         """State ``k`` went out at ``now_ns`` (``wall_ns``); returns when command k is due."""
@@ -174,7 +184,8 @@ class DeviceLoop:
 
     def finished(self) -> Notice:
         """The ``finished`` event of the samples closed so far: counts, the state-to-command
-        latency and the command's transport (us)."""
+        latency, the command's transport and (realtime) the ticks' wake-up lateness and
+        period, in us, with the histograms of latency, wake and period."""
         return Notice(
             EventKind.FINISHED,
             self.done - 1,
@@ -184,5 +195,12 @@ class DeviceLoop:
                 "missing_commands": self._latency.missing(self.done),
                 **self._latency.summary("latency", self.done),
                 **self._transport.summary("command_transport", self.done),
+                **self._wake.summary("wake", self.done),
+                **self._period.summary("period", self.done),
+                "histograms": {
+                    "latency": self._latency.histogram(self.done),
+                    "wake": self._wake.histogram(self.done),
+                    "period": self._period.histogram(self.done),
+                },
             },
         )

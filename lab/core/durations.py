@@ -1,8 +1,9 @@
 """Per-sample durations of the loop's path (state out -> command back), and their summary.
 
 Each stage of sample k is recorded once, the first time it is seen (times are integer ns
-passed in); the summary is the p50 and p99 over the samples recorded, in microseconds, and
-how many of the first ``upto`` samples have none.
+passed in); the summary is the p50, p99 and max over the samples recorded, in microseconds,
+and how many of the first ``upto`` samples have none; the histogram counts them in the bins
+of :data:`HISTOGRAM_EDGES_US` (as cyclictest shows a loop's latencies).
 """
 
 from __future__ import annotations
@@ -28,18 +29,33 @@ class Durations:
         """Samples among the first ``upto`` with no duration."""
         return int(np.count_nonzero(self._ns[:upto] < 0))
 
+    def _us(self, upto: int) -> np.ndarray:
+        got = self._ns[:upto]
+        return got[got >= 0] / 1e3
+
     def percentiles(self, upto: int) -> tuple[float | None, float | None]:
         """(p50, p99) in us of the first ``upto`` samples' durations; None without any."""
-        got = self._ns[:upto]
-        us = got[got >= 0] / 1e3
+        us = self._us(upto)
         if not len(us):
             return None, None
         return float(np.percentile(us, 50)), float(np.percentile(us, 99))
 
     def summary(self, name: str, upto: int) -> dict[str, float | None]:
-        """``{name_p50_us, name_p99_us}`` of the first ``upto`` samples."""
+        """``{name_p50_us, name_p99_us, name_max_us}`` of the first ``upto`` samples."""
         p50, p99 = self.percentiles(upto)
-        return {f"{name}_p50_us": p50, f"{name}_p99_us": p99}
+        us = self._us(upto)
+        top = float(us.max()) if len(us) else None
+        return {f"{name}_p50_us": p50, f"{name}_p99_us": p99, f"{name}_max_us": top}
+
+    def histogram(self, upto: int) -> list[int]:
+        """How many of the first ``upto`` samples' durations fall in each bin of
+        :data:`HISTOGRAM_EDGES_US` (the last bin takes everything above its edge)."""
+        us = np.minimum(self._us(upto), HISTOGRAM_EDGES_US[-1])
+        return [int(c) for c in np.histogram(us, HISTOGRAM_EDGES_US)[0]]
+
+
+HISTOGRAM_EDGES_US = np.concatenate([[0.0], np.logspace(0, 5, 51)])
+"""Bin edges of the loop's histograms, us: 0, then 1 us to 100 ms, 10 bins a decade."""
 
 
 PATH = ("state_transport", "controller", "command_transport")
@@ -65,7 +81,26 @@ LOOP_KEYS = (
 """What the device's ``finished`` event says of the loop."""
 
 
+CYCLE = ("latency", "wake", "period", "step")
+"""The loop's cycle timing: state->command latency; realtime, how late the device's tick woke
+and the period from tick to tick (the device's); the controller's step alone."""
+
+
+def cycle(*details: Mapping[str, Any]) -> dict[str, Any]:
+    """``{name_p50_us, name_p99_us, name_max_us}`` of each of CYCLE, and their histograms
+    (``histograms``: counts in the bins of HISTOGRAM_EDGES_US), from the ``finished`` events'
+    details; None where none has it."""
+    keys = [f"{name}_{q}_us" for name in CYCLE for q in ("p50", "p99", "max")]
+    out: dict[str, Any] = {key: next((d[key] for d in details if key in d), None) for key in keys}
+    out["histograms"] = {n: h for d in details for n, h in d.get("histograms", {}).items()}
+    return out
+
+
 def loop(device: Mapping[str, Any], controller: Mapping[str, Any]) -> dict[str, Any]:
     """The loop's figures, as `lab up --json` and `lab info` give them, from the details of
     the device's and the controller's ``finished`` events (None where an event lacks one)."""
-    return {**{k: device.get(k) for k in LOOP_KEYS}, "path": path(device, controller)}
+    return {
+        **{k: device.get(k) for k in LOOP_KEYS},
+        "path": path(device, controller),
+        "cycle": cycle(device, controller),
+    }

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 from conftest import Children, OpenBus
-from test_up import RUN_TIMEOUT_S, read_recording, up_argv
+from test_up import RUN_TIMEOUT_S, json_out, read_recording, up_argv
 from test_viewer import wait_running
 from typer.testing import CliRunner
 
@@ -74,3 +74,12 @@ def test_set_during_a_realtime_run_takes_effect_at_a_recorded_sample(
     np.testing.assert_allclose(gain[moving & (df["sample"] < at)], 1.0)
     np.testing.assert_allclose(gain[moving & (df["sample"] >= at) & (df["sample"] < back_at)], 3.0)
     np.testing.assert_allclose(gain[moving & (df["sample"] >= back_at)], 1.0)
+
+    loop = json_out(up)["loop"]  # a realtime run keeps its cycle timing
+    cycle, samples = loop["cycle"], loop["samples"]
+    assert 0 <= cycle["wake_p50_us"] <= cycle["wake_p99_us"] <= cycle["wake_max_us"]
+    assert 0 < cycle["period_p50_us"] <= cycle["period_max_us"]
+    assert sum(cycle["histograms"]["wake"]) == samples
+    assert sum(cycle["histograms"]["period"]) == samples - 1
+    info = CliRunner().invoke(app, ["info", str(path), "--json"])
+    assert info.exit_code == 0 and json.loads(info.stdout)["loop"]["cycle"] == cycle

@@ -63,6 +63,7 @@ LOOP_KEYS = {
     "latency_p99_us",
     "host_steal",
     "path",
+    "cycle",
 }
 CDR_TYPES = tuple(c for c in msgs.TYPES if c.ENCODING == "cdr")
 
@@ -337,6 +338,10 @@ def test_lockstep_summary_has_the_keys_of_lab_sim_and_the_loop(
     assert (loop["samples"], loop["late_commands"], loop["missing_commands"]) == (n, 0, 0)
     assert 0 < loop["latency_p50_us"] <= loop["latency_p99_us"]
     assert 0 <= loop["host_steal"] < 1  # of the CPUs' time over the run (/proc/stat)
+    cycle = loop["cycle"]  # lockstep: no ticks, but every step and latency counted
+    assert cycle["wake_p50_us"] is None and cycle["period_p50_us"] is None
+    assert 0 < cycle["step_p50_us"] <= cycle["step_p99_us"] <= cycle["step_max_us"]
+    assert sum(cycle["histograms"]["step"]) == sum(cycle["histograms"]["latency"]) == n
     assert "faults" not in out
 
 

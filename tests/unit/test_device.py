@@ -8,6 +8,7 @@ import pytest
 
 from lab import config
 from lab.core.device import DeviceLoop, LockstepTimeout
+from lab.core.durations import HISTOGRAM_EDGES_US
 from lab.core.messages import EventKind, Notice
 
 MS = 1_000_000  # ns
@@ -169,15 +170,41 @@ def test_finished_reports_the_samples_counts_and_latency_percentiles() -> None:
     notice = loop.finished()
     measured = [(k + 1) * 10.0 for k in range(10) if k not in (3, 4)]  # us
     assert notice.kind == EventKind.FINISHED and notice.sample == 9
+    histograms = notice.detail.pop("histograms")
     assert notice.detail == {
         "samples": 10,
         "late_commands": 2,
         "missing_commands": 2,
         "latency_p50_us": float(np.percentile(measured, 50)),
         "latency_p99_us": float(np.percentile(measured, 99)),
+        "latency_max_us": 100.0,
         "command_transport_p50_us": None,  # no command stamps were given
         "command_transport_p99_us": None,
+        "command_transport_max_us": None,
+        "wake_p50_us": None,  # the test's loop never said when it woke
+        "wake_p99_us": None,
+        "wake_max_us": None,
+        "period_p50_us": None,
+        "period_p99_us": None,
+        "period_max_us": None,
     }
+    edges = HISTOGRAM_EDGES_US
+    expected = np.histogram(measured, edges)[0].tolist()
+    assert histograms == {"latency": expected, "wake": [0] * 51, "period": [0] * 51}
+
+
+def test_the_ticks_wake_up_lateness_and_period_are_kept() -> None:
+    loop = realtime(samples=5, watchdog_ms=1_000.0)
+    woke = [T0, T0 + T + 30_000, T0 + 2 * T + 5_000, T0 + 3 * T + 200_000, T0 + 4 * T]
+    for k, at in enumerate(woke):
+        loop.woke(k, at)
+        sample(loop, k, (0.0, 0.0))
+    detail = loop.finished().detail
+    assert (detail["wake_p50_us"], detail["wake_max_us"]) == (5.0, 200.0)
+    periods = [1030.0, 975.0, 1195.0, 800.0]  # us, tick to tick
+    assert detail["period_p50_us"] == float(np.percentile(periods, 50))
+    assert detail["period_max_us"] == 1195.0
+    assert sum(detail["histograms"]["period"]) == 4 and sum(detail["histograms"]["wake"]) == 5
 
 
 def test_the_command_transport_runs_from_its_stamp_to_its_arrival() -> None:
