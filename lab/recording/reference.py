@@ -14,7 +14,29 @@ import numpy as np
 
 from lab.core import messages as msgs
 from lab.core.trajectory import Trajectory, TrajectoryError
+from lab.errors import LabError
 from lab.recording.reader import Recording
+
+
+def one_topic(
+    path: Path, cls: type[msgs.Message], dt: float, error: type[LabError]
+) -> tuple[Recording, str]:
+    """The recording at ``path`` and its one topic of ``cls``, for a run of sample time ``dt``
+    (s); ``error`` naming the file if it is missing, has no such topic or several rigs', or
+    was recorded at another sample time."""
+    if not path.is_file():
+        raise error(f"{path}: recording not found")
+    recording = Recording(path)
+    topics = [c.topic for c in recording.channels.values() if c.type is cls]
+    if len(topics) != 1:
+        found = "no" if not topics else f"{len(topics)} rigs'"
+        raise error(f"{path}: {found} {cls.SUFFIX} topic, need one")
+    recorded_dt = recording.metadata.get("run", {}).get("sample_time_s")
+    if recorded_dt is not None and float(recorded_dt) != dt:
+        raise error(
+            f"{path}: recorded with sample time {float(recorded_dt)} s, this run's is {dt} s"
+        )
+    return recording, topics[0]
 
 
 def recorded_reference(path: Path, dt: float, duration: float | None = None) -> Trajectory:
@@ -24,19 +46,8 @@ def recorded_reference(path: Path, dt: float, duration: float | None = None) -> 
     TrajectoryError if the file holds no whole reference (one rig's, samples 0..n-1 without a
     gap), was recorded at another sample time, or is shorter than ``duration``.
     """
-    if not path.is_file():
-        raise TrajectoryError(f"{path}: recording not found")
-    recording = Recording(path)
-    topics = [c.topic for c in recording.channels.values() if c.type is msgs.Reference]
-    if len(topics) != 1:
-        found = "no" if not topics else f"{len(topics)} rigs'"
-        raise TrajectoryError(f"{path}: {found} {msgs.Reference.SUFFIX} topic, need one")
-    recorded_dt = recording.metadata.get("run", {}).get("sample_time_s")
-    if recorded_dt is not None and float(recorded_dt) != dt:
-        raise TrajectoryError(
-            f"{path}: recorded with sample time {float(recorded_dt)} s, this run's is {dt} s"
-        )
-    data = recording.by_topic(topics)[topics[0]]
+    recording, topic = one_topic(path, msgs.Reference, dt, TrajectoryError)
+    data = recording.by_topic([topic])[topic]
     table = msgs.decode_many(msgs.Reference, data.payloads)
     order = np.argsort(table["sample"], kind="stable")
     table = table[order]
