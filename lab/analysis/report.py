@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 
 from lab import analysis as la
 from lab.core import JOINTS
+from lab.core.durations import HISTOGRAM_EDGES_US
 from lab.core.metrics import LABELS
 from lab.core.trajectory import JOINT_NAMES
 from lab.recording.segments import SEGMENT, Sources, sources
@@ -187,6 +188,41 @@ def plot_pressures(df: pd.DataFrame, path: Path, title: str) -> Path | None:
     return _save(fig, path)
 
 
+LATENCY_LABELS = {
+    "latency": "state->command latency",
+    "wake": "tick wake-up lateness",
+    "period": "period, tick to tick",
+    "step": "controller step",
+}
+
+
+def plot_latency(
+    loop: Mapping[str, Any] | None, path: Path, title: str, deadline_us: float | None
+) -> Path | None:
+    """The loop's histograms (``lab info``'s ``loop.cycle.histograms``: counts in the bins of
+    ``lab.core.durations.HISTOGRAM_EDGES_US``) on a log time axis, with the command deadline;
+    None when the run kept none."""
+    histograms = ((loop or {}).get("cycle") or {}).get("histograms") or {}
+    drawn = {n: h for n, h in histograms.items() if n in LATENCY_LABELS and sum(h) > 0}
+    if not drawn:
+        return None
+    fig = Figure(figsize=(9, 4.5), layout="constrained")
+    ax = fig.subplots()
+    fig.suptitle(title)
+    edges = HISTOGRAM_EDGES_US.copy()
+    edges[0] = edges[1] / 10 ** (1 / 10)  # the [0, 1) us bin, drawn one bin below 1 us
+    for name, counts in drawn.items():
+        ax.stairs(counts, edges, label=LATENCY_LABELS[name], linewidth=1.2)
+    if deadline_us is not None:
+        ax.axvline(deadline_us, color="black", linestyle="--", linewidth=1.0, label="deadline")
+    ax.set_xscale("log")
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_xlabel("time [us]")
+    ax.set_ylabel("samples")
+    ax.grid(True, alpha=0.3)
+    return _save(fig, path)
+
+
 # ---- markdown ---------------------------------------------------------------------------
 
 
@@ -236,14 +272,23 @@ CAPTIONS = {
     "path": "End-effector path (FK of the encoder angles) against the reference, as Figs 23-25.",
     "duty": "PWM duty commanded by the controller.",
     "pressures": "Cylinder chamber pressures (simulator truth).",
+    "latency": "The loop's timing over the run, samples per bin (10 a decade): the "
+    "state->command latency, the device's tick wake-up lateness and period (realtime), and "
+    "the controller's step alone, against the device's command deadline.",
 }
 
 
 def write_report(
-    df: pd.DataFrame, out_dir: Path, title: str, metadata: Mapping[str, Any] | None = None
+    df: pd.DataFrame,
+    out_dir: Path,
+    title: str,
+    metadata: Mapping[str, Any] | None = None,
+    loop: Mapping[str, Any] | None = None,
+    deadline_us: float | None = None,
 ) -> list[Path]:
     """Write the PNG figures and ``report.md`` of one run into ``out_dir``; their paths,
-    report.md last. ``metadata``: what to list about the run (scalar values are shown).
+    report.md last. ``metadata``: what to list about the run (scalar values are shown);
+    ``loop``: its timing as ``lab info`` gives it, for the latency plot (with ``deadline_us``).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -251,6 +296,9 @@ def write_report(
     pressures = plot_pressures(df, out_dir / "pressures.png", f"{title}: chamber pressures")
     if pressures is not None:
         drawn["pressures"] = pressures
+    latency = plot_latency(loop, out_dir / "latency.png", f"{title}: loop timing", deadline_us)
+    if latency is not None:
+        drawn["latency"] = latency
     lines = [f"# {title}", ""]
     facts = [
         (k, v) for k, v in (metadata or {}).items() if isinstance(v, str | int | float) and v != ""
@@ -302,4 +350,10 @@ def report_file(path: Sources, out_dir: str | Path | None = None) -> list[Path]:
         metadata["samples missing"] = ", ".join(f"{t}: {n}" for t, n in drops.items())
     if info["problems"]:
         metadata["damage"] = "; ".join(info["problems"])
-    return write_report(df, out, f"Run {path.stem}", metadata)
+    run_cfg = (info.get("config") or {}).get("run") or {}
+    deadline_us = (
+        run_cfg["command_deadline"] * run_cfg["sample_time_s"] * 1e6
+        if {"command_deadline", "sample_time_s"} <= run_cfg.keys()
+        else None
+    )
+    return write_report(df, out, f"Run {path.stem}", metadata, info.get("loop"), deadline_us)

@@ -102,7 +102,7 @@ def report(
         Path | None, typer.Option("--out", help="Folder (default FILE_report beside it).")
     ] = None,
 ) -> None:
-    """PNG figures (joints, errors, x-y path, duty, pressures) and report.md of a recording."""
+    """PNG figures (joints, errors, x-y path, duty, pressures, loop timing) and report.md."""
     from lab.analysis.report import report_file
 
     for written in report_file(path, out):

@@ -15,6 +15,7 @@ from lab import runplan
 from lab.analysis import compare, report
 from lab.core import loop
 from lab.core import messages as m
+from lab.core.durations import HISTOGRAM_EDGES_US
 from lab.errors import LabError
 from lab.recording import RecordingWriter
 
@@ -151,3 +152,19 @@ def test_compare_runs_takes_any_runner(tmp_path: Path) -> None:
 def test_compare_without_a_runner_for_lockstep_is_one_error(tmp_path: Path) -> None:
     with pytest.raises(LabError, match="lockstep"):
         compare.compare("circle", "lockstep", tmp_path)
+
+
+def test_the_latency_plot_draws_the_loop_s_histograms_against_the_deadline(
+    tmp_path: Path,
+) -> None:
+    df = sim("pid", "circle", 0.5)
+    bins = len(HISTOGRAM_EDGES_US) - 1
+    latency, step = [0] * bins, [0] * bins
+    latency[25], latency[26], step[15] = 400, 100, 500  # about 200-250 us, and 35 us
+    loop = {"cycle": {"histograms": {"latency": latency, "step": step, "wake": [0] * bins}}}
+    files = report.write_report(df, tmp_path / "out", "PID", loop=loop, deadline_us=800.0)
+    assert [f.name for f in files][-2:] == ["latency.png", "report.md"]
+    assert_picture(files[-2])
+    assert "![latency](latency.png)" in files[-1].read_text()
+    assert report.plot_latency({"cycle": {"histograms": {}}}, tmp_path / "x.png", "", None) is None
+    assert report.plot_latency(None, tmp_path / "x.png", "", None) is None
