@@ -14,12 +14,12 @@ it ends, it leaves the PWM at 0 V.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 from lab import bus
 from lab.core import host, rig, warm
 from lab.core import messages as msgs
 from lab.core.device import DeviceLoop
+from lab.runtime import placement
 from lab.runtime.daemon import Daemon
 
 STOP_CHECK_S = 0.1  # lockstep: slice of waiting for a command, between checks for a stop
@@ -48,7 +48,7 @@ def run(d: Daemon) -> None:
         d.ready()
         d.wait_start()
         loop.start(time.monotonic_ns(), time.time_ns())
-        before = _cpu_times()
+        before = placement.cpu_times()
         for k in range(n):
             if realtime:
                 loop.woke(k, time.monotonic_ns())
@@ -83,17 +83,10 @@ def run(d: Daemon) -> None:
             if realtime and (pause := loop.tick_ns(k + 1) - time.monotonic_ns()) > 0:
                 time.sleep(pause / 1e9)
         finished = loop.finished()
-        steal = host.steal_share(before, _cpu_times())
+        steal = host.steal_share(before, placement.cpu_times())
         d.report(finished._replace(detail={**finished.detail, "host_steal": steal}))
     finally:
         plant.output_off()
         commands.close()
         state_pub.close()
         truth_pub.close()
-
-
-def _cpu_times() -> host.CpuTimes | None:
-    try:
-        return host.cpu_times(Path("/proc/stat").read_text())
-    except OSError:
-        return None

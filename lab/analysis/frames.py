@@ -266,9 +266,10 @@ def sim_tables(result: SimResult) -> dict[str, np.ndarray]:
         truth[name] = result.truth[:, at]
     r["angle"], r["rate"], r["x"], r["y"] = ref.angle, ref.rate, ref.x, ref.y
     tables[_CMD]["duty"] = result.duty
+    error = ref.angle - result.measured
     for cls, t in telemetry.items():
         tel = tables[cls.SUFFIX]
-        tel["error"] = ref.angle - result.measured
+        tel["error"] = error
         for i, term in enumerate(t.terms):
             tel[term.name] = t.values[:, :, i]
         tables[cls.SUFFIX] = tel[t.stepped]

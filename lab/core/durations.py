@@ -35,16 +35,12 @@ class Durations:
 
     def percentiles(self, upto: int) -> tuple[float | None, float | None]:
         """(p50, p99) in us of the first ``upto`` samples' durations; None without any."""
-        us = self._us(upto)
-        if not len(us):
-            return None, None
-        return float(np.percentile(us, 50)), float(np.percentile(us, 99))
+        p50, p99, _ = _p50_p99_max(self._us(upto))
+        return p50, p99
 
     def summary(self, name: str, upto: int) -> dict[str, float | None]:
         """``{name_p50_us, name_p99_us, name_max_us}`` of the first ``upto`` samples."""
-        p50, p99 = self.percentiles(upto)
-        us = self._us(upto)
-        top = float(us.max()) if len(us) else None
+        p50, p99, top = _p50_p99_max(self._us(upto))
         return {f"{name}_p50_us": p50, f"{name}_p99_us": p99, f"{name}_max_us": top}
 
     def histogram(self, upto: int) -> list[int]:
@@ -52,6 +48,13 @@ class Durations:
         :data:`HISTOGRAM_EDGES_US` (the last bin takes everything above its edge)."""
         us = np.minimum(self._us(upto), HISTOGRAM_EDGES_US[-1])
         return [int(c) for c in np.histogram(us, HISTOGRAM_EDGES_US)[0]]
+
+
+def _p50_p99_max(us: np.ndarray) -> tuple[float | None, float | None, float | None]:
+    if not len(us):
+        return None, None, None
+    p50, p99 = np.percentile(us, [50, 99])
+    return float(p50), float(p99), float(us.max())
 
 
 HISTOGRAM_EDGES_US = np.concatenate([[0.0], np.logspace(0, 5, 51)])

@@ -1,7 +1,7 @@
 """`lab latency`: can this host hold the loop? The bare tick and the bare zenoh ping-pong.
 
-Two measurements with the run's placement (``[run] cpus``, ``realtime_priority``: the loop
-pair's CPUs) and sample time T, each in fresh interpreters (``python -m
+Two measurements on the loop pair's CPUs (``[run] cpus``; ``realtime_priority`` is not
+applied) at the run's sample time T, each in fresh interpreters (``python -m
 lab.runtime.latency --role ...``, never forked), and the host's steal over them:
 
 - the tick: one process sleeping to absolute deadlines every T, as the device does, and how
@@ -23,7 +23,6 @@ import json
 import subprocess
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -135,10 +134,10 @@ def host_check(cfg: config.LabConfig, seconds: float) -> dict[str, Any]:
     parts = None if cpus is None else placement.split(cfg.run.cpus, cpus)
     loop_cpus = sorted(parts[0]) if parts else None
     period = cfg.run.sample_time_s
-    before = _cpu_times()
+    before = placement.cpu_times()
     tk = tick(seconds, loop_cpus, period)
     pp = measure(seconds, 1 / period, loop_cpus, deadline_s=cfg.run.command_deadline * period)
-    steal = host.steal_share(before, _cpu_times())
+    steal = host.steal_share(before, placement.cpu_times())
     reasons = []
     if pp["over_deadline"] is None or pp["over_deadline"] > MARGIN_LATE:
         reasons.append(
@@ -160,13 +159,6 @@ def host_check(cfg: config.LabConfig, seconds: float) -> dict[str, Any]:
         "holds": not reasons,
         "reasons": reasons,
     }
-
-
-def _cpu_times() -> host.CpuTimes | None:
-    try:
-        return host.cpu_times(Path("/proc/stat").read_text())
-    except OSError:
-        return None
 
 
 def _child() -> None:

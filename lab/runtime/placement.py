@@ -6,6 +6,7 @@ while on one CPU the hand-over is a switch between two runnable threads. So by d
 (``[run] cpus = "auto"``) the pair shares the last CPU this process may use, and every other
 process of the run (``lab up``'s hub, the trajectory, the recorder) runs on the others; with
 one CPU nothing is placed. ``[run] realtime_priority`` puts the pair under SCHED_FIFO.
+:func:`cpu_times` reads the machine's CPU time, for the host's steal over a run.
 BENCHMARKS.md has the runs these defaults were chosen by.
 
 Each process places itself, before it opens its zenoh session, so that the threads zenoh
@@ -18,9 +19,11 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Collection
+from pathlib import Path
 from typing import Any
 
 from lab.config import RunConfig
+from lab.core import host
 
 LOOP = frozenset({"device", "controller"})
 """The daemons of the loop pair."""
@@ -80,6 +83,15 @@ def place(who: str, run: RunConfig, cpus: Collection[int] | None) -> dict[str, A
             reason = getattr(exc, "strerror", None) or str(exc)
             _say(who, f"cannot take SCHED_FIFO priority {run.realtime_priority} ({reason})")
     return applied
+
+
+def cpu_times() -> host.CpuTimes | None:
+    """The machine's CPU time so far (``/proc/stat``), for the host's steal over a span; None
+    where the system has none (not Linux)."""
+    try:
+        return host.cpu_times(Path("/proc/stat").read_text())
+    except OSError:
+        return None
 
 
 def _tasks() -> list[int]:
