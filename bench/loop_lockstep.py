@@ -19,6 +19,8 @@ import tempfile
 from harness import ROOT, emit, lab_env, row
 from pingpong import free_port, measure
 
+from lab import config
+
 PAIR = ("device", "controller")
 
 
@@ -44,7 +46,7 @@ def main() -> None:
     lab = lockstep(args.duration)
     placed = lab.get("placement") or {}
     cpus = sorted({c for n in PAIR for c in (placed.get(n) or {}).get("cpus") or []})
-    pp = measure(args.baseline_s, 0.0, cpus or None)
+    pp = measure(args.baseline_s, 0.0, cpus or None, lowlatency=config.load().bus.lowlatency)
     steps = lab["samples"] / lab["wall_s"]
     ratio = steps / pp["round_trips_per_s"]
     if args.json:

@@ -34,6 +34,7 @@ from pathlib import Path
 from harness import ROOT, emit, lab_env, row
 from pingpong import cpu_list, free_port, measure
 
+from lab import config
 from lab.runtime.latency import tick
 
 TICK = os.sysconf("SC_CLK_TCK")
@@ -142,7 +143,8 @@ def repeat(args: argparse.Namespace) -> dict:
         cpus = sorted(pair) if pair and pair != os.sched_getaffinity(0) else None
     else:
         cpus = _cpus(args.loop_cpus)
-    loop, pp = lab["loop"], measure(args.baseline_s, 1000.0, cpus)
+    links = config.load(Path(args.config) if args.config else None).bus.lowlatency
+    loop, pp = lab["loop"], measure(args.baseline_s, 1000.0, cpus, lowlatency=links)
     ratio = {q: _div(loop[f"latency_{q}_us"], pp[f"{q}_us"]) for q in ("p50", "p99")}
     lab["late_fraction"] = _div(loop["late_commands"], loop["samples"])
     lab["missing_fraction"] = _div(loop["missing_commands"], loop["samples"])

@@ -12,13 +12,15 @@ latency is this round trip plus what the lab adds, so its ratio to this one is t
 Prints round trips, p50/p99/max (us), the fraction over 0.8 ms, round trips/s and each
 process's CPU share of one core over the measured run (its CPU time, all threads).
 
-``--auth`` measures what authentication costs per sample instead: the sessions as lab opens
-them (``lab.bus.session.zenoh_config``, peers, gossip, timestamps), with user/password
+``--lowlatency`` runs it over zenoh's lowlatency links, as lab's are by default. ``--auth``
+measures what authentication costs per sample instead: the sessions as lab opens them
+(``lab.bus.session.zenoh_config``, peers, gossip, timestamps), with user/password
 authentication and the rig's access policy against the same without both, interleaved
-``--repeats`` times, and prints each one's round trip and the ratio of their medians.
+``--repeats`` times, and prints each one's round trip and the ratio of their medians;
+``--links`` does the same for lowlatency links against regular ones.
 
-    python bench/pingpong.py [--seconds 5] [--rate 1000] [--loop-cpus 1] [--json]
-    python bench/pingpong.py --auth [--repeats 3] [--seconds 5] [--loop-cpus 1]
+    python bench/pingpong.py [--seconds 5] [--rate 1000] [--loop-cpus 1] [--lowlatency] [--json]
+    python bench/pingpong.py --auth|--links [--repeats 3] [--seconds 5] [--loop-cpus 1]
 
 ``measure(seconds, rate, loop_cpus)`` (``lab.runtime.latency``, which `lab latency` runs
 too) returns the same figures as a dict.
@@ -38,8 +40,12 @@ from lab.runtime.latency import measure
 __all__ = ["cpu_list", "free_port", "measure"]
 
 
-def compare_auth(seconds: float, rate: float, loop_cpus: list[int] | None, repeats: int) -> dict:
-    """Lab's sessions without and with authentication, interleaved ``repeats`` times."""
+def compare(
+    seconds: float, rate: float, loop_cpus: list[int] | None, repeats: int, what: str
+) -> dict:
+    """Two kinds of session, interleaved ``repeats`` times: lab's without and with
+    authentication (``what`` "auth"), or bare ones over regular and lowlatency links
+    ("links"). Each run's figures, the medians, and the second's over the first's."""
     import statistics
     import tempfile
 
@@ -47,15 +53,23 @@ def compare_auth(seconds: float, rate: float, loop_cpus: list[int] | None, repea
         path = Path(home) / "credentials"
         path.write_text(f"bench:{secrets.token_urlsafe(32)}\n")
         path.chmod(0o600)
-        runs: dict[str, list[dict]] = {"open": [], "authenticated": []}
+        kinds = {
+            "auth": {
+                "open": {"credentials": str(path)},
+                "authenticated": {"credentials": str(path), "auth": True},
+            },
+            "links": {"regular": {}, "lowlatency": {"lowlatency": True}},
+        }[what]
+        runs: dict[str, list[dict]] = {name: [] for name in kinds}
         for _ in range(repeats):
-            for name in runs:
-                runs[name].append(measure(seconds, rate, loop_cpus, str(path), name != "open"))
+            for name, options in kinds.items():
+                runs[name].append(measure(seconds, rate, loop_cpus, **options))
     median = {
         name: {k: statistics.median(r[k] for r in rs) for k in ("p50_us", "p99_us")}
         for name, rs in runs.items()
     }
-    ratio = {k: median["authenticated"][k] / median["open"][k] for k in ("p50_us", "p99_us")}
+    first, second = median.values()
+    ratio = {k: second[k] / first[k] for k in ("p50_us", "p99_us")}
     return {"runs": runs, "median": median, "ratio": ratio}
 
 
@@ -72,23 +86,27 @@ def main() -> None:
     parser.add_argument("--loop-cpus", default=None, help="pin both processes here, e.g. 1")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--auth", action="store_true", help="authenticated against open, A/B")
-    parser.add_argument("--repeats", type=int, default=3, help="--auth: runs of each")
+    parser.add_argument("--repeats", type=int, default=3, help="--auth, --links: runs of each")
+    parser.add_argument("--lowlatency", action="store_true", help="zenoh's lowlatency links")
+    parser.add_argument("--links", action="store_true", help="lowlatency against not, A/B")
     args = parser.parse_args()
     cpus = cpu_list(args.loop_cpus)
-    if args.auth:
-        ab = compare_auth(args.seconds, args.rate, cpus, args.repeats)
+    if args.auth or args.links:
+        what = "auth" if args.auth else "links"
+        ab = compare(args.seconds, args.rate, cpus, args.repeats, what)
         if args.json:
             sys.stdout.write(json.dumps(ab) + "\n")
             return
         for name, runs in ab["runs"].items():
             trips = ", ".join(f"{r['p50_us']:.0f}/{r['p99_us']:.0f}" for r in runs)
             print(f"{name:>13}: round trip p50/p99 us {trips}")
+        first, second = ab["runs"]
         print(
-            f"authenticated / open, medians: p50 {ab['ratio']['p50_us']:.2f}x, "
+            f"{second} / {first}, medians: p50 {ab['ratio']['p50_us']:.2f}x, "
             f"p99 {ab['ratio']['p99_us']:.2f}x"
         )
         return
-    r = measure(args.seconds, args.rate, cpus)
+    r = measure(args.seconds, args.rate, cpus, lowlatency=args.lowlatency)
     if args.json:
         sys.stdout.write(json.dumps(r) + "\n")
         return

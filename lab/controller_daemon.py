@@ -1,10 +1,12 @@
 """The controller: PID, FPID or FN as a process on the bus, switchable while it runs.
 
-On each state k it takes reference k (published ahead by the trajectory daemon, joined by
-sample index: :class:`lab.core.join.ReferenceJoin`), steps the active controller and
-publishes command k and telemetry k. A ``switch`` event (``lab switch``) changes the
-controller between samples, bumpless (:class:`lab.core.switch.Switchable`), and a
-``switched`` event confirms it. This module is their bus and clock.
+On each state k (from the device, on the loop's link) it takes reference k (published
+ahead by the trajectory daemon, joined by sample index: :class:`lab.core.join.ReferenceJoin`),
+steps the active controller and publishes command k on the loop's link (and, in blocks of
+``[run] block``, on the command's topic, with telemetry k). A ``switch`` event
+(``lab switch``) changes the controller between samples, bumpless
+(:class:`lab.core.switch.Switchable`), and a ``switched`` event confirms it. This
+module is their bus and clock.
 """
 
 from __future__ import annotations
@@ -30,11 +32,11 @@ REFERENCE_POLL_S = 0.001  # how often to look again for a reference that has not
 def run(d: Daemon) -> None:
     plan = d.run.plan
     last = len(plan.reference) - 1
-    states = bus.Latest(d.session, msgs.key(msgs.RigState, d.rig))
+    block = plan.config.run.block
+    states = bus.Latest(d.session, msgs.loop_key(msgs.RigState, d.rig))
     references = bus.Tap(d.session, msgs.key(msgs.Reference, d.rig))
-    command_pub = d.publisher(msgs.Command, bus.Flow.LOOP)
+    command_pub = d.publisher(msgs.Command, bus.Flow.LOOP, block, loop=True)
     kinds = {**{n: c.found.cls for n, c in plan.controllers.items()}, **FALLBACKS}
-    block = plan.config.run.telemetry_block
     telemetry = {  # each controller's telemetry topic, in blocks
         n: (cls := msgs.telemetry_of(kind), d.publisher(cls, bus.Flow.TELEMETRY, block))
         for n, kind in kinds.items()
@@ -49,6 +51,18 @@ def run(d: Daemon) -> None:
 
     n = 0  # samples stepped
     stepped = active.name  # the controller whose telemetry went last
+
+    def take_references() -> int:
+        """Join every reference that came since the last look; how many messages came."""
+        batch = references.take()
+        for r in batch:
+            try:
+                ref = msgs.decode(msgs.Reference, r.payload)
+            except msgs.MessageError:
+                d.refuse(r)  # malformed input on the bus moves nothing
+                continue
+            join.add(ref.sample, ref.angle)
+        return len(batch)
 
     def on_switch(event: msgs.Event) -> None:
         # bad input from the bus is refused, not a fault of the run (lab up fails on faults)
@@ -81,15 +95,7 @@ def run(d: Daemon) -> None:
             d.report(active.apply(k), active.apply_sets(k))
             join.due(k, time.monotonic_ns())
             while (reference := join.take(k)) is None:
-                batch = references.take()
-                for r in batch:
-                    try:
-                        ref = msgs.decode(msgs.Reference, r.payload)
-                    except msgs.MessageError:
-                        d.refuse(r)
-                        continue
-                    join.add(ref.sample, ref.angle)
-                if not batch:  # reference k is behind: the trajectory lags (or never came)
+                if not take_references():  # reference k is behind: the trajectory lags
                     time.sleep(REFERENCE_POLL_S)
                     d.check_stop()
                     join.check(time.monotonic_ns())
@@ -110,9 +116,12 @@ def run(d: Daemon) -> None:
             telemetry_pub.put(msgs.encode_values(cls, stamp, k, terms), k)
             transport.record(k, arrived_ns - msgs.stamp_to_ns(state.stamp))
             compute.record(k, put_ns - arrived_ns)
+            take_references()  # as they come, after the command: never a window's at once
             n = k + 1
             if k == last:
                 break
+        command_pub.flush()
+        telemetry[stepped][1].flush()
         path = {**transport.summary("state_transport", n), **compute.summary("controller", n)}
         path |= {**steps.summary("step", n), "histograms": {"step": steps.histogram(n)}}
         d.report(msgs.Notice(msgs.EventKind.FINISHED, max(n - 1, 0), {"samples": n, **path}))

@@ -1,7 +1,8 @@
 """The device: the simulated rig (MMP dynamics, encoder, PWM) as a process on the bus.
 
-Each sample k it publishes the encoder state k (and the simulator's truth, in blocks of
-``[run] telemetry_block`` samples), takes command k
+Each sample k it publishes the encoder state k on the loop's link to the controller (and, in
+blocks of ``[run] block`` samples, on the state's topic with the simulator's
+truth), takes command k from the loop's link
 and holds it for T (zero-order hold) within the soft limits, the same order as
 ``lab.core.loop``. Lockstep waits for each command, so the run equals ``lab sim`` bit for
 bit; realtime ticks at 1/T on the wall clock. Events are handled every sample, just before
@@ -39,9 +40,10 @@ def run(d: Daemon) -> None:
         lockstep_timeout_s=run_cfg.lockstep_timeout_s,
         bounds=rig.soft_bounds(plan.config.rig),
     )
-    state_pub = d.publisher(msgs.RigState, bus.Flow.LOOP)
-    truth_pub = d.publisher(msgs.RigTruth, bus.Flow.TELEMETRY, run_cfg.telemetry_block)
-    commands = bus.Latest(d.session, msgs.key(msgs.Command, d.rig))
+    block = run_cfg.block
+    state_pub = d.publisher(msgs.RigState, bus.Flow.LOOP, block, loop=True)
+    truth_pub = d.publisher(msgs.RigTruth, bus.Flow.TELEMETRY, block)
+    commands = bus.Latest(d.session, msgs.loop_key(msgs.Command, d.rig))
     d.handlers[msgs.EventKind.ESTOP] = lambda event: d.report(loop.estop(event.daemon))
     try:
         warm.device(plan.config.rig, dt)
@@ -82,6 +84,8 @@ def run(d: Daemon) -> None:
                 break
             if realtime and (pause := loop.tick_ns(k + 1) - time.monotonic_ns()) > 0:
                 time.sleep(pause / 1e9)
+        state_pub.flush()
+        truth_pub.flush()
         finished = loop.finished()
         steal = host.steal_share(before, placement.cpu_times())
         d.report(finished._replace(detail={**finished.detail, "host_steal": steal}))

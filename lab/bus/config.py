@@ -94,6 +94,7 @@ class BusConfig:
     credentials: str  # file of the rig's user:password; "": the rig's own (lab.bus.credentials)
     viewers: Literal["auto"] | tuple[str, ...]  # the hub's endpoints for viewers; auto: port + 1
     tls: TlsConfig  # TLS with the rig's certificates on tls/ endpoints (optional)
+    lowlatency: bool = True  # zenoh's lowlatency links between the rig's sessions (lab.bus.session)
 
     def __post_init__(self) -> None:
         check_name(self.rig, "rig name")

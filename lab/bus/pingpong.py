@@ -5,7 +5,8 @@ answers each ping on another key; the "device" connects and puts a 56-byte ping 
 1/rate s on absolute deadlines (rate 0: back to back), recording each round trip (ns). Both
 publish with CongestionControl.BLOCK and Priority.REAL_TIME and read with a RingChannel and a
 blocking ``recv()``: the loop's path with none of its work. With a credentials file the
-sessions are those lab opens (``lab.bus.session.zenoh_config``), authenticated or not.
+sessions are those lab opens (``lab.bus.session.zenoh_config``), authenticated or not; with
+``lowlatency``, over zenoh's lowlatency links, as lab's are by default (``[bus] lowlatency``).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ def free_port() -> int:
             return port
 
 
-def _session(port: int, listen: bool, credentials: str | None = None, auth: bool = False) -> Any:
+def _session(port: int, listen: bool, credentials: str | None, auth: bool, lowlatency: bool) -> Any:
     """A bare zenoh peer, or (``credentials`` given) one as lab opens it, authenticated or not."""
     endpoint = f"tcp/127.0.0.1:{port}"
     if credentials is None:
@@ -49,16 +50,19 @@ def _session(port: int, listen: bool, credentials: str | None = None, auth: bool
         conf |= endpoints
         if not listen:  # a peer's default listener is tcp/[::]:0, every interface
             conf["listen"] = {"endpoints": ["tcp/127.0.0.1:0"]}
+        if lowlatency:
+            conf["transport"] = {"unicast": {"lowlatency": True, "qos": {"enabled": False}}}
     else:
         from lab.bus import BusConfig, TlsConfig, zenoh_config
         from lab.bus.credentials import load
 
         listen_at = (endpoint,) if listen else ("tcp/127.0.0.1:0",)
         connect = () if listen else (endpoint,)
-        cfg = BusConfig("bench", listen_at, connect, credentials, "auto", TlsConfig("", "", ""))
+        no_tls = TlsConfig("", "", "")
+        cfg = BusConfig("bench", listen_at, connect, credentials, "auto", no_tls, lowlatency)
         conf = zenoh_config(cfg, load(credentials, "bench"))
         if not auth:
-            del conf["transport"], conf["access_control"]
+            del conf["transport"]["auth"], conf["access_control"]
     return zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
 
 
@@ -76,8 +80,10 @@ def _wait_matching(pub: Any) -> None:
         time.sleep(0.005)
 
 
-def controller(port: int, credentials: str | None, auth: bool) -> dict[str, Any]:
-    with _session(port, True, credentials, auth) as session:
+def controller(
+    port: int, credentials: str | None, auth: bool, lowlatency: bool = False
+) -> dict[str, Any]:
+    with _session(port, True, credentials, auth, lowlatency) as session:
         pub = _publisher(session, KEY_PONG)
         _wait_matching(pub)  # the device reads pongs before we take pings
         sub = session.declare_subscriber(KEY_PING, zenoh.handlers.RingChannel(1))
@@ -96,10 +102,15 @@ def controller(port: int, credentials: str | None, auth: bool) -> dict[str, Any]
 
 
 def device(
-    port: int, seconds: float, rate: float, credentials: str | None, auth: bool
+    port: int,
+    seconds: float,
+    rate: float,
+    credentials: str | None,
+    auth: bool,
+    lowlatency: bool = False,
 ) -> dict[str, Any]:
     period = round(1e9 / rate) if rate > 0 else 0
-    with _session(port, False, credentials, auth) as session:
+    with _session(port, False, credentials, auth, lowlatency) as session:
         sub = session.declare_subscriber(KEY_PONG, zenoh.handlers.RingChannel(1))
         pub = _publisher(session, KEY_PING)
         _wait_matching(pub)

@@ -41,7 +41,7 @@ from lab.bus import credentials
 from lab.bus.config import BusConfig, TlsConfig, override
 from lab.bus.credentials import Credentials
 from lab.bus.schemas import SCHEMA_PREFIX
-from lab.core.messages import NAMESPACE
+from lab.core.messages import LOOP, NAMESPACE
 from lab.errors import BusError, ConfigError
 
 CLIENT_RETRY_S = 0.25  # how often a viewer tries again to reach the hub
@@ -103,7 +103,8 @@ def _allow(rule_id: str, flow: str, messages: Iterable[str], keys: list[str]) ->
 
 def _rig_policy(user: str, opens_links: bool) -> dict[str, Any]:
     """Everything for the rig's user, and for the links this session opened if it opens any."""
-    rules = [_allow(f"all {flow}", flow, _ALL_MESSAGES, ["**"]) for flow in ("ingress", "egress")]
+    keys = ["**", f"{NAMESPACE}/*/{LOOP}/**"]  # no wildcard matches the loop's verbatim chunk
+    rules = [_allow(f"all {flow}", flow, _ALL_MESSAGES, keys) for flow in ("ingress", "egress")]
     subjects: list[dict[str, Any]] = [{"id": "rig", "usernames": [user]}]
     if opens_links:  # zenoh names no user on the links a session opened: see the docstring
         subjects.append({"id": "opened"})
@@ -192,6 +193,8 @@ def zenoh_config(
             "dictionary_file": str(credentials.path),
         }
     }
+    if cfg.lowlatency:  # a link has it only if both ends ask; a peer without it still links
+        conf["transport"]["unicast"] = {"lowlatency": True, "qos": {"enabled": False}}
     conf["access_control"] = _rig_policy(credentials.user, opens_links=bool(cfg.connect))
     return conf
 

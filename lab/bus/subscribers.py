@@ -9,9 +9,12 @@ decoding for ``sequence``); every put carries zenoh's HLC timestamp.
 
 Blocks: a publisher of ``block`` > 1 samples puts them ``block`` at a time, as one zenoh
 message (attachment :data:`_BLOCK`; payload, for each sample: its index and put time as two
-little-endian uint64, its length as a uint32, its bytes), so the loop's processes put only
-state and command every sample. Every subscriber here hands a block over as the samples it
-holds, each with its own index and put time: a consumer sees one sample per sample.
+little-endian uint64, its length as a uint32, its bytes). Every subscriber here hands a block
+over as the samples it holds, each with its own index and put time: a consumer sees one
+sample per sample. A publisher with a ``loop_key`` also puts each sample there at once, on
+its own: the loop's link (``lab.core.messages.loop_key``), which only the loop's other end
+subscribes to, so that each sample crosses the bus once on the loop's path and everyone else
+(recorder, hub, viewers) takes it in the blocks.
 
 Subscribers: ``Latest`` (the loop) blocks in zenoh's own channel with the GIL released,
 with timeouts added by a watchdog; ``Fifo`` (the recorder) is a direct callback on zenoh's
@@ -21,6 +24,7 @@ interpreter alive) into an unbounded queue.
 
 from __future__ import annotations
 
+import functools
 import queue
 import struct
 import threading
@@ -45,25 +49,35 @@ class Flow(Enum):
 class Publisher(Declared):
     """Puts bytes on one key; ``seq`` (the sample index) travels as the attachment. With
     ``block`` > 1 the samples wait until ``block`` of them go as one message (or ``flush``,
-    or ``close``)."""
+    or ``close``); with a ``loop_key`` each sample also goes there at once, alone."""
 
     def __init__(
-        self, session: zenoh.Session, key_expr: str, flow: Flow, encoding: str, block: int = 1
+        self,
+        session: zenoh.Session,
+        key_expr: str,
+        flow: Flow,
+        encoding: str,
+        block: int = 1,
+        loop_key: str | None = None,
     ) -> None:
         congestion, priority = flow.value
         self.key = key_expr
-        self._pub = session.declare_publisher(
-            key_expr,
+        declare = functools.partial(
+            session.declare_publisher,
             encoding=zenoh.Encoding(encoding),
             congestion_control=congestion,
             priority=priority,
         )
+        self._pub = declare(key_expr)
+        self._loop = None if loop_key is None else declare(loop_key)
         self._block = block
         self._held: list[bytes] = []
         super().__init__(self._pub)
 
     def put(self, payload: bytes, seq: int | None = None) -> None:
         """Publish ``payload``; ``seq`` must be in 0 .. 2**64 - 1 (in a block: given)."""
+        if self._loop is not None:
+            self._loop.put(payload, attachment=None if seq is None else seq.to_bytes(8, "little"))
         if self._block == 1:
             self._pub.put(payload, attachment=None if seq is None else seq.to_bytes(8, "little"))
             return
@@ -80,6 +94,8 @@ class Publisher(Declared):
     def close(self) -> None:
         if self._open:
             self.flush()
+            if self._loop is not None:
+                self._loop.undeclare()
         super().close()
 
     def wait_matched(self, timeout: float) -> bool:

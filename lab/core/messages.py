@@ -366,6 +366,20 @@ def key(cls: type[Message], rig: str) -> str:
     return rig_key(rig, cls.SUFFIX)
 
 
+LOOP = "@loop"
+"""The chunk of the loop's own link: ``lab/<rig>/@loop/<SUFFIX>`` carries each state and
+command the moment it is made, from device to controller and back, and nothing else."""
+
+
+def loop_key(cls: type[Message], rig: str) -> str:
+    """Key of the loop's link for ``cls`` on ``rig``: ``lab/<rig>/@loop/<SUFFIX>``.
+
+    A zenoh chunk that starts with ``@`` is verbatim: no wildcard matches it, so the
+    recorder's, the relay's or a viewer's ``lab/<rig>/**`` adds no subscriber to the loop's
+    path. They take the same samples in blocks on :func:`key` (``lab.bus.Publisher``)."""
+    return rig_key(rig, f"{LOOP}/{cls.SUFFIX}")
+
+
 def wildcard(rig: str) -> str:
     """Key expression matching every topic of ``rig``: ``lab/<rig>/**``."""
     return rig_key(rig, "**")

@@ -126,10 +126,14 @@ class Daemon:
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         self.stop.set()
 
-    def publisher(self, cls: type[msgs.Message], flow: bus.Flow, block: int = 1) -> bus.Publisher:
-        """A publisher of ``cls`` on this rig, ``block`` samples a message."""
+    def publisher(
+        self, cls: type[msgs.Message], flow: bus.Flow, block: int = 1, *, loop: bool = False
+    ) -> bus.Publisher:
+        """A publisher of ``cls`` on this rig, ``block`` samples a message; with ``loop``,
+        each sample also at once on the loop's link (``msgs.loop_key``)."""
         encoding = "application/json" if cls.ENCODING == "json" else "application/cdr"
-        return bus.Publisher(self.session, msgs.key(cls, self.rig), flow, encoding, block)
+        link = msgs.loop_key(cls, self.rig) if loop else None
+        return bus.Publisher(self.session, msgs.key(cls, self.rig), flow, encoding, block, link)
 
     def emit(self, kind: msgs.EventKind, sample: int = 0, **detail: Any) -> None:
         """Publish an event of this daemon, stamped now."""

@@ -7,8 +7,8 @@ lab.runtime.latency --role ...``, never forked), and the host's steal over them:
 - the tick: one process sleeping to absolute deadlines every T, as the device does, and how
   late it wakes (the scheduling limit);
 - the ping-pong (``lab.bus.pingpong``): a ping every T from a "device" process answered by a
-  "controller" process over zenoh, the loop's path with none of its work (the transport
-  limit).
+  "controller" process over zenoh, with the links the lab's take (``[bus] lowlatency``), the
+  loop's path with none of its work (the transport limit).
 
 The host holds T with margin when the ping-pong's round trips over the device's deadline
 (``[run] command_deadline`` of T) are at most :data:`MARGIN_LATE`, the tick's p99 lateness
@@ -95,18 +95,22 @@ def measure(
     credentials: str | None = None,
     auth: bool = False,
     deadline_s: float = 0.8e-3,
+    lowlatency: bool = False,
 ) -> dict[str, Any]:
     """The ping-pong for ``seconds`` (after a warm-up) at ``rate`` Hz (0: back to back): round
     trips, their percentiles (us) and share over ``deadline_s``, and each process's CPU share
-    of one core; with a ``credentials`` file, between sessions as lab opens them."""
+    of one core; with a ``credentials`` file, between sessions as lab opens them; with
+    ``lowlatency``, over zenoh's lowlatency links."""
     keys = [] if credentials is None else ["--credentials", credentials]
     keys += ["--port", str(pingpong.free_port()), *(["--authenticated"] if auth else [])]
+    keys += ["--lowlatency"] if lowlatency else []
     roles = {"controller": keys, "device": [*keys, "--seconds", str(seconds), "--rate", str(rate)]}
     outs = _children(roles, loop_cpus, seconds + 2 * pingpong.READY_TIMEOUT_S + 10)
     rtt, wall_ns = outs["device"]["rtt_ns"], outs["device"]["wall_ns"]
     return {
         "rate_hz": rate,
         "seconds": seconds,
+        "lowlatency": lowlatency,
         "loop_cpus": loop_cpus,
         "round_trips": len(rtt),
         **_percentiles(rtt, deadline_s * 1e9),
@@ -136,7 +140,8 @@ def host_check(cfg: config.LabConfig, seconds: float) -> dict[str, Any]:
     period = cfg.run.sample_time_s
     before = placement.cpu_times()
     tk = tick(seconds, loop_cpus, period)
-    pp = measure(seconds, 1 / period, loop_cpus, deadline_s=cfg.run.command_deadline * period)
+    deadline = cfg.run.command_deadline * period
+    pp = measure(seconds, 1 / period, loop_cpus, deadline_s=deadline, lowlatency=cfg.bus.lowlatency)
     steal = host.steal_share(before, placement.cpu_times())
     reasons = []
     if pp["over_deadline"] is None or pp["over_deadline"] > MARGIN_LATE:
@@ -172,12 +177,13 @@ def _child() -> None:
     ap.add_argument("--period", type=float, default=1e-3)
     ap.add_argument("--credentials")
     ap.add_argument("--authenticated", action="store_true")
+    ap.add_argument("--lowlatency", action="store_true")
     args = ap.parse_args()
     if args.cpus:
         import os
 
         os.sched_setaffinity(0, [int(c) for c in args.cpus.split(",")])
-    keys = (args.credentials, args.authenticated)
+    keys = (args.credentials, args.authenticated, args.lowlatency)
     if args.role == "tick":
         out = _tick(args.seconds, round(args.period * 1e9))
     elif args.role == "controller":

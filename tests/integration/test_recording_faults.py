@@ -171,7 +171,8 @@ def test_malformed_payloads_are_counted_by_topic_and_publisher_shown_and_recorde
     )
     wait_state(session, hub.rig, child, 500, RUN_TIMEOUT_S)
     me = str(session.info.zid())
-    command_key, state_key = msgs.key(msgs.Command, hub.rig), msgs.key(msgs.RigState, hub.rig)
+    command_key = msgs.loop_key(msgs.Command, hub.rig)  # where the loop listens
+    state_key = msgs.loop_key(msgs.RigState, hub.rig)
     lab_status = [sys.executable, "-m", "lab", "status", "--rig", hub.rig, "--json"]
 
     def seen(shown: dict) -> bool:

@@ -72,6 +72,7 @@ def test_a_killed_controller_elsewhere_leaves_both_joints_at_0_v_and_fails_the_r
     up = children.run(up_argv(hub.rig, hub.listen[0], *options, *here))
     daemon = (sys.executable, "-m", "lab", "daemon", "controller")
     controller = children.run([*daemon, "--rig", hub.rig, "--listen", hub.listen[0], *options])
+    sent = Fifo(session, msgs.loop_key(msgs.Command, hub.rig))  # every command, as it is put
     seen = wait_state(session, hub.rig, up, 300, RUN_TIMEOUT_S)
     run = LiveRun(up, seen, daemons_of(up.pid), Fifo(session, msgs.key(msgs.Event, hub.rig)))
     controller.kill()
@@ -84,7 +85,10 @@ def test_a_killed_controller_elsewhere_leaves_both_joints_at_0_v_and_fails_the_r
 
     cfg = config.load()
     silent = round(cfg.run.watchdog_ms * 1e-3 / cfg.run.sample_time_s)  # 20 samples of 1 ms
-    last = int(recorded(path, hub.rig, msgs.Command)["sample"].max())  # put, then the kill
+    last = max(r.seq for r in iter(lambda: sent.get(0), None))  # put, then the kill
+    # the recording lacks at most the block the killed controller had not put yet
+    block = cfg.run.block
+    assert int(recorded(path, hub.rig, msgs.Command)["sample"].max()) >= last - block
     truth = recorded(path, hub.rig, msgs.RigTruth)
     after = truth[truth["sample"] >= last + silent + 2]
     assert len(after) > 100, f"the run stopped at {truth['sample'].max()}, {last} the last command"
