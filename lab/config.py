@@ -241,6 +241,18 @@ class LabConfig:
     bus: BusConfig
 
 
+def with_sample_time(cfg: LabConfig, sample_time_s: float | None) -> LabConfig:
+    """``cfg`` at the sample time ``sample_time_s`` (s; None: as it is), as ``--sample-time``
+    gives it; ConfigError naming the option if [run] refuses it."""
+    if sample_time_s is None:
+        return cfg
+    try:
+        run = dataclasses.replace(cfg.run, sample_time_s=sample_time_s)
+    except ValueError as exc:
+        raise ConfigError(f"--sample-time: {exc}") from None
+    return dataclasses.replace(cfg, run=run)
+
+
 def load(path: Path | None = None) -> LabConfig:
     """The default configuration with the file at ``path`` merged over it, validated."""
     return build(LabConfig, raw(path), str(path) if path is not None else "default")

@@ -62,6 +62,8 @@ def plan(
     model: str | None = None,
     duration_s: float | None = None,
     config_path: Path | None = None,
+    *,
+    sample_time_s: float | None = None,
 ) -> RunPlan:
     """Load the configuration, build the reference and check it against the rig's soft limits.
 
@@ -70,9 +72,12 @@ def plan(
     ``trajectory/reference`` is the reference (``lab.recording.reference``).
 
     Raises a LabError (ConfigError, PluginError, TrajectoryError, Unreachable) naming the
-    problem.
+    problem. ``model`` and ``sample_time_s`` (s) override the configuration's.
     """
-    return plan_found(resolve(controller), trajectory_spec, model, duration_s, config_path)
+    found = resolve(controller)
+    return plan_found(
+        found, trajectory_spec, model, duration_s, config_path, sample_time_s=sample_time_s
+    )
 
 
 def plan_found(
@@ -82,12 +87,14 @@ def plan_found(
     duration_s: float | None = None,
     config_path: Path | None = None,
     parameters: Mapping[str, Any] | None = None,
+    *,
+    sample_time_s: float | None = None,
 ) -> RunPlan:
     """:func:`plan` with the controller found already (``lab.plugins.resolve``, or a class
     given in process: ``lab.plugins.of_class``); ``parameters``, values by name over those of
     its ``[controllers.<name>]`` table, checked as the table is (ConfigError
     ``<name>.<parameter>...``)."""
-    cfg = config.load(config_path)
+    cfg = config.with_sample_time(config.load(config_path), sample_time_s)
     where = f"{config_path if config_path is not None else 'default'}.controllers"
     controllers = catalogue(cfg.controllers, found, where=where)
     if parameters:
@@ -155,9 +162,17 @@ class RunOptions:
     rig: str | None
     listen: tuple[str, ...]
     connect: tuple[str, ...]
+    sample_time_s: float | None = None  # over [run] sample_time_s
 
     def plan(self) -> RunPlan:
-        return plan(self.controller, self.trajectory, self.model, self.duration_s, self.config_path)
+        return plan(
+            self.controller,
+            self.trajectory,
+            self.model,
+            self.duration_s,
+            self.config_path,
+            sample_time_s=self.sample_time_s,
+        )
 
     def bus(self, cfg: config.LabConfig) -> BusConfig:
         """The bus of the run's hub: the configured one with --rig, --listen, --connect."""
@@ -178,6 +193,8 @@ class RunOptions:
             args += ["--model", self.model]
         if self.duration_s is not None:
             args += ["--duration", repr(self.duration_s)]
+        if self.sample_time_s is not None:
+            args += ["--sample-time", repr(self.sample_time_s)]
         if self.config_path is not None:
             args += ["--config", str(self.config_path)]
         if self.rig is not None:

@@ -53,6 +53,14 @@ DurationOpt = Annotated[
         "--duration", help="Run length, s (default: the trajectory's).", show_default=False
     ),
 ]
+SampleTimeOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--sample-time",
+        help="Sample time T, s (default [run] sample_time_s: 0.001).",
+        show_default=False,
+    ),
+]
 ConfigOpt = Annotated[
     Path | None,
     typer.Option("--config", help="TOML file merged over the defaults.", show_default=False),
@@ -119,6 +127,7 @@ def run_options(
     rig: str | None = None,
     listen: list[str] | None = None,
     connect: list[str] | None = None,
+    sample_time: float | None = None,
 ) -> RunOptions:
     """The options of a `lab up` run, from the command line's."""
     return RunOptions(
@@ -131,4 +140,5 @@ def run_options(
         rig,
         tuple(listen or ()),
         tuple(connect or ()),
+        sample_time,
     )

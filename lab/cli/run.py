@@ -24,6 +24,7 @@ from lab.cli.options import (
     ModeName,
     ModeOpt,
     RigOpt,
+    SampleTimeOpt,
     SplitDurationOpt,
     SplitSizeOpt,
     TrajectoryOpt,
@@ -37,6 +38,7 @@ def sim(
     trajectory: TrajectoryOpt = "circle",
     model: ModelOpt = None,
     duration: DurationOpt = None,
+    sample_time: SampleTimeOpt = None,
     config: ConfigOpt = None,
     events: Annotated[
         Path | None,
@@ -49,13 +51,14 @@ def sim(
     ] = None,
     json_out: JsonOpt = False,
 ) -> None:
-    """Run the closed loop at T = 1 ms in one process (no zenoh) and print the metrics."""
+    """Run the closed loop at T (1 ms) in one process (no zenoh) and print the metrics."""
     from lab.core.loop import Run, warm_up
     from lab.core.metrics import tracking
     from lab.core.operator import replay
     from lab.runplan import plan, summary
 
-    p = plan(controller, trajectory, model.value if model else None, duration, config)
+    mdl = model.value if model else None
+    p = plan(controller, trajectory, mdl, duration, config, sample_time_s=sample_time)
     ops = []
     if events is not None:
         from lab.recording.operations import recorded_operations
@@ -90,6 +93,7 @@ def up(
     mode: ModeOpt = ModeName.realtime,
     model: ModelOpt = None,
     duration: DurationOpt = None,
+    sample_time: SampleTimeOpt = None,
     record: Annotated[
         Path | None,
         typer.Option(
@@ -141,7 +145,9 @@ def up(
     from lab.runtime.up import default_record_path
     from lab.runtime.up import up as run_up
 
-    opts = run_options(controller, trajectory, mode, model, duration, config, rig, listen, connect)
+    opts = run_options(
+        controller, trajectory, mode, model, duration, config, rig, listen, connect, sample_time
+    )
     if record is not None and no_record:
         raise typer.BadParameter("--record and --no-record exclude each other")
     if set(restart or ()) - {DaemonName.recorder}:
@@ -189,6 +195,7 @@ def daemon(
     mode: ModeOpt = ModeName.realtime,
     model: ModelOpt = None,
     duration: DurationOpt = None,
+    sample_time: SampleTimeOpt = None,
     record: Annotated[
         Path | None, typer.Option("--record", help="recorder: the MCAP file to write.")
     ] = None,
@@ -213,7 +220,9 @@ def daemon(
     from lab.bus.config import joiner
     from lab.runtime.daemon import Run, serve
 
-    opts = run_options(controller, trajectory, mode, model, duration, config, rig, listen, connect)
+    opts = run_options(
+        controller, trajectory, mode, model, duration, config, rig, listen, connect, sample_time
+    )
     plan = opts.plan()
     joined = joiner(opts.bus(plan.config))
     run = Run(plan, joined, mode.value, tuple(n.strip() for n in expect.split(",") if n.strip()))
@@ -238,6 +247,7 @@ def latency(
     duration: Annotated[
         float, typer.Option("--duration", min=0.1, help="Seconds of each measurement.")
     ] = 5.0,
+    sample_time: SampleTimeOpt = None,
     config: ConfigOpt = None,
     json_out: JsonOpt = False,
 ) -> int:
@@ -248,7 +258,7 @@ def latency(
     from lab import config as lab_config
     from lab.runtime.latency import host_check
 
-    out = host_check(lab_config.load(config), duration)
+    out = host_check(lab_config.with_sample_time(lab_config.load(config), sample_time), duration)
     if json_out:
         sys.stdout.write(json.dumps(out) + "\n")
         return 0 if out["holds"] else 1

@@ -94,6 +94,15 @@ def loop_lines(loop: Mapping[str, Any]) -> list[str]:
     return lines
 
 
+def loop_so_far(progress: Mapping[str, Any]) -> str:
+    """The device's latest ``progress`` event as `lab status` prints it."""
+    samples, late = progress.get("samples") or 0, progress.get("late_commands") or 0
+    share = f" ({late / samples:.1%})" if samples else ""
+    p99 = progress.get("latency_p99_us")
+    latency = "" if p99 is None else f", state->command p99 {p99:.0f} us"
+    return f"loop so far: {samples} samples, {late} late commands{share}{latency}"
+
+
 def print_whole(console: Console, table: Table) -> None:
     """Print ``table`` with no cell cut short: at its natural width if the console is narrower
     (the terminal then wraps its lines), so that keys like ``lab/<rig>/controller/telemetry``

@@ -47,7 +47,9 @@ def status(
     config: ConfigOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
-    """Which daemons of the rig are alive, and the rate of each topic over about a second."""
+    """Which daemons of the rig are alive, the rate of each topic over about a second, and
+    the realtime loop so far (late commands, state->command p99)."""
+    from lab.cli.tables import loop_so_far
     from lab.runtime import viewer
 
     report = viewer.status(viewer.joining_bus(rig, connect or (), config, viewer=True))
@@ -72,6 +74,8 @@ def status(
         print_whole(console, table)
     else:
         console.print("no samples on any topic", highlight=False)
+    if report["loop"] is not None:
+        console.print(loop_so_far(report["loop"]), highlight=False, soft_wrap=True)
     for daemon, topics in report["malformed"].items():
         for key, publishers in topics.items():
             counts = ", ".join(f"{n} from {p}" for p, n in publishers.items())

@@ -20,6 +20,9 @@ one of sample k or the deadline, then takes the duty to apply over the sample
   duty starts to press into that limit (not again until it lets go); after
   :meth:`DeviceLoop.estop` the duty is zero for the rest of the run.
 
+In realtime, every half second of samples ``close`` adds a ``progress`` event: the loop so far
+(samples, late commands, the p99 of state->command), which ``lab status`` shows live.
+
 Every time is an integer in ns passed in by the caller, on two clocks: ``now_ns`` a steady
 clock (deadlines, ticks), ``wall_ns`` the clock of the bus's receive stamps (latency,
 watchdog). The state-to-command latency of a sample is taken from the first command of that
@@ -40,6 +43,10 @@ from lab.errors import LabError
 
 class LockstepTimeout(LabError):
     """No command came for a sample within lockstep_timeout_s."""
+
+
+PROGRESS_EVERY_S = 0.5  # realtime: how often the loop says how it goes (a ``progress`` event)
+PROGRESS_LAG = 100  # samples whose command may still come: left out of a progress's p99
 
 
 class DeviceLoop:
@@ -84,6 +91,7 @@ class DeviceLoop:
         self._fresh = 0  # the sample of the last fresh command (the start counts as one)
         self._k = -1
         self._got = False
+        self._progress_every = max(1, round(PROGRESS_EVERY_S * 1e9 / period_ns))
 
     def start(self, now_ns: int, wall_ns: int) -> None:
         """The run starts: sample 0 ticks at ``now_ns``; the watchdog counts from ``wall_ns``."""
@@ -146,6 +154,8 @@ class DeviceLoop:
             if not self.tripped and silent_ns >= self.watchdog_ns:
                 self.tripped = True
                 notices = (Notice(EventKind.WATCHDOG, k, {"silent_ms": silent_ns / 1e6}),)
+        if self.realtime and self.done % self._progress_every == 0:
+            notices += (self.progress(),)
         if self.tripped or self.estopped is not None:
             self.duty.fill(0.0)
             return notices
@@ -181,6 +191,14 @@ class DeviceLoop:
         if self.estopped is None:
             self.estopped = self.done
         return Notice(EventKind.ESTOPPED, self.estopped, {"by": by})
+
+    def progress(self) -> Notice:
+        """The ``progress`` event of the samples closed so far: how many, the late commands,
+        and the p99 of state->command latency (us, to 10 us) of all but the last
+        PROGRESS_LAG samples. ``close`` adds one every PROGRESS_EVERY_S in realtime."""
+        p99 = self._latency.running_quantile(max(self.done - PROGRESS_LAG, 0), 0.99)
+        detail = {"samples": self.done, "late_commands": self.late, "latency_p99_us": p99}
+        return Notice(EventKind.PROGRESS, self.done - 1, detail)
 
     def finished(self) -> Notice:
         """The ``finished`` event of the samples closed so far: counts, the state-to-command

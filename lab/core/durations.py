@@ -19,6 +19,8 @@ class Durations:
 
     def __init__(self, samples: int) -> None:
         self._ns = np.full(samples, -1, dtype=np.int64)
+        self._bins: np.ndarray | None = None  # running_quantile's counts, once asked
+        self._binned = 0  # the samples counted in them
 
     def record(self, k: int, ns: int) -> None:
         """Sample ``k`` took ``ns`` (kept only if it is the first for k; ignored off the run)."""
@@ -43,6 +45,23 @@ class Durations:
         p50, p99, top = _p50_p99_max(self._us(upto))
         return {f"{name}_p50_us": p50, f"{name}_p99_us": p99, f"{name}_max_us": top}
 
+    def running_quantile(self, upto: int, q: float) -> float | None:
+        """The ``q`` quantile (0..1, us) of the first ``upto`` samples' durations, rounded up
+        to :data:`RUNNING_STEP_US` (at most :data:`RUNNING_TOP_US`); None without any. Each
+        sample is counted once, when ``upto`` first passes it, so asking every second of a
+        run costs only the samples since; one recorded after that is left out."""
+        if self._bins is None:
+            self._bins = np.zeros(round(RUNNING_TOP_US / RUNNING_STEP_US), dtype=np.int64)
+        new = self._ns[self._binned : upto]
+        bins = np.minimum(new[new >= 0] // round(RUNNING_STEP_US * 1e3), len(self._bins) - 1)
+        self._bins += np.bincount(bins, minlength=len(self._bins))
+        self._binned = max(self._binned, upto)
+        counted = np.cumsum(self._bins)
+        if not counted[-1]:
+            return None
+        at = int(np.searchsorted(counted, np.ceil(q * counted[-1])))
+        return (at + 1) * RUNNING_STEP_US
+
     def histogram(self, upto: int) -> list[int]:
         """How many of the first ``upto`` samples' durations fall in each bin of
         :data:`HISTOGRAM_EDGES_US` (the last bin takes everything above its edge)."""
@@ -56,6 +75,9 @@ def _p50_p99_max(us: np.ndarray) -> tuple[float | None, float | None, float | No
     p50, p99 = np.percentile(us, [50, 99])
     return float(p50), float(p99), float(us.max())
 
+
+RUNNING_STEP_US = 10.0  # the resolution of Durations.running_quantile
+RUNNING_TOP_US = 1e5  # its largest answer: everything longer counts as this
 
 HISTOGRAM_EDGES_US = np.concatenate([[0.0], np.logspace(0, 5, 51)])
 """Bin edges of the loop's histograms, us: 0, then 1 us to 100 ms, 10 bins a decade."""

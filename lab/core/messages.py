@@ -205,6 +205,8 @@ class EventKind(enum.StrEnum):
     FALLBACK = "fallback"  # the controller failed, the fallback runs from this sample on;
     # detail: controller, reason, fallback
     MALFORMED = "malformed"  # payloads a daemon refused; detail: {topic: {publisher: count}}
+    PROGRESS = "progress"  # realtime, every 0.5 s: the device's loop so far; detail: samples,
+    # late_commands, latency_p99_us (state->command, rounded up to 10 us; None before any)
 
 
 @dataclass(frozen=True, slots=True)

@@ -191,12 +191,15 @@ def status(cfg: bus.BusConfig, window_s: float = WINDOW_S) -> dict[str, Any]:
     """The daemons of ``cfg.rig`` alive, and each topic's rate over ``window_s`` of listening.
 
     Returns ``{"rig", "alive": [names], "window_s", "topics": {key: {"samples", "rate_hz",
-    "gaps"}}, "malformed": {daemon: {key: {publisher: count}}}}``; ``gaps`` counts sample
-    indices skipped within the window, ``malformed`` the payloads each daemon refused so far
-    (from its latest ``malformed`` event in the window).
+    "gaps"}}, "malformed": {daemon: {key: {publisher: count}}}, "loop": {...} or None}``;
+    ``gaps`` counts sample indices skipped within the window, ``malformed`` the payloads each
+    daemon refused so far (from its latest ``malformed`` event in the window), ``loop`` the
+    device's realtime loop so far (its latest ``progress`` event in the window: samples,
+    late_commands, latency_p99_us).
     """
     events_key = msgs.key(msgs.Event, cfg.rig)
     malformed: dict[str, Any] = {}
+    loop: dict[str, Any] = {}
     with (
         bus.open_session(cfg, read_only=True) as session,
         bus.Presence(session, cfg.rig) as presence,
@@ -216,7 +219,7 @@ def status(cfg: bus.BusConfig, window_s: float = WINDOW_S) -> dict[str, Any]:
             k = received.key
             samples[k] = samples.get(k, 0) + 1
             if k == events_key:
-                _note_malformed(received.payload, malformed)
+                _note_event(received.payload, malformed, loop)
             if received.seq is not None:
                 if k in last and received.seq > last[k] + 1:
                     gaps[k] = gaps.get(k, 0) + received.seq - last[k] - 1
@@ -231,17 +234,22 @@ def status(cfg: bus.BusConfig, window_s: float = WINDOW_S) -> dict[str, Any]:
             for k, n in sorted(samples.items())
         },
         "malformed": malformed,
+        "loop": loop or None,
     }
 
 
-def _note_malformed(payload: bytes, malformed: dict[str, Any]) -> None:
-    """Keep the counts of a ``malformed`` event, by the daemon that emitted it."""
+def _note_event(payload: bytes, malformed: dict[str, Any], loop: dict[str, Any]) -> None:
+    """Keep the counts of a ``malformed`` event, by the daemon that emitted it, and the
+    device's latest ``progress``."""
     try:
         event = msgs.decode(msgs.Event, payload)
     except MessageError:
         return
     if event.kind == msgs.EventKind.MALFORMED:
         malformed[event.daemon] = event.detail
+    elif event.kind == msgs.EventKind.PROGRESS and event.daemon == "device":
+        loop.clear()
+        loop.update(event.detail)
 
 
 @contextlib.contextmanager

@@ -1,5 +1,5 @@
-"""2 kHz: `[run] sample_time_s = 0.0005` runs the whole lab, and lockstep equals `lab sim`
-at that T bit for bit (the rig's 50 us substeps divide it)."""
+"""2 kHz: `lab up --sample-time 0.0005` runs the whole lab, and lockstep equals `lab sim`
+with `[run] sample_time_s = 0.0005` bit for bit (the rig's 50 us substeps divide it)."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ def test_lockstep_at_2_khz_equals_lab_sim_bit_for_bit(
     half.write_text("[run]\nsample_time_s = 0.0005\n")
     path = tmp_path / "run.mcap"
     args = ("--controller", "fn", "--mode", "lockstep", "--duration", str(DURATION_S))
-    argv = up_argv(hub.rig, hub.listen[0], *args, "--config", str(half), "--record", str(path))
+    argv = up_argv(hub.rig, hub.listen[0], *args, "--sample-time", "0.0005", "--record", str(path))
     up = children.run([*argv, "--json"])
     assert up.proc.wait(timeout=RUN_TIMEOUT_S) == 0, up.stderr_tail()
     out = json_out(up)

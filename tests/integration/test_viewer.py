@@ -150,7 +150,7 @@ def test_remote_echo_sees_rig_state_while_a_realtime_run_goes(
 def test_status_lists_the_live_daemons_and_the_state_rate(
     children: Children, hub: BusConfig, sessions: OpenBus, tmp_path: Path
 ) -> None:
-    lab_up(
+    up = lab_up(
         children, hub, "--duration", "60", "--record", str(tmp_path / "run.mcap")
     )  # killed at teardown
     wait_running(sessions, hub, msgs.DAEMONS)
@@ -163,6 +163,15 @@ def test_status_lists_the_live_daemons_and_the_state_rate(
     assert "device" in as_table.expect("daemons alive", EXIT_S)
     assert as_table.expect(msgs.key(msgs.RigState, hub.rig), EXIT_S)
     assert as_table.proc.wait(timeout=EXIT_S) == 0
+    # the device says how its loop goes every 500 samples: a window misses it only if the
+    # host stalls the run, so ask again until one holds it
+    while report["loop"] is None and up.proc.poll() is None:
+        again = lab(children, hub, "status", "--json")
+        report = json.loads(again.expect('"alive"', EXIT_S))
+        assert again.proc.wait(timeout=EXIT_S) == 0
+    loop = report["loop"]
+    assert loop["samples"] > 0 and 0 <= loop["late_commands"] <= loop["samples"]
+    assert loop["latency_p99_us"] > 0
 
 
 def test_switch_during_a_run_is_bumpless_and_the_run_completes(

@@ -134,3 +134,19 @@ def test_events_the_run_cannot_take(tmp_path: Path) -> None:
     _one_line_error(["sim", "--events", str(tmp_path / "no.mcap")], "no.mcap: recording not found")
     path = _events(tmp_path / "s.mcap", (40, "switched", {"controller": "lqr"}))
     _one_line_error(["sim", "--events", str(path)], "sample 40: unknown controller 'lqr'")
+
+
+def test_sample_time_sets_t_as_the_config_key_does(tmp_path: Path) -> None:
+    half = tmp_path / "half.toml"
+    half.write_text("[run]\nsample_time_s = 0.0005\n")
+    base = ["sim", "-c", "pid", "--model", "reduced", "--duration", "1", "--json"]
+    by_flag = runner.invoke(app, [*base, "--sample-time", "0.0005"])
+    by_key = runner.invoke(app, [*base, "--config", str(half)])
+    assert by_flag.exit_code == 0 and by_key.exit_code == 0, by_flag.output + by_key.output
+    flag, key = json.loads(by_flag.stdout), json.loads(by_key.stdout)
+    assert flag["samples"] == 2001 and flag["metrics"] == key["metrics"]
+
+
+@pytest.mark.parametrize("value", ["0", "-0.001", "0.5"])
+def test_a_sample_time_out_of_range_is_one_line(value: str) -> None:
+    _one_line_error(["sim", "--sample-time", value], "--sample-time: sample_time_s must be in")

@@ -28,3 +28,15 @@ def test_a_port_out_of_range_is_a_usage_error(args: list[str], needle: str) -> N
     assert result.exit_code == 2
     assert result.output.startswith(f"lab: Invalid value for '{needle}'"), result.output
     assert result.output.count("\n") == 1
+
+
+def test_status_prints_the_loop_so_far_from_the_device_s_progress() -> None:
+    from lab.cli.tables import loop_so_far
+
+    shown = {"samples": 12000, "late_commands": 30, "latency_p99_us": 410.0}
+    assert loop_so_far(shown) == (
+        "loop so far: 12000 samples, 30 late commands (0.2%), state->command p99 410 us"
+    )
+    assert loop_so_far({"samples": 0, "late_commands": 0, "latency_p99_us": None}) == (
+        "loop so far: 0 samples, 0 late commands"
+    )

@@ -377,3 +377,24 @@ def test_an_estop_before_the_start_holds_from_sample_0() -> None:
     assert loop.estop("estop").sample == 0
     assert sample(loop, 0, (0.5, 0.5), angle=at(73.5, 60.0)) is None  # zero: no limit to report
     np.testing.assert_array_equal(loop.duty, [0.0, 0.0])
+
+
+def test_realtime_says_every_half_second_how_the_loop_goes_so_far() -> None:
+    loop = realtime(samples=1200, watchdog_ms=1000.0)
+    said = {}
+    for k in range(1200):
+        late = k % 100 == 7  # one command in a hundred missed
+        latency = 100_000 + (k % 50) * 10_000  # 100 .. 590 us, evenly
+        for n in sample_all(loop, k, None if late else (0.1, 0.1), latency):
+            said[n.sample] = n
+    assert list(said) == [499, 999] and all(n.kind == EventKind.PROGRESS for n in said.values())
+    first = said[499].detail
+    assert first["samples"] == 500 and first["late_commands"] == 5
+    # the p99 of the 400 samples before the last 100, late ones left out: 590 us, to 10 us
+    assert first["latency_p99_us"] == 600.0
+    assert said[999].detail["late_commands"] == 10
+
+
+def test_lockstep_says_no_progress() -> None:
+    loop = lockstep(samples=1200)
+    assert not [n for k in range(1200) for n in sample_all(loop, k, (0.1, 0.1))]
