@@ -20,6 +20,7 @@ from lab.core.metrics import JointMetrics
 from lab.core.switch import Switchable
 from lab.core.trajectory import Trajectory
 from lab.errors import ConfigError
+from lab.outcome import RunSummary
 from lab.plugins import Configured, Found, catalogue, resolve
 
 Mode = Literal["lockstep", "realtime"]
@@ -131,22 +132,18 @@ def plan_found(
     return RunPlan(cfg, config_path, controllers[found.name], controllers, trajectory_spec, ref)
 
 
-def summary(
-    p: RunPlan, mode: str, metrics: dict[str, JointMetrics], wall_s: float
-) -> dict[str, Any]:
-    """The JSON summary of a run, with the keys `lab sim --json` and `lab up --json` share."""
-    sim_time = len(p.reference) * p.dt
-    return {
-        "controller": p.controller.name,
-        "trajectory": p.trajectory,
-        "model": p.model,
-        "mode": mode,
-        "samples": len(p.reference),
-        "sim_time_s": sim_time,
-        "wall_s": wall_s,
-        "realtime_factor": sim_time / wall_s if wall_s > 0 else float("inf"),
-        "metrics": {name: m.as_dict() for name, m in metrics.items()},
-    }
+def summary(p: RunPlan, mode: str, metrics: dict[str, JointMetrics], wall_s: float) -> RunSummary:
+    """The summary of a run of ``p`` (``lab.outcome``: `lab sim` and `lab up` share it)."""
+    return RunSummary(
+        p.controller.name,
+        p.trajectory,
+        p.model,
+        mode,
+        len(p.reference),
+        len(p.reference) * p.dt,
+        wall_s,
+        metrics,
+    )
 
 
 @dataclass(frozen=True, slots=True)

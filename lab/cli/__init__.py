@@ -5,7 +5,7 @@
 ``security`` (certificates); ``options`` holds the option types they share and ``tables``
 the metrics table. Every error a user can cause ends in one line on stderr naming the
 problem and exit code 2; a run that fails ends with exit code 1, an e-stopped run with 3
-(``lab.runtime.up.ESTOP_EXIT``), Ctrl-C with 130, SIGTERM with 143. Commands import what
+(``lab.outcome.ESTOP_EXIT``), Ctrl-C with 130, SIGTERM with 143. Commands import what
 they need when they run, so that `lab sim` never loads zenoh.
 """
 

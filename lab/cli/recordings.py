@@ -187,11 +187,9 @@ def _lockstep_runner(
         tag = f"-{config.stem}" if config is not None else ""
         record = out / f"{controller}-{Path(trajectory).stem}{tag}.mcap"
         options = RecordOptions.resolve(record, opts.plan().config.record)
-        summary, code = run_up(opts, options, None, progress=False)
-        if code != 0:
-            raise RunFailed(
-                f"lab up --controller {controller} failed: {'; '.join(summary.get('faults', []))}"
-            )
+        outcome = run_up(opts, options, None, progress=False)
+        if outcome.exit_code != 0:
+            raise RunFailed(f"lab up --controller {controller} failed: {'; '.join(outcome.faults)}")
         return analysis.load(record)
 
     return run

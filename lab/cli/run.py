@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import json
 import sys
@@ -31,6 +32,7 @@ from lab.cli.options import (
     run_options,
 )
 from lab.core.messages import DAEMONS
+from lab.outcome import Replayed
 
 
 def sim(
@@ -74,13 +76,11 @@ def sim(
     out = summary(p, "sim", tracking(run.result.error_deg, p.dt), wall)
     if events is not None:
         taken = [op for op in ops if op.sample < len(p.reference)]
-        out["events"] = {
-            "path": str(events),
-            "switches": sum(op.switch is not None for op in taken),
-            "sets": sum(len(op.sets) > 0 for op in taken),
-        }
+        switches = sum(op.switch is not None for op in taken)
+        replayed = Replayed(str(events), switches, sum(len(op.sets) > 0 for op in taken))
+        out = dataclasses.replace(out, events=replayed)
     if json_out:
-        sys.stdout.write(json.dumps(out) + "\n")
+        sys.stdout.write(json.dumps(out.as_dict()) + "\n")
     else:
         from lab.cli.tables import print_run
 
@@ -166,26 +166,26 @@ def up(
         )
     names = None if only is None else tuple(n.strip() for n in only.split(",") if n.strip())
     progress = not json_out and sys.stderr.isatty()
-    out, code = run_up(opts, recording, names, progress=progress, view_port=view)
+    out = run_up(opts, recording, names, progress=progress, view_port=view)
     if json_out:
-        sys.stdout.write(json.dumps(out) + "\n")
-        return code
+        sys.stdout.write(json.dumps(out.as_dict()) + "\n")
+        return out.exit_code
     from lab.cli.tables import loop_lines, print_run
 
-    print_run(out)
-    for line in loop_lines(out["loop"]):
+    print_run(out.run)
+    for line in loop_lines(out.loop):
         typer.echo(line)
-    if out["record"]:
-        drops = sum(out["drops"].values())
-        files = out["segments"]
-        where = files[0] if len(files) == 1 else f"{out['record']} in {len(files)} segments"
+    if out.record:
+        drops = sum(out.drops.values())
+        files = out.segments
+        where = files[0] if len(files) == 1 else f"{out.record} in {len(files)} segments"
         typer.echo(f"recorded {where} ({drops} samples missing across topics)")
-    for fault in out.get("faults", []):
+    for fault in out.faults:
         typer.echo(f"lab: {fault}", err=True)
-    if "estop" in out:
-        estop = out["estop"]
+    if out.estop is not None:
+        estop = out.estop
         typer.echo(f"lab: e-stop at sample {estop['sample']} (by {estop['by']})", err=True)
-    return code
+    return out.exit_code
 
 
 def daemon(

@@ -11,6 +11,7 @@ from rich.table import Table
 
 from lab.core import durations, host
 from lab.core.metrics import LABELS
+from lab.outcome import RunSummary
 
 
 def metrics_table(metrics: Mapping[str, Mapping[str, float]]) -> Table:
@@ -27,25 +28,24 @@ def _factor(x: float) -> str:
     return f"{x:.0f}x" if x >= 10 else f"{x:.2f}x"
 
 
-def print_run(summary: Mapping[str, Any]) -> None:
+def print_run(summary: RunSummary) -> None:
     """A run's summary (`lab sim`, `lab up`): one title line, then its metrics table."""
     title = (
-        f"{summary['controller']} on {summary['trajectory']} "
-        f"({summary['model']} model, {summary['mode']}): "
-        f"{summary['samples']} samples, {summary['sim_time_s']:.1f} s sim "
-        f"in {summary['wall_s']:.2f} s wall ({_factor(summary['realtime_factor'])} real time)"
+        f"{summary.controller} on {summary.trajectory} ({summary.model} model, {summary.mode}): "
+        f"{summary.samples} samples, {summary.sim_time_s:.1f} s sim "
+        f"in {summary.wall_s:.2f} s wall ({_factor(summary.realtime_factor)} real time)"
     )
     console = Console()
     console.print(title, highlight=False, soft_wrap=True)
-    if "events" in summary:
-        e = summary["events"]
+    if summary.events is not None:
+        e = summary.events
         console.print(
-            f"with {e['switches']} switches and {e['sets']} parameter sets of {e['path']},"
+            f"with {e.switches} switches and {e.sets} parameter sets of {e.path},"
             " each at its recorded sample",
             highlight=False,
             soft_wrap=True,
         )
-    console.print(metrics_table(summary["metrics"]))
+    console.print(metrics_table({n: m.as_dict() for n, m in summary.metrics.items()}))
 
 
 def _us(value: float | None) -> str:

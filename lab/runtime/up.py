@@ -7,8 +7,10 @@ process with zenoh open), waits until every daemon of the run is ready, emits ``
 follows the measured state (progress, tracking error), and after the device's ``finished``
 and the recorder's ``recorded`` it waits for its children and prints the summary. After the
 device's ``estopped`` (``lab estop``) it emits ``stop`` and ends the same way, with exit code
-``ESTOP_EXIT``. Ctrl-C or SIGTERM emits ``stop``; children that do not exit in time are
-terminated, then killed, by PID.
+``lab.outcome.ESTOP_EXIT``. Ctrl-C or SIGTERM emits ``stop``; children that do not exit in
+time are terminated, then killed, by PID. The run goes step by step: the daemons of the run
+(``--only``), the recording's folder, driving it (``_drive``: hub, spawn, ready, start,
+follow, reap), and its outcome (``_summarise``: a typed :class:`lab.outcome.UpOutcome`).
 
 A daemon that dies fails the run, which stops: a child by its exit code, a daemon of the run
 started elsewhere (``--only``) by its liveliness (:mod:`lab.runtime.supervise`). With
@@ -34,6 +36,7 @@ from lab.core import durations
 from lab.core import messages as msgs
 from lab.core.metrics import tracking
 from lab.errors import ConfigError, LabError
+from lab.outcome import UpOutcome
 from lab.recorder import RecordOptions
 from lab.runplan import RunOptions, RunPlan, summary
 from lab.runtime import placement, supervise
@@ -42,7 +45,6 @@ from lab.runtime.daemon import READY_TIMEOUT_S, schemas
 POLL_S = 0.05  # how often lab up takes the states that came, while the run goes
 COMPILING_HINT_S = 3.0  # waiting this long for ready means kernels compile: say so
 EXIT_WAIT_S = 10.0  # how long children get to exit after the run, before SIGTERM
-ESTOP_EXIT = 3  # the exit code of a run ended by an e-stop (a failed run still says 1)
 
 
 class RunFailed(LabError):
@@ -92,26 +94,25 @@ def up(
     only: tuple[str, ...] | None,
     progress: bool,
     view_port: int | None = None,
-) -> tuple[dict[str, Any], int]:
-    """Run one trajectory on the distributed lab (recorded as ``record`` says, if given);
-    return (summary, exit code). ``view_port``: also serve the run to Foxglove (`lab view`)
-    on 127.0.0.1 at that port. SIGTERM stops it as Ctrl-C does, then raises Terminated."""
+) -> UpOutcome:
+    """Run one trajectory on the distributed lab (recorded as ``record`` says, if given) and
+    say how it went. ``view_port``: also serve the run to Foxglove (`lab view`) on 127.0.0.1
+    at that port. SIGTERM stops it as Ctrl-C does, then raises Terminated."""
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        return _up(opts, record, only, progress, view_port)
+        plan = opts.plan()
+        expect, local = _daemons(record, only)
+        _make_folder(record)
+        driven = _drive(plan, opts, record, expect, local, progress, view_port)
+        return _summarise(plan, opts.mode, record, driven)
     finally:
         signal.signal(signal.SIGTERM, previous)
 
 
-def _up(
-    opts: RunOptions,
-    record: RecordOptions | None,
-    only: tuple[str, ...] | None,
-    progress: bool,
-    view_port: int | None,
-) -> tuple[dict[str, Any], int]:
-    plan = opts.plan()
-    hub = opts.bus(plan.config)
+def _daemons(
+    record: RecordOptions | None, only: tuple[str, ...] | None
+) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The daemons of the run, and those to start here (``--only``; ConfigError if unknown)."""
     expect = tuple(d for d in msgs.DAEMONS if d != "recorder" or record is not None)
     local = expect if only is None else only
     unknown = sorted(set(local) - set(expect))
@@ -119,20 +120,52 @@ def _up(
         raise ConfigError(
             f"--only: {', '.join(unknown)} is not a daemon of this run ({', '.join(expect)})"
         )
-    if record is not None:
-        try:
-            record.path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            folder = record.path.parent
-            raise ConfigError(f"--record: cannot create {folder}: {exc.strerror}") from None
+    return expect, local
+
+
+def _make_folder(record: RecordOptions | None) -> None:
+    """The recording's folder, made before any process starts (ConfigError if it cannot be)."""
+    if record is None:
+        return
+    try:
+        record.path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        folder = record.path.parent
+        raise ConfigError(f"--record: cannot create {folder}: {exc.strerror}") from None
+
+
+@dataclass
+class _Driven:
+    """What driving the run gave: the events, the angles measured, the wall time, the exit
+    codes of the daemons (and of `lab view`, if it ran)."""
+
+    outcome: _Outcome
+    angles: np.ndarray  # [sample, joint], rad; NaN for samples no state was seen of
+    wall_s: float
+    codes: dict[str, int]
+    view: dict[str, Any] | None
+
+
+def _drive(
+    plan: RunPlan,
+    opts: RunOptions,
+    record: RecordOptions | None,
+    expect: tuple[str, ...],
+    local: tuple[str, ...],
+    progress: bool,
+    view_port: int | None,
+) -> _Driven:
+    """Open the hub, start the daemons, wait until they are ready, start the run, follow it
+    (states, events, restarts, faults) to its end, then stop and reap every child."""
+    hub = opts.bus(plan.config)
     standby = record is not None and record.restart and "recorder" in local
-    n = len(plan.reference)
-    angles = np.full((n, 2), np.nan)
+    angles = np.full((len(plan.reference), 2), np.nan)
     outcome = _Outcome()
     children: dict[str, subprocess.Popen[bytes]] = {}
     spares: dict[str, subprocess.Popen[bytes]] = {}  # standbys, by the daemon they replace
     cpus = placement.allowed()  # before lab up places itself: its children place within these
     outcome.placement["up"] = placement.place("up", plan.config.run, cpus)
+    wall, view_code = 0.0, None
     with (
         bus.Hub(hub, schemas()) as session,
         supervise.Elsewhere(session, hub.rig, set(expect) - set(local)) as elsewhere,
@@ -143,7 +176,6 @@ def _up(
             session, msgs.key(msgs.Event, hub.rig), bus.Flow.EVENT, "application/json"
         )
         view = None if view_port is None else _spawn_view(hub, view_port)
-        view_code = None
         try:
             for name in local:
                 children[name] = supervise.spawn(name, opts, expect, record)
@@ -153,7 +185,7 @@ def _up(
             t0 = time.perf_counter()
             start_pub.put(msgs.encode(_event(msgs.EventKind.START)))
             stopping = False
-            with _Progress(n, progress) as bar:
+            with _Progress(len(plan.reference), progress) as bar:
                 while not _done(outcome, record, children):
                     _take_states(states, angles, bar)
                     _take_events(events, outcome)
@@ -177,32 +209,43 @@ def _up(
             events.close()
             states.close()
             start_pub.close()
+    shown = None if view_port is None else {"port": view_port, "exit": view_code}
+    return _Driven(outcome, angles, wall, codes, shown)
+
+
+def _summarise(
+    plan: RunPlan, mode: str, record: RecordOptions | None, driven: _Driven
+) -> UpOutcome:
+    """The run's outcome: tracking over the samples seen, the loop's figures, the recording,
+    and what failed it (faults, daemons' exit codes, fallbacks, `lab view`)."""
+    outcome, angles = driven.outcome, driven.angles
     done = ~np.isnan(angles[:, 0])
     error = np.degrees(plan.reference.angle[done] - angles[done])
-    out = summary(plan, opts.mode, tracking(error, plan.dt) if done.any() else {}, wall)
-    out["record"] = None if record is None else str(record.path)
-    segments = (outcome.recorded or {}).get("segments")
-    out["segments"] = [] if record is None else segments or [str(record.path)]
-    out["restarts"] = outcome.restarts
-    out["drops"] = outcome.recorded.get("drops", {}) if outcome.recorded else {}
-    out["loop"] = durations.loop(outcome.finished or {}, outcome.controller)
-    if out["loop"]["samples"] is None:
-        out["loop"]["samples"] = int(done.sum())
-    out["daemons"] = codes
-    out["placement"] = outcome.placement
+    run = summary(plan, mode, tracking(error, plan.dt) if done.any() else {}, driven.wall_s)
+    loop = durations.loop(outcome.finished or {}, outcome.controller)
+    if loop["samples"] is None:
+        loop["samples"] = int(done.sum())
+    recorded = outcome.recorded or {}
     failed = outcome.faults or [
-        f"{name} exited with {code}" for name, code in codes.items() if code != 0
+        f"{name} exited with {code}" for name, code in driven.codes.items() if code != 0
     ]
     failed = [*failed, *outcome.fallbacks]
-    if view_port is not None:
-        out["view"] = {"port": view_port, "exit": view_code}
-        if view_code not in (0, -signal.SIGTERM):  # SIGTERM before it took the signal over: ok
-            failed = [*failed, f"view exited with {view_code}"]
-    if failed:
-        out["faults"] = failed
-    if outcome.estop is not None:
-        out["estop"] = outcome.estop
-    return out, 1 if failed else ESTOP_EXIT if outcome.estop is not None else 0
+    view = driven.view
+    if view is not None and view["exit"] not in (0, -signal.SIGTERM):  # SIGTERM before it
+        failed = [*failed, f"view exited with {view['exit']}"]  # took the signal over: ok
+    return UpOutcome(
+        run=run,
+        record=None if record is None else str(record.path),
+        segments=[] if record is None else recorded.get("segments") or [str(record.path)],
+        drops=recorded.get("drops", {}),
+        loop=loop,
+        daemons=driven.codes,
+        placement=outcome.placement,
+        restarts=outcome.restarts,
+        faults=failed,
+        estop=outcome.estop,
+        view=view,
+    )
 
 
 def _event(kind: msgs.EventKind) -> msgs.Event:

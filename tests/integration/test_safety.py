@@ -34,9 +34,9 @@ from lab.cli import app
 from lab.core import JOINTS, rig
 from lab.core import messages as msgs
 from lab.core.loop import simulate
+from lab.outcome import ESTOP_EXIT
 from lab.recording import is_unfinished
 from lab.runplan import plan
-from lab.runtime.up import ESTOP_EXIT
 
 if TYPE_CHECKING:  # fixtures' types; tests/ is not a package
     from conftest import Children, OpenBus

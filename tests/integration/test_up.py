@@ -440,7 +440,7 @@ def assert_equals_lab_sim(
         state["angle"], sim.measured
     )  # exact: assert_array_equal has no tolerance
     np.testing.assert_array_equal(command["duty"], sim.duty)
-    sim_out = summary(p, "sim", tracking(sim.error_deg, p.dt), 1.0)
+    sim_out = summary(p, "sim", tracking(sim.error_deg, p.dt), 1.0).as_dict()
     assert sim_out.keys() == SIM_KEYS <= out.keys()
     assert out["metrics"] == sim_out["metrics"]  # JSON floats round-trip exactly
     assert out["samples"] == sim_out["samples"]

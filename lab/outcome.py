@@ -1,0 +1,101 @@
+"""What a run gives back, typed: :class:`RunSummary` (`lab sim`, `lab up`) and :class:`UpOutcome`
+(`lab up`'s, with its loop, recording and daemons). ``as_dict()`` is the ``--json`` object."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from lab.core.metrics import JointMetrics
+
+ESTOP_EXIT = 3  # the exit code of a run ended by an e-stop (a failed run still says 1)
+
+
+@dataclass(frozen=True, slots=True)
+class Replayed:
+    """The recorded operator events a `lab sim --events` run took."""
+
+    path: str  # the recording they came from
+    switches: int  # controller switches taken
+    sets: int  # parameter sets taken
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"path": self.path, "switches": self.switches, "sets": self.sets}
+
+
+@dataclass(frozen=True, slots=True)
+class RunSummary:
+    """A run's plan and tracking: what `lab sim --json` and `lab up --json` share."""
+
+    controller: str
+    trajectory: str
+    model: str
+    mode: str  # sim, lockstep or realtime
+    samples: int
+    sim_time_s: float  # samples x T, s
+    wall_s: float  # the run's wall time, s
+    metrics: Mapping[str, JointMetrics]  # by joint; empty if no sample ran
+    events: Replayed | None = None  # lab sim --events
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated time over wall time (inf for a run of no wall time)."""
+        return self.sim_time_s / self.wall_s if self.wall_s > 0 else float("inf")
+
+    def as_dict(self) -> dict[str, Any]:
+        out = {
+            "controller": self.controller,
+            "trajectory": self.trajectory,
+            "model": self.model,
+            "mode": self.mode,
+            "samples": self.samples,
+            "sim_time_s": self.sim_time_s,
+            "wall_s": self.wall_s,
+            "realtime_factor": self.realtime_factor,
+            "metrics": {name: m.as_dict() for name, m in self.metrics.items()},
+        }
+        if self.events is not None:
+            out["events"] = self.events.as_dict()
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class UpOutcome:
+    """How a `lab up` run went: its summary, recording, loop figures, daemons and faults."""
+
+    run: RunSummary
+    record: str | None  # the recording's path, None without a recorder
+    segments: list[str]  # the files it wrote (one unless segmented)
+    drops: Mapping[str, int]  # samples missing per recorded topic
+    loop: Mapping[str, Any]  # lab.core.durations.loop: late commands, latency, cycle, path
+    daemons: Mapping[str, int]  # exit code of each daemon lab up started
+    placement: Mapping[str, Any]  # by process: the CPUs and priority it applied
+    restarts: list[dict[str, Any]] = field(default_factory=list)  # daemons replaced, and why
+    faults: list[str] = field(default_factory=list)  # what failed the run
+    estop: Mapping[str, Any] | None = None  # the device's e-stop: sample, by
+    view: Mapping[str, Any] | None = None  # lab up --view: port, exit code
+
+    @property
+    def exit_code(self) -> int:
+        """1 if it failed, ESTOP_EXIT after an e-stop, else 0."""
+        return 1 if self.faults else ESTOP_EXIT if self.estop is not None else 0
+
+    def as_dict(self) -> dict[str, Any]:
+        out = {
+            **self.run.as_dict(),
+            "record": self.record,
+            "segments": self.segments,
+            "restarts": self.restarts,
+            "drops": dict(self.drops),
+            "loop": dict(self.loop),
+            "daemons": dict(self.daemons),
+            "placement": dict(self.placement),
+        }
+        if self.view is not None:
+            out["view"] = dict(self.view)
+        if self.faults:
+            out["faults"] = self.faults
+        if self.estop is not None:
+            out["estop"] = dict(self.estop)
+        return out

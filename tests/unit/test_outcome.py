@@ -1,0 +1,50 @@
+"""A run's typed outcome: its --json object and its exit code."""
+
+from __future__ import annotations
+
+import json
+
+from lab.core.metrics import JointMetrics
+from lab.outcome import ESTOP_EXIT, Replayed, RunSummary, UpOutcome
+
+METRICS = {"boom": JointMetrics(0.5, 0.2, 4.9, 0.8), "arm": JointMetrics(0.6, 0.3, 9.6, 1.1)}
+
+
+def run(**extra: object) -> RunSummary:
+    return RunSummary("fpid", "circle", "full", "realtime", 1001, 1.001, 1.05, METRICS, **extra)
+
+
+def outcome(**extra: object) -> UpOutcome:
+    loop = {"samples": 1001, "late_commands": 2}
+    return UpOutcome(run(), "run.mcap", ["run.mcap"], {}, loop, {"device": 0}, {}, **extra)
+
+
+def test_the_summary_is_the_json_contract_sim_and_up_share() -> None:
+    out = run().as_dict()
+    assert list(out) == [
+        *("controller", "trajectory", "model", "mode", "samples", "sim_time_s", "wall_s"),
+        *("realtime_factor", "metrics"),
+    ]
+    assert out["realtime_factor"] == 1.001 / 1.05
+    assert out["metrics"]["arm"] == METRICS["arm"].as_dict()
+    assert json.loads(json.dumps(out)) == out
+    replayed = run(events=Replayed("r.mcap", 2, 1)).as_dict()["events"]
+    assert replayed == {"path": "r.mcap", "switches": 2, "sets": 1}
+    assert RunSummary("p", "t", "m", "sim", 0, 0.0, 0.0, {}).realtime_factor == float("inf")
+
+
+def test_up_adds_its_keys_and_only_the_faults_and_estop_it_had() -> None:
+    out = outcome().as_dict()
+    assert list(out)[9:] == [
+        *("record", "segments", "restarts", "drops", "loop", "daemons", "placement"),
+    ]
+    failed = outcome(faults=["device exited with 1"], estop={"sample": 5, "by": "estop"})
+    assert failed.as_dict()["faults"] == ["device exited with 1"]
+    assert failed.as_dict()["estop"] == {"sample": 5, "by": "estop"}
+    assert outcome(view={"port": 8765, "exit": 0}).as_dict()["view"] == {"port": 8765, "exit": 0}
+
+
+def test_the_exit_code_says_failed_before_estopped() -> None:
+    assert outcome().exit_code == 0
+    assert outcome(estop={"sample": 5, "by": "estop"}).exit_code == ESTOP_EXIT
+    assert outcome(faults=["x"], estop={"sample": 5, "by": "estop"}).exit_code == 1
