@@ -243,6 +243,16 @@ def daemon(
     return serve(name.value, run, module.run)
 
 
+def _tried(placed: dict) -> str:
+    """One placement `lab latency` tried, as its text shows it."""
+    name = f"cpus {json.dumps(placed['cpus'])}, priority {placed['realtime_priority']}"
+    if not placed["priority_applied"]:
+        return f"{name}: not permitted"
+    if placed["over_deadline"] is None:
+        return f"{name}: no round trip"
+    return f"{name}: {placed['over_deadline']:.2%} / {placed['p99_us']:.0f} us"
+
+
 def latency(
     duration: Annotated[
         float, typer.Option("--duration", min=0.1, help="Seconds of each measurement.")
@@ -273,6 +283,17 @@ def latency(
             f"zenoh ping-pong every {t_ms:g} ms ({where}): {pp['round_trips']} round trips, "
             f"p50 {pp['p50_us']:.0f} us, p99 {pp['p99_us']:.0f} us, max {pp['max_us']:.0f} us, "
             f"{pp['over_deadline']:.2%} over the {out['deadline_us']:.0f} us deadline"
+        )
+    tried = "; ".join(_tried(t) for t in out["placements"])
+    typer.echo(f"ping-pong by placement, over the deadline / p99: {tried}")
+    best = out["suggested"]
+    if best is not None:
+        own = out["placements"][0]
+        mine = (best["cpus"], best["realtime_priority"]) == (own["cpus"], own["realtime_priority"])
+        where = "the config's" if mine else "set it in the config"
+        typer.echo(
+            f"measured best: [run] cpus = {json.dumps(best['cpus'])}, realtime_priority = "
+            f"{best['realtime_priority']} ({where})"
         )
     if out["host_steal"] is not None:
         typer.echo(f"host steal {out['host_steal']:.1%} of the CPUs' time")

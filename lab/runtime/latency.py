@@ -12,7 +12,10 @@ lab.runtime.latency --role ...``, never forked), and the host's steal over them:
 
 The host holds T with margin when the ping-pong's round trips over the device's deadline
 (``[run] command_deadline`` of T) are at most :data:`MARGIN_LATE`, the tick's p99 lateness
-at most a quarter of T, and the host stole at most ``lab.core.host.HIGH_STEAL``.
+at most a quarter of T, and the host stole at most ``lab.core.host.HIGH_STEAL``. The
+ping-pong runs again under the other placements of :data:`PLACEMENTS` (the pair on one CPU
+or unplaced, SCHED_FIFO or not), and the one with the fewest round trips over the deadline
+(then the lowest p99) is suggested for ``[run]``.
 ``bench/pingpong.py`` and ``bench/loop_realtime.py`` measure with these functions.
 """
 
@@ -33,6 +36,8 @@ from lab.core import host
 from lab.runtime import placement
 
 MARGIN_LATE = 0.005  # the bare round trips over the deadline a host with margin allows
+PLACEMENTS = (("auto", 0), ("none", 0), ("auto", 50))
+"""The ``[run]`` (cpus, realtime_priority) the ping-pong is tried under, beside the run's own."""
 
 
 def _tick(seconds: float, period_ns: int) -> dict[str, Any]:
@@ -49,12 +54,17 @@ def _tick(seconds: float, period_ns: int) -> dict[str, Any]:
     return {"late_ns": late, "cpu_share": cpu}
 
 
-def _children(roles: dict[str, list[str]], cpus: list[int] | None, timeout: float) -> dict:
+def _children(
+    roles: dict[str, list[str]], cpus: list[int] | None, timeout: float, priority: int = 0
+) -> dict:
     """Run ``python -m lab.runtime.latency --role R ARGS`` for each role at once, pinned to
-    ``cpus``; their JSON outputs by role. RuntimeError naming one that failed."""
+    ``cpus`` (under SCHED_FIFO ``priority`` if > 0); their JSON outputs by role. RuntimeError
+    naming one that failed."""
     argv = [sys.executable, "-m", "lab.runtime.latency"]
     if cpus:
         argv += ["--cpus", ",".join(map(str, cpus))]
+    if priority:
+        argv += ["--priority", str(priority)]
     procs = {}
     try:
         for role, extra in roles.items():
@@ -96,16 +106,18 @@ def measure(
     auth: bool = False,
     deadline_s: float = 0.8e-3,
     lowlatency: bool = False,
+    priority: int = 0,
 ) -> dict[str, Any]:
     """The ping-pong for ``seconds`` (after a warm-up) at ``rate`` Hz (0: back to back): round
     trips, their percentiles (us) and share over ``deadline_s``, and each process's CPU share
     of one core; with a ``credentials`` file, between sessions as lab opens them; with
-    ``lowlatency``, over zenoh's lowlatency links."""
+    ``lowlatency``, over zenoh's lowlatency links; with ``priority``, under SCHED_FIFO
+    (``priority_applied``: whether the system let both processes take it)."""
     keys = [] if credentials is None else ["--credentials", credentials]
     keys += ["--port", str(pingpong.free_port()), *(["--authenticated"] if auth else [])]
     keys += ["--lowlatency"] if lowlatency else []
     roles = {"controller": keys, "device": [*keys, "--seconds", str(seconds), "--rate", str(rate)]}
-    outs = _children(roles, loop_cpus, seconds + 2 * pingpong.READY_TIMEOUT_S + 10)
+    outs = _children(roles, loop_cpus, seconds + 2 * pingpong.READY_TIMEOUT_S + 10, priority)
     rtt, wall_ns = outs["device"]["rtt_ns"], outs["device"]["wall_ns"]
     return {
         "rate_hz": rate,
@@ -116,6 +128,7 @@ def measure(
         **_percentiles(rtt, deadline_s * 1e9),
         "round_trips_per_s": len(rtt) / (wall_ns / 1e9),
         "cpu_share": {role: out["cpu_share"] for role, out in outs.items()},
+        "priority_applied": all(out.get("priority_applied", True) for out in outs.values()),
     }
 
 
@@ -133,16 +146,27 @@ def tick(seconds: float, cpus: list[int] | None, period_s: float = 1e-3) -> dict
 
 def host_check(cfg: config.LabConfig, seconds: float) -> dict[str, Any]:
     """The tick and the ping-pong at the run's T on the loop pair's CPUs, the host's steal
-    over both, and the verdict: ``holds`` and the ``reasons`` it does not."""
-    cpus = placement.allowed()
-    parts = None if cpus is None else placement.split(cfg.run.cpus, cpus)
-    loop_cpus = sorted(parts[0]) if parts else None
+    over both, the verdict (``holds`` and the ``reasons`` it does not), and the ping-pong under
+    each placement of PLACEMENTS with the one that measured best (``suggested``)."""
+    allowed = placement.allowed()
     period = cfg.run.sample_time_s
-    before = placement.cpu_times()
-    tk = tick(seconds, loop_cpus, period)
     deadline = cfg.run.command_deadline * period
-    pp = measure(seconds, 1 / period, loop_cpus, deadline_s=deadline, lowlatency=cfg.bus.lowlatency)
+    own = (cfg.run.cpus, cfg.run.realtime_priority)
+    before = placement.cpu_times()
+    tk = tick(seconds, _loop_cpus(cfg.run.cpus, allowed), period)
+    tried = []
+    for cpus, priority in dict.fromkeys([own, *PLACEMENTS]):
+        pp = measure(
+            seconds,
+            1 / period,
+            _loop_cpus(cpus, allowed),
+            deadline_s=deadline,
+            lowlatency=cfg.bus.lowlatency,
+            priority=priority,
+        )
+        tried.append({"cpus": cpus, "realtime_priority": priority, **pp})
     steal = host.steal_share(before, placement.cpu_times())
+    pp = tried[0]
     reasons = []
     if pp["over_deadline"] is None or pp["over_deadline"] > MARGIN_LATE:
         reasons.append(
@@ -156,14 +180,39 @@ def host_check(cfg: config.LabConfig, seconds: float) -> dict[str, Any]:
         reasons.append(f"the host stole {steal:.1%} of the CPUs' time")
     return {
         "sample_time_s": period,
-        "deadline_us": cfg.run.command_deadline * period * 1e6,
-        "loop_cpus": loop_cpus,
+        "deadline_us": deadline * 1e6,
+        "loop_cpus": pp["loop_cpus"],
         "tick": tk,
         "pingpong": pp,
         "host_steal": steal,
         "holds": not reasons,
         "reasons": reasons,
+        "placements": [_placement(t) for t in tried],
+        "suggested": _best(tried),
     }
+
+
+def _loop_cpus(cpus: str | tuple[int, ...], allowed: set[int] | None) -> list[int] | None:
+    """The loop pair's CPUs under ``[run] cpus = cpus`` (None: unplaced)."""
+    parts = None if allowed is None else placement.split(cpus, allowed)
+    return sorted(parts[0]) if parts else None
+
+
+def _placement(tried: dict[str, Any]) -> dict[str, Any]:
+    keys = ("cpus", "realtime_priority", "priority_applied", "loop_cpus")
+    cpus = tried["cpus"]
+    shown = {k: tried[k] for k in keys} | {"cpus": cpus if isinstance(cpus, str) else list(cpus)}
+    return shown | {k: tried[k] for k in ("over_deadline", "p50_us", "p99_us")}
+
+
+def _best(tried: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The placement whose ping-pong had the fewest round trips over the deadline, then the
+    lowest p99 (the run's own first among equals); None if none could be measured."""
+    usable = [t for t in tried if t["priority_applied"] and t["over_deadline"] is not None]
+    if not usable:
+        return None
+    best = min(usable, key=lambda t: (t["over_deadline"], t["p99_us"]))
+    return {k: v for k, v in _placement(best).items() if k in ("cpus", "realtime_priority")}
 
 
 def _child() -> None:
@@ -178,11 +227,18 @@ def _child() -> None:
     ap.add_argument("--credentials")
     ap.add_argument("--authenticated", action="store_true")
     ap.add_argument("--lowlatency", action="store_true")
+    ap.add_argument("--priority", type=int, default=0)
     args = ap.parse_args()
-    if args.cpus:
-        import os
+    import os
 
+    if args.cpus:
         os.sched_setaffinity(0, [int(c) for c in args.cpus.split(",")])
+    applied = True
+    if args.priority:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.priority))
+        except (AttributeError, OSError):
+            applied = False
     keys = (args.credentials, args.authenticated, args.lowlatency)
     if args.role == "tick":
         out = _tick(args.seconds, round(args.period * 1e9))
@@ -190,7 +246,7 @@ def _child() -> None:
         out = pingpong.controller(args.port, *keys)
     else:
         out = pingpong.device(args.port, args.seconds, args.rate, *keys)
-    sys.stdout.write(json.dumps(out) + "\n")
+    sys.stdout.write(json.dumps({**out, "priority_applied": applied}) + "\n")
 
 
 if __name__ == "__main__":

@@ -37,12 +37,26 @@ def test_it_measures_both_limits_at_the_run_s_sample_time(tmp_path: Path) -> Non
     assert 0 < pingpong["p50_us"] <= pingpong["p99_us"] <= pingpong["max_us"]
     assert 0 <= pingpong["over_deadline"] <= 1 and 0 <= tick["p50_us"] <= tick["p99_us"]
     assert out["host_steal"] is None or 0 <= out["host_steal"] < 1
+    placed = out["placements"]  # the config's first, then the others tried
+    assert [(p["cpus"], p["realtime_priority"]) for p in placed] == [
+        ("auto", 0),
+        ("none", 0),
+        ("auto", 50),
+    ]
+    assert placed[0]["over_deadline"] == pingpong["over_deadline"]
+    assert placed[1]["loop_cpus"] is None
+    assert placed[0]["priority_applied"] and placed[1]["priority_applied"]  # no SCHED_FIFO
+    measured = [p for p in placed if p["priority_applied"]]
+    best = min(measured, key=lambda p: (p["over_deadline"], p["p99_us"]))
+    assert out["suggested"] == {k: best[k] for k in ("cpus", "realtime_priority")}
 
 
 def test_its_text_ends_in_one_verdict_line() -> None:
     done = lab_latency("--duration", "0.3")
     lines = done.stdout.strip().splitlines()
     assert lines[0].startswith("tick every 1 ms") and lines[1].startswith("zenoh ping-pong")
+    assert lines[2].startswith('ping-pong by placement, over the deadline / p99: cpus "auto", ')
+    assert lines[3].startswith("measured best: [run] cpus = ")
     verdict = "this host holds T = 1 ms with margin"
     assert (
         lines[-1] == verdict if done.returncode == 0 else lines[-1].startswith("this host does not")

@@ -612,7 +612,9 @@ def test_a_daemon_that_dies_before_the_start_fails_the_run(
     session = sessions(joiner(hub))
     with Presence(session, hub.rig) as presence:
         missing = presence.wait_alive(here, RUN_TIMEOUT_S)
-        assert not missing, f"not alive: {missing}"
+        ended = child.proc.poll() is not None  # e.g. it could not take the hub's port
+        told = child.stderr_tail() if ended else "still running"
+        assert not missing, f"not alive: {missing}; lab up: {told}"
         assert "recorder" not in presence.alive
     daemons = daemons_of(child.pid)
     assert set(daemons) == set(here)
