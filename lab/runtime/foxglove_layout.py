@@ -28,8 +28,13 @@ from lab.core import JOINTS
 from lab.core import messages as msgs
 
 SCRIPT_PREFIX = "/foxglove_script/"  # where Foxglove puts the topics of user scripts
-LOG_LEVELS = {msgs.EventKind.FAULT: 4, msgs.EventKind.WATCHDOG: 3, msgs.EventKind.SWITCH_REFUSED: 3}
-"""foxglove.Log levels of the events that are not INFO (2): 3 WARNING, 4 ERROR."""
+LOG_LEVELS = {
+    msgs.EventKind.FAULT: 4,
+    msgs.EventKind.WATCHDOG: 3,
+    msgs.EventKind.SWITCH_REFUSED: 3,
+    msgs.EventKind.PROGRESS: 1,  # twice a second: the log's filter can hide it
+}
+"""foxglove.Log levels of the events that are not INFO (2): 1 DEBUG, 3 WARNING, 4 ERROR."""
 
 TIP_SCRIPT = """\
 // The measured arm tip (paper eq. 5) from the encoder angles of {state}.
