@@ -211,7 +211,7 @@ def compare_runs(
     frames by label (tuned runs); writes the overlaid figures and ``compare.md`` into
     ``out_dir``.
     """
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = report.out_folder(out_dir)
     frames = {c: run(c) for c in CONTROLLERS} | (extra or {})
     paper = trajectory == "circle"
     table = comparison_table(frames, paper)

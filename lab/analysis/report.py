@@ -23,6 +23,7 @@ from lab.core import JOINTS
 from lab.core.durations import HISTOGRAM_EDGES_US
 from lab.core.metrics import LABELS
 from lab.core.trajectory import JOINT_NAMES
+from lab.errors import ConfigError
 from lab.recording.segments import SEGMENT, Sources, sources
 
 JOINT_TITLES = dict(zip(JOINTS, JOINT_NAMES))  # boom: "joint 1 (boom)", ...
@@ -290,8 +291,7 @@ def write_report(
     report.md last. ``metadata``: what to list about the run (scalar values are shown);
     ``loop``: its timing as ``lab info`` gives it, for the latency plot (with ``deadline_us``).
     """
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = out_folder(Path(out_dir))
     drawn = figures({"encoder": df}, out_dir, title)
     pressures = plot_pressures(df, out_dir / "pressures.png", f"{title}: chamber pressures")
     if pressures is not None:
@@ -357,3 +357,15 @@ def report_file(path: Sources, out_dir: str | Path | None = None) -> list[Path]:
         else None
     )
     return write_report(df, out, f"Run {path.stem}", metadata, info.get("loop"), deadline_us)
+
+
+def out_folder(path: Path) -> Path:
+    """``path`` as the folder to write figures into, made if missing; ConfigError (one line,
+    naming ``--out``) if a file is there or the folder cannot be made."""
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"--out: {path} is a file; give a folder (made if missing)")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out: cannot create {path}: {exc.strerror}") from None
+    return path

@@ -187,7 +187,7 @@ def _lockstep_runner(
         tag = f"-{config.stem}" if config is not None else ""
         record = out / f"{controller}-{Path(trajectory).stem}{tag}.mcap"
         options = RecordOptions.resolve(record, opts.plan().config.record)
-        outcome = run_up(opts, options, None, progress=False)
+        outcome = run_up(opts, options, None, progress=False, overwrite=True)  # its own files
         if outcome.exit_code != 0:
             raise RunFailed(f"lab up --controller {controller} failed: {'; '.join(outcome.faults)}")
         return analysis.load(record)

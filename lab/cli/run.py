@@ -101,6 +101,9 @@ def up(
         ),
     ] = None,
     no_record: Annotated[bool, typer.Option("--no-record", help="Run without a recorder.")] = False,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace a recording already at --record.")
+    ] = False,
     compression: CompressionOpt = None,
     split_size: SplitSizeOpt = None,
     split_duration: SplitDurationOpt = None,
@@ -166,7 +169,7 @@ def up(
         )
     names = None if only is None else tuple(n.strip() for n in only.split(",") if n.strip())
     progress = not json_out and sys.stderr.isatty()
-    out = run_up(opts, recording, names, progress=progress, view_port=view)
+    out = run_up(opts, recording, names, progress=progress, view_port=view, overwrite=overwrite)
     if json_out:
         sys.stdout.write(json.dumps(out.as_dict()) + "\n")
         return out.exit_code

@@ -9,7 +9,7 @@ and the recorder's ``recorded`` it waits for its children and prints the summary
 device's ``estopped`` (``lab estop``) it emits ``stop`` and ends the same way, with exit code
 ``lab.outcome.ESTOP_EXIT``. Ctrl-C or SIGTERM emits ``stop``; children that do not exit in
 time are terminated, then killed, by PID. The run goes step by step: the daemons of the run
-(``--only``), the recording's folder, driving it (``_drive``: hub, spawn, ready, start,
+(``--only``), the recording's place, driving it (``_drive``: hub, spawn, ready, start,
 follow, reap), and its outcome (``_summarise``: a typed :class:`lab.outcome.UpOutcome`).
 
 A daemon that dies fails the run, which stops: a child by its exit code, a daemon of the run
@@ -24,6 +24,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +39,7 @@ from lab.core.metrics import tracking
 from lab.errors import ConfigError, LabError
 from lab.outcome import UpOutcome
 from lab.recorder import RecordOptions
+from lab.recording.segments import segment_paths
 from lab.runplan import RunOptions, RunPlan, summary
 from lab.runtime import placement, supervise
 from lab.runtime.daemon import READY_TIMEOUT_S, schemas
@@ -94,15 +96,17 @@ def up(
     only: tuple[str, ...] | None,
     progress: bool,
     view_port: int | None = None,
+    overwrite: bool = False,
 ) -> UpOutcome:
     """Run one trajectory on the distributed lab (recorded as ``record`` says, if given) and
     say how it went. ``view_port``: also serve the run to Foxglove (`lab view`) on 127.0.0.1
-    at that port. SIGTERM stops it as Ctrl-C does, then raises Terminated."""
+    at that port; ``overwrite``: replace a recording already at ``record``'s path. SIGTERM
+    stops it as Ctrl-C does, then raises Terminated."""
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         plan = opts.plan()
         expect, local = _daemons(record, only)
-        _make_folder(record)
+        _prepare_record(record, overwrite)
         driven = _drive(plan, opts, record, expect, local, progress, view_port)
         return _summarise(plan, opts.mode, record, driven)
     finally:
@@ -123,15 +127,25 @@ def _daemons(
     return expect, local
 
 
-def _make_folder(record: RecordOptions | None) -> None:
-    """The recording's folder, made before any process starts (ConfigError if it cannot be)."""
+def _prepare_record(record: RecordOptions | None, overwrite: bool) -> None:
+    """Before any process starts: the recording's folder made and shown writable, and a
+    recording already there (the file, or its segments) refused unless ``overwrite``, which
+    removes it. ConfigError, one line, for each."""
     if record is None:
         return
+    folder = record.path.parent
     try:
-        record.path.parent.mkdir(parents=True, exist_ok=True)
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".lab-write-check-"):
+            pass
     except OSError as exc:
-        folder = record.path.parent
-        raise ConfigError(f"--record: cannot create {folder}: {exc.strerror}") from None
+        raise ConfigError(f"--record: cannot write in {folder}: {exc.strerror}") from None
+    there = [p for p in (record.path, *segment_paths(record.path)) if p.exists()]
+    if there and not overwrite:
+        more = f" and {len(there) - 1} more" if len(there) > 1 else ""
+        raise ConfigError(f"--record: {there[0]}{more} exists (give --overwrite to replace it)")
+    for old in there:
+        old.unlink()
 
 
 @dataclass

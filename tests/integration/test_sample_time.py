@@ -19,8 +19,10 @@ def test_lockstep_at_2_khz_equals_lab_sim_bit_for_bit(
     half = tmp_path / "2khz.toml"
     half.write_text("[run]\nsample_time_s = 0.0005\n")
     path = tmp_path / "run.mcap"
+    path.write_bytes(b"an older recording")  # replaced, as asked
     args = ("--controller", "fn", "--mode", "lockstep", "--duration", str(DURATION_S))
-    argv = up_argv(hub.rig, hub.listen[0], *args, "--sample-time", "0.0005", "--record", str(path))
+    args += ("--sample-time", "0.0005", "--record", str(path), "--overwrite")
+    argv = up_argv(hub.rig, hub.listen[0], *args)
     up = children.run([*argv, "--json"])
     assert up.proc.wait(timeout=RUN_TIMEOUT_S) == 0, up.stderr_tail()
     out = json_out(up)

@@ -150,3 +150,35 @@ def test_sample_time_sets_t_as_the_config_key_does(tmp_path: Path) -> None:
 @pytest.mark.parametrize("value", ["0", "-0.001", "0.5"])
 def test_a_sample_time_out_of_range_is_one_line(value: str) -> None:
     _one_line_error(["sim", "--sample-time", value], "--sample-time: sample_time_s must be in")
+
+
+def test_up_refuses_to_replace_a_recording_before_any_process_starts(tmp_path: Path) -> None:
+    kept = tmp_path / "run.mcap"
+    kept.write_bytes(b"a user's recording")
+    _one_line_error(["up", "--record", str(kept)], "(give --overwrite to replace it)")
+    assert kept.read_bytes() == b"a user's recording"
+    (tmp_path / "seg-001.mcap").write_bytes(b"a segment")
+    _one_line_error(["up", "--record", str(tmp_path / "seg.mcap")], "seg-001.mcap exists")
+
+
+def test_up_refuses_a_place_it_cannot_write_before_any_process_starts() -> None:
+    _one_line_error(["up", "--record", "/proc/x.mcap"], "--record: cannot write in /proc")
+
+
+@pytest.mark.parametrize("command", [["compare"], ["report", "run.mcap"]])
+def test_out_naming_a_file_is_one_line(tmp_path: Path, command: list[str]) -> None:
+    taken = tmp_path / "taken"
+    taken.write_text("not a folder")
+    recording = tmp_path / "run.mcap"  # lab report reads it before it writes
+    if command[0] == "report":
+        from lab.core import messages as m
+        from lab.recording import RecordingWriter
+
+        with RecordingWriter(recording) as w:
+            w.start({"controller": "pid", "trajectory": "circle"}, time_ns=0)
+            for k in range(10):
+                state = m.RigState(m.Time(0, k), k, k * 1e-3, (0.3, 0.9), (0, 0))
+                w.write(m.key(m.RigState, "r1"), m.encode(state), k)
+        command = ["report", str(recording)]
+    _one_line_error([*command, "--out", str(taken)], f"--out: {taken} is a file")
+    assert taken.read_text() == "not a folder"
