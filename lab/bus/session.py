@@ -246,7 +246,10 @@ def open_session(
     m = _BIND_ERROR.search(text)
     if m is None:
         raise BusError(f"cannot open the zenoh session: {text}")
-    hint = " (another lab hub on this port? join it with joiner(), or choose --listen)"
+    hint = (
+        " (another lab hub on this port? give another --listen, or join its run:"
+        f" lab daemon NAME --listen {m['endpoint']})"
+    )
     in_use = "in use" in m["reason"]
     raise BusError(
         f"cannot listen on {m['endpoint']}: {m['reason'].lower()}{hint if in_use else ''}"

@@ -307,6 +307,10 @@ def test_port_in_use_is_a_one_line_bus_error(hub: BusConfig) -> None:
         ) as info:
             open_session(hub, listen=[endpoint]).close()
     assert "\n" not in str(info.value)
+    assert str(info.value).endswith(  # what a user can type, no internal name
+        f"(another lab hub on this port? give another --listen, or join its run:"
+        f" lab daemon NAME --listen {endpoint})"
+    )
 
 
 def test_bad_endpoint_in_config_file_is_a_config_error() -> None:
