@@ -96,6 +96,11 @@ def build(cls: type[T], value: Any, where: str) -> T:
     return _convert(cls, value, where)
 
 
+def _key(where: str, name: str) -> str:
+    """The dotted key of ``name`` inside the table at ``where`` ("" for the root)."""
+    return f"{where}.{name}" if where else name
+
+
 def _convert(tp: Any, value: Any, where: str) -> Any:
     origin = get_origin(tp)
     if dataclasses.is_dataclass(tp):
@@ -105,16 +110,17 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
         fields = {f.name: f for f in dataclasses.fields(tp) if f.init}
         unknown = sorted(set(value) - set(fields))
         if unknown:
-            raise ConfigError(f"{where}.{unknown[0]}: unknown key (known: {', '.join(fields)})")
+            known = ", ".join(fields)
+            raise ConfigError(f"{_key(where, unknown[0])}: unknown key (known: {known})")
         kwargs = {}
         for name, field in fields.items():
             if name in value:
-                kwargs[name] = _convert(hints[name], value[name], f"{where}.{name}")
+                kwargs[name] = _convert(hints[name], value[name], _key(where, name))
             elif (
                 field.default is dataclasses.MISSING
                 and field.default_factory is dataclasses.MISSING
             ):
-                raise ConfigError(f"{where}.{name}: missing key")
+                raise ConfigError(f"{_key(where, name)}: missing key")
         try:
             return tp(**kwargs)
         except ValueError as exc:
@@ -125,7 +131,7 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
         if not isinstance(value, Mapping):
             raise ConfigError(f"{where}: expected a table, got {_kind(value)}")
         inner = get_args(tp)[1]
-        return {k: _convert(inner, v, f"{where}.{k}") for k, v in value.items()}
+        return {k: _convert(inner, v, _key(where, k)) for k, v in value.items()}
     if origin is Literal:
         choices = get_args(tp)
         if value not in choices:
@@ -255,4 +261,12 @@ def with_sample_time(cfg: LabConfig, sample_time_s: float | None) -> LabConfig:
 
 def load(path: Path | None = None) -> LabConfig:
     """The default configuration with the file at ``path`` merged over it, validated."""
-    return build(LabConfig, raw(path), str(path) if path is not None else "default")
+    try:
+        return build(LabConfig, raw(path), "")
+    except ConfigError as exc:  # the file, then the key: "typo.toml: run.block ..."
+        raise ConfigError(f"{source(path)}: {exc}") from None
+
+
+def source(path: Path | None) -> str:
+    """How errors name the configuration ``path``: the file, or "default"."""
+    return str(path) if path is not None else "default"

@@ -96,7 +96,7 @@ def plan_found(
     its ``[controllers.<name>]`` table, checked as the table is (ConfigError
     ``<name>.<parameter>...``)."""
     cfg = config.with_sample_time(config.load(config_path), sample_time_s)
-    where = f"{config_path if config_path is not None else 'default'}.controllers"
+    where = f"{config.source(config_path)}: controllers"
     controllers = catalogue(cfg.controllers, found, where=where)
     if parameters:
         table = {**controllers[found.name].values, **parameters}

@@ -60,7 +60,9 @@ def test_missing_config_file(tmp_path: Path) -> None:
 def test_config_with_unknown_key(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text("[controllers.pid]\nkp = 2.0\n")
-    _one_line_error(["sim", "--config", str(bad)], "controllers.pid.kp")
+    _one_line_error(["sim", "--config", str(bad)], f"lab: {bad}: controllers.pid.kp: unknown")
+    bad.write_text("[run]\nblok = 3\n")  # the file, then the key, each whole
+    _one_line_error(["sim", "--config", str(bad)], f"lab: {bad}: run.blok: unknown key")
 
 
 def test_config_out_of_range(tmp_path: Path) -> None:
