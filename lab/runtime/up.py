@@ -136,6 +136,9 @@ def _prepare_record(record: RecordOptions | None, overwrite: bool) -> None:
     folder = record.path.parent
     try:
         folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--record: cannot create {folder}: {exc.strerror}") from None
+    try:
         with tempfile.NamedTemporaryFile(dir=folder, prefix=".lab-write-check-"):
             pass
     except OSError as exc:
