@@ -51,7 +51,9 @@ def _session(port: int, listen: bool, credentials: str | None, auth: bool, lowla
         if not listen:  # a peer's default listener is tcp/[::]:0, every interface
             conf["listen"] = {"endpoints": ["tcp/127.0.0.1:0"]}
         if lowlatency:
-            conf["transport"] = {"unicast": {"lowlatency": True, "qos": {"enabled": False}}}
+            from lab.bus.session import LOWLATENCY
+
+            conf["transport"] = {"unicast": LOWLATENCY}
     else:
         from lab.bus import BusConfig, TlsConfig, zenoh_config
         from lab.bus.credentials import load

@@ -57,6 +57,9 @@ GOSSIP = {"peer": {"to_router": "always", "to_peer": "greater-zid"}}
 both did at once, zenoh could close both links (measured with authentication: 6 of 12 meshes
 of three peers lacked a link, none of 12 like this), so each peer must listen where the
 others reach it (``bus.joiner``)."""
+LOWLATENCY = {"lowlatency": True, "qos": {"enabled": False}}
+"""zenoh's ``transport.unicast`` for lowlatency links: a put writes from the calling thread,
+with no priorities (``[bus] lowlatency``; BENCHMARKS.md has the runs that chose it)."""
 _RUST_LOCATION = re.compile(r" at /\S+\.rs:\d+\.?")
 _BIND_ERROR = re.compile(r"bound to (?P<endpoint>\S+): \[.*?: (?P<reason>[^\[\]]*?) \(os error")
 _ALL_MESSAGES = (
@@ -194,7 +197,7 @@ def zenoh_config(
         }
     }
     if cfg.lowlatency:  # a link has it only if both ends ask; a peer without it still links
-        conf["transport"]["unicast"] = {"lowlatency": True, "qos": {"enabled": False}}
+        conf["transport"]["unicast"] = LOWLATENCY
     conf["access_control"] = _rig_policy(credentials.user, opens_links=bool(cfg.connect))
     return conf
 

@@ -76,10 +76,11 @@ class Publisher(Declared):
 
     def put(self, payload: bytes, seq: int | None = None) -> None:
         """Publish ``payload``; ``seq`` must be in 0 .. 2**64 - 1 (in a block: given)."""
+        attachment = None if seq is None else seq.to_bytes(8, "little")
         if self._loop is not None:
-            self._loop.put(payload, attachment=None if seq is None else seq.to_bytes(8, "little"))
+            self._loop.put(payload, attachment=attachment)
         if self._block == 1:
-            self._pub.put(payload, attachment=None if seq is None else seq.to_bytes(8, "little"))
+            self._pub.put(payload, attachment=attachment)
             return
         self._held.append(_ENTRY.pack(seq, time.time_ns(), len(payload)) + payload)
         if len(self._held) >= self._block:
