@@ -1,7 +1,8 @@
 """lab: a zenoh-distributed control laboratory for the MMP mini excavator.
 
 ``lab.Controller``, ``lab.KernelController``, ``lab.Parameter``, ``lab.Term`` and
-``lab.kernel`` are the controller API (:mod:`lab.core.control`); ``lab.load``,
+``lab.kernel`` are the controller API (:mod:`lab.core.control`); ``lab.Plant`` and
+``lab.PlantFault`` the plant API (:mod:`lab.core.plant`); ``lab.load``,
 ``lab.load_topics`` and ``lab.metrics`` read recordings (:mod:`lab.analysis`); ``lab.sim``
 and ``lab.compare`` run the loop in process for notebooks (:mod:`lab.api`). Each is imported
 on first use: ``import lab`` loads neither numba nor pandas.
@@ -14,9 +15,11 @@ from typing import TYPE_CHECKING
 __version__ = "0.1.0"
 
 _CONTROL = ("Controller", "KernelController", "Parameter", "Term", "kernel")
+_PLANT = ("Plant", "PlantFault")
 _ANALYSIS = ("load", "load_topics", "metrics")
 _API = ("compare", "sim")
 __all__ = ["Controller", "KernelController", "Parameter", "Term", "kernel"]
+__all__ += ["Plant", "PlantFault"]
 __all__ += ["load", "load_topics", "metrics"]
 __all__ += ["compare", "sim"]
 
@@ -24,6 +27,7 @@ if TYPE_CHECKING:
     from lab.analysis import load, load_topics, metrics
     from lab.api import compare, sim
     from lab.core.control import Controller, KernelController, Parameter, Term, kernel
+    from lab.core.plant import Plant, PlantFault
 
 
 def __getattr__(name: str) -> object:
@@ -32,6 +36,10 @@ def __getattr__(name: str) -> object:
         from lab.core import control
 
         return getattr(control, name)
+    if name in _PLANT:
+        from lab.core import plant
+
+        return getattr(plant, name)
     if name in _ANALYSIS:
         from lab import analysis
 

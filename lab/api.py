@@ -52,6 +52,7 @@ def sim(
     config: str | os.PathLike[str] | None = None,
     duration: float | None = None,
     events: str | os.PathLike[str] | None = None,
+    plant: str | None = None,
     **parameters: Value,
 ) -> Simulation:
     """Run the closed loop at the configured sample time (1 ms by default) in process, as
@@ -65,7 +66,8 @@ def sim(
     ``model``: "full" or "reduced" (default: the config's); ``config``: a TOML file merged
     over the defaults (``--config``); ``duration``: s (default: the trajectory's);
     ``events``: a recording whose switches and parameter sets the run takes at their
-    recorded samples (``--events``).
+    recorded samples (``--events``); ``plant``: a simulated plant's name or spec (default
+    ``[rig] plant``: the excavator).
 
     Raises a LabError with a one-line message: ConfigError for a bad parameter
     (``pid.kp_v_per_deg = 5000 is outside [-1000, 1000]``), option or file, PluginError
@@ -87,7 +89,9 @@ def sim(
         duration,
         None if config is None else Path(config),
         parameters,
+        plant=plant,
     )
+    p.require_simulated("lab.sim")
     if instance is not None:
         instance.reset(np.zeros(2))
     c = p.controller.make() if instance is None else instance

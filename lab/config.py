@@ -243,6 +243,7 @@ class LabConfig:
     record: RecordConfig
     rig: RigParams
     controllers: Mapping[str, Mapping[str, Any]]  # [controllers.<name>] tables (lab.plugins)
+    plants: Mapping[str, Mapping[str, Any]]  # [plants.<name>] tables (lab.plugins)
     trajectory: TrajectoryConfig
     bus: BusConfig
 

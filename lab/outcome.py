@@ -37,6 +37,7 @@ class RunSummary:
     wall_s: float  # the run's wall time, s
     metrics: Mapping[str, JointMetrics]  # by joint; empty if no sample ran
     events: Replayed | None = None  # lab sim --events
+    plant: str = "excavator"  # the plant's name; ``model`` is the excavator's
 
     @property
     def realtime_factor(self) -> float:
@@ -48,6 +49,7 @@ class RunSummary:
             "controller": self.controller,
             "trajectory": self.trajectory,
             "model": self.model,
+            "plant": self.plant,
             "mode": self.mode,
             "samples": self.samples,
             "sim_time_s": self.sim_time_s,

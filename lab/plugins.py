@@ -1,7 +1,7 @@
-"""Where controllers come from: by name (the entry-point group ``lab.controllers``, which the
-built-ins register in as any pip-installed package does), or by file (``FILE.py:Class``) or
-module (``package.module:Class``); and their ``[controllers.<name>]`` tables, checked
-against what each declares.
+"""Where controllers and plants come from: by name (the entry-point groups ``lab.controllers``
+and ``lab.plants``, which the built-ins register in as any pip-installed package does), or by
+file (``FILE.py:Class``) or module (``package.module:Class``); and their
+``[controllers.<name>]`` and ``[plants.<name>]`` tables, checked against what each declares.
 """
 
 from __future__ import annotations
@@ -12,28 +12,41 @@ import importlib
 import importlib.metadata
 import importlib.util
 import sys
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from lab.core.control import Controller, Value, configure, declared
+from lab.core import control, plant
+from lab.core.control import Value, configure
 from lab.errors import ConfigError, LabError, one_line
-
-GROUP = "lab.controllers"
 
 
 class PluginError(LabError):
-    """A controller that cannot be found, imported or used as it is declared."""
+    """A controller or plant that cannot be found, imported or used as it is declared."""
+
+
+@dataclass(frozen=True, slots=True)
+class Kind:
+    """What plugins of one kind are: their noun, entry-point group and declaration check."""
+
+    noun: str
+    group: str
+    declared: Callable[[Any], None]  # ValueError naming what is wrong with a class
+    option: str  # the option that names one for a run
+
+
+CONTROLLERS = Kind("controller", "lab.controllers", control.declared, "--controller")
+PLANTS = Kind("plant", "lab.plants", plant.declared, "--plant")
 
 
 @dataclass(frozen=True, slots=True)
 class Found:
-    """A controller class and where it came from: its spec (what finds it again, in another
-    process too) and a line for people."""
+    """A controller or plant class and where it came from: its spec (what finds it again, in
+    another process too) and a line for people."""
 
-    cls: type[Controller]
+    cls: Any  # a lab.Controller or a lab.Plant subclass
     spec: str
     origin: str
 
@@ -44,7 +57,7 @@ class Found:
 
 @dataclass(frozen=True, slots=True)
 class Configured:
-    """A controller with its checked parameter values: what a run makes controllers of."""
+    """A controller or plant with its checked parameter values: what a run makes one of."""
 
     found: Found
     values: Mapping[str, Value]
@@ -53,58 +66,61 @@ class Configured:
     def name(self) -> str:
         return self.found.name
 
-    def make(self) -> Controller:
-        """A fresh controller, reset to output zero."""
-        return self.found.cls(self.values)
+    def make(self, *args: Any) -> Any:
+        """A fresh one: a controller reset to output zero; a plant (``args``: the run's
+        [rig] table), unconfigured."""
+        return self.found.cls(*args, self.values)
 
 
 @functools.cache
-def available() -> Mapping[str, Found]:
-    """Every controller of the entry-point group, by name (the built-ins among them)."""
+def available(kind: Kind = CONTROLLERS) -> Mapping[str, Found]:
+    """Every controller (or plant) of the entry-point group, by name (the built-ins among
+    them)."""
     out: dict[str, Found] = {}
-    for ep in sorted(importlib.metadata.entry_points(group=GROUP), key=lambda e: e.name):
+    for ep in sorted(importlib.metadata.entry_points(group=kind.group), key=lambda e: e.name):
         dist = ep.dist.name if ep.dist is not None else "?"
         origin = "built-in" if dist == "lab" else f"entry point of {dist}"
         try:
             cls = ep.load()
         except Exception as exc:  # a plugin's import error is its own: name it, in one line
             raise PluginError(
-                f"controller entry point {ep.name} ({ep.value}): {one_line(exc)}"
+                f"{kind.noun} entry point {ep.name} ({ep.value}): {one_line(exc)}"
             ) from None
-        found = _checked(cls, ep.name, f"{origin} ({ep.value})", f"entry point {ep.name}")
+        found = _checked(kind, cls, ep.name, f"{origin} ({ep.value})", f"entry point {ep.name}")
         if found.name != ep.name:
             raise PluginError(
-                f"entry point {ep.name} ({ep.value}) names a controller {found.name!r}"
+                f"entry point {ep.name} ({ep.value}) names a {kind.noun} {found.name!r}"
             )
         out[ep.name] = found
     return MappingProxyType(out)
 
 
 @functools.cache
-def resolve(spec: str) -> Found:
-    """The controller ``spec`` names: a name, ``FILE.py:Class`` or ``package.module:Class``."""
+def resolve(spec: str, kind: Kind = CONTROLLERS) -> Found:
+    """The controller (or plant) ``spec`` names: a name, ``FILE.py:Class`` or
+    ``package.module:Class``."""
     where, sep, attr = spec.rpartition(":")
     if not sep:
-        known = available()
+        known = available(kind)
         if spec not in known:
             raise PluginError(
-                f"unknown controller {spec!r} (known: {', '.join(known)}; or FILE.py:Class)"
+                f"unknown {kind.noun} {spec!r} (known: {', '.join(known)}; or FILE.py:Class)"
             )
         return known[spec]
     if where.endswith(".py") or "/" in where:
         path = Path(where).expanduser().resolve()
-        module = _load_file(path)
+        module = _load_file(path, kind)
         spec, origin = f"{path}:{attr}", f"file {path}"
     else:
         try:
             module = importlib.import_module(where)
         except Exception as exc:
-            raise PluginError(f"controller module {where}: {one_line(exc)}") from None
+            raise PluginError(f"{kind.noun} module {where}: {one_line(exc)}") from None
         origin = f"module {where}"
     cls = getattr(module, attr, None)
     if cls is None:
         raise PluginError(f"{where} has no class {attr!r}")
-    return _checked(cls, spec, origin, spec)
+    return _checked(kind, cls, spec, origin, spec)
 
 
 def of_class(cls: Any) -> Found:
@@ -116,12 +132,12 @@ def of_class(cls: Any) -> Found:
     if known is not None and known.cls is cls:
         return known
     where = f"{getattr(cls, '__module__', '?')}:{getattr(cls, '__qualname__', repr(cls))}"
-    return _checked(cls, where, f"class {where}", f"class {where}")
+    return _checked(CONTROLLERS, cls, where, f"class {where}", f"class {where}")
 
 
-def _load_file(path: Path) -> Any:
+def _load_file(path: Path, kind: Kind) -> Any:
     if not path.is_file():
-        raise PluginError(f"controller file not found: {path}")
+        raise PluginError(f"{kind.noun} file not found: {path}")
     digest = hashlib.sha256(str(path).encode()).hexdigest()[:12]
     name = f"lab_plugin_{path.stem}_{digest}"
     if name in sys.modules:
@@ -139,21 +155,25 @@ def _load_file(path: Path) -> Any:
     return module
 
 
-def _checked(cls: Any, spec: str, origin: str, what: str) -> Found:
+def _checked(kind: Kind, cls: Any, spec: str, origin: str, what: str) -> Found:
     try:
-        declared(cls)
+        kind.declared(cls)
     except ValueError as exc:
-        raise PluginError(f"controller {what}: {exc}") from None
+        raise PluginError(f"{kind.noun} {what}: {exc}") from None
     return Found(cls, spec, origin)
 
 
 def catalogue(
-    tables: Mapping[str, Mapping[str, Any]], *chosen: Found, where: str = "controllers"
+    tables: Mapping[str, Mapping[str, Any]],
+    *chosen: Found,
+    where: str = "controllers",
+    kind: Kind = CONTROLLERS,
 ) -> dict[str, Configured]:
-    """Every controller a run may use (the available ones and ``chosen``), by name, each with
-    its ``[controllers.<name>]`` table checked; ConfigError for a table naming none.
-    ``where``: the tables' dotted key, which every error starts with."""
-    known = dict(available())
+    """Every controller (or plant) a run may use (the available ones and ``chosen``), by
+    name, each with its ``[controllers.<name>]`` (``[plants.<name>]``) table checked;
+    ConfigError for a table naming none. ``where``: the tables' dotted key, which every error
+    starts with."""
+    known = dict(available(kind))
     for found in chosen:
         if found.name in known and known[found.name].spec != found.spec:
             raise PluginError(
@@ -163,8 +183,8 @@ def catalogue(
     for name in tables:
         if name not in known:
             raise ConfigError(
-                f"{where}.{name}: no controller named {name!r} (known: {', '.join(known)};"
-                " a file's controller is known when --controller names it)"
+                f"{where}.{name}: no {kind.noun} named {name!r} (known: {', '.join(known)};"
+                f" a file's {kind.noun} is known when {kind.option} names it)"
             )
     out = {}
     for name, found in known.items():

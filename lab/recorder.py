@@ -108,6 +108,7 @@ def run_metadata(d: Daemon) -> dict[str, str]:
         "controller": plan.controller.name,
         "trajectory": plan.trajectory,
         "model": plan.model,
+        "plant": plan.plant.name,
         "mode": d.run.mode,
         "rig": d.rig,
         "sample_time_s": repr(plan.dt),

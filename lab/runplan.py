@@ -13,15 +13,16 @@ from lab import config
 from lab.bus.config import BusConfig, with_rig
 from lab.bus.config import override as bus_override
 from lab.core import messages as msgs
-from lab.core import rig, trajectory
+from lab.core import trajectory
 from lab.core.control import configure
 from lab.core.fallback import FALLBACKS
 from lab.core.metrics import JointMetrics
+from lab.core.plant import Plant
 from lab.core.switch import Switchable
 from lab.core.trajectory import Trajectory
 from lab.errors import ConfigError
 from lab.outcome import RunSummary
-from lab.plugins import Configured, Found, catalogue, resolve
+from lab.plugins import PLANTS, Configured, Found, catalogue, resolve
 
 Mode = Literal["lockstep", "realtime"]
 """How the daemons of `lab up` keep time: lockstep (each sample waits for its command:
@@ -40,6 +41,7 @@ class RunPlan:
     controllers: dict[str, Configured]  # every one it may switch to, by name
     trajectory: str
     reference: Trajectory
+    plant: Configured  # what the device drives ([rig] plant, --plant)
 
     @property
     def dt(self) -> float:
@@ -49,6 +51,19 @@ class RunPlan:
     @property
     def model(self) -> str:
         return self.config.rig.model
+
+    def make_plant(self) -> Plant:
+        """A fresh plant of the run, unconfigured."""
+        return self.plant.make(self.config.rig)
+
+    def require_simulated(self, what: str) -> None:
+        """ConfigError unless the run's plant is simulated: ``what`` (lockstep, lab sim) waits
+        for each command, and only a simulator's time can."""
+        if not self.plant.found.cls.simulated:
+            raise ConfigError(
+                f"{what} needs a simulated plant, whose time waits for each command; plant"
+                f" {self.plant.name} runs on the wall clock (use --mode realtime)"
+            )
 
     def switchable(self) -> Switchable:
         """The run's controller as it starts, switchable to every other of the run."""
@@ -65,6 +80,7 @@ def plan(
     config_path: Path | None = None,
     *,
     sample_time_s: float | None = None,
+    plant: str | None = None,
 ) -> RunPlan:
     """Load the configuration, build the reference and check it against the rig's soft limits.
 
@@ -73,11 +89,18 @@ def plan(
     ``trajectory/reference`` is the reference (``lab.recording.reference``).
 
     Raises a LabError (ConfigError, PluginError, TrajectoryError, Unreachable) naming the
-    problem. ``model`` and ``sample_time_s`` (s) override the configuration's.
+    problem. ``model``, ``sample_time_s`` (s) and ``plant`` (a plant's name or spec)
+    override the configuration's.
     """
     found = resolve(controller)
     return plan_found(
-        found, trajectory_spec, model, duration_s, config_path, sample_time_s=sample_time_s
+        found,
+        trajectory_spec,
+        model,
+        duration_s,
+        config_path,
+        sample_time_s=sample_time_s,
+        plant=plant,
     )
 
 
@@ -90,6 +113,7 @@ def plan_found(
     parameters: Mapping[str, Any] | None = None,
     *,
     sample_time_s: float | None = None,
+    plant: str | None = None,
 ) -> RunPlan:
     """:func:`plan` with the controller found already (``lab.plugins.resolve``, or a class
     given in process: ``lab.plugins.of_class``); ``parameters``, values by name over those of
@@ -111,6 +135,8 @@ def plan_found(
         msgs.telemetry_of(cls)  # its key parses in every process of the run
     if model is not None:
         cfg = dataclasses.replace(cfg, rig=dataclasses.replace(cfg.rig, model=model))
+    driven = _plant(cfg, plant, config_path)
+    cfg = dataclasses.replace(cfg, rig=dataclasses.replace(cfg.rig, plant=driven.found.spec))
     if duration_s is not None and not duration_s > 0:
         raise ConfigError(f"--duration must be > 0 s, got {duration_s}")
     links, margin_deg = cfg.rig.links, cfg.trajectory.limit_margin_deg
@@ -127,9 +153,18 @@ def plan_found(
             l1=links.boom_length_m,
             l2=links.arm_length_m,
         )
-    bounds = rig.soft_bounds(cfg.rig)
+    bounds = driven.make(cfg.rig).limits()
     trajectory.check(ref, (tuple(bounds[0]), tuple(bounds[1])), math.radians(margin_deg))
-    return RunPlan(cfg, config_path, controllers[found.name], controllers, trajectory_spec, ref)
+    return RunPlan(
+        cfg, config_path, controllers[found.name], controllers, trajectory_spec, ref, driven
+    )
+
+
+def _plant(cfg: config.LabConfig, spec: str | None, config_path: Path | None) -> Configured:
+    """The run's plant (``spec``, else ``[rig] plant``) with its ``[plants.<name>]`` values."""
+    found = resolve(spec or cfg.rig.plant, PLANTS)
+    where = f"{config.source(config_path)}: plants"
+    return catalogue(cfg.plants, found, where=where, kind=PLANTS)[found.name]
 
 
 def summary(p: RunPlan, mode: str, metrics: dict[str, JointMetrics], wall_s: float) -> RunSummary:
@@ -143,6 +178,7 @@ def summary(p: RunPlan, mode: str, metrics: dict[str, JointMetrics], wall_s: flo
         len(p.reference) * p.dt,
         wall_s,
         metrics,
+        plant=p.plant.name,
     )
 
 
@@ -160,16 +196,22 @@ class RunOptions:
     listen: tuple[str, ...]
     connect: tuple[str, ...]
     sample_time_s: float | None = None  # over [run] sample_time_s
+    plant: str | None = None  # over [rig] plant
 
     def plan(self) -> RunPlan:
-        return plan(
+        """The run's plan; ConfigError for lockstep on a plant that is not simulated."""
+        p = plan(
             self.controller,
             self.trajectory,
             self.model,
             self.duration_s,
             self.config_path,
             sample_time_s=self.sample_time_s,
+            plant=self.plant,
         )
+        if self.mode == "lockstep":
+            p.require_simulated("lockstep")
+        return p
 
     def bus(self, cfg: config.LabConfig) -> BusConfig:
         """The bus of the run's hub: the configured one with --rig, --listen, --connect."""
@@ -192,6 +234,8 @@ class RunOptions:
             args += ["--duration", repr(self.duration_s)]
         if self.sample_time_s is not None:
             args += ["--sample-time", repr(self.sample_time_s)]
+        if self.plant is not None:
+            args += ["--plant", self.plant]
         if self.config_path is not None:
             args += ["--config", str(self.config_path)]
         if self.rig is not None:

@@ -94,7 +94,7 @@ def simulated(
     active = p.switchable()
     if controller is not None:
         active.controller = controller
-    run = loop.Run(p.config.rig, active.controller, p.reference, p.dt)
+    run = loop.Run(p.make_plant(), active.controller, p.reference, p.dt)
     replay(run, active, ops)
     result = run.result
     links = p.config.rig.links

@@ -247,7 +247,8 @@ def frame(tables: Mapping[str, ma.Payloads], dt: float, links: tuple[float, floa
 def sim_tables(result: SimResult) -> dict[str, np.ndarray]:
     """The messages of an in-process run as structured arrays of ``messages.dtype``, by topic
     suffix; each row is a valid CDR payload (``row.tobytes()``) with its stamp left zero.
-    Each controller's telemetry has the rows of the samples it stepped.
+    Each controller's telemetry has the rows of the samples it stepped; a plant without truth
+    gives no truth topic.
     """
     n = len(result.measured)
     telemetry = {
@@ -255,15 +256,17 @@ def sim_tables(result: SimResult) -> dict[str, np.ndarray]:
         for t in result.telemetry
         if t.stepped.any()
     }
-    types = [msgs.REGISTRY[s] for s in FRAME_TOPICS] + list(telemetry)
+    topics = [s for s in FRAME_TOPICS if s != _TRUTH or result.truth is not None]
+    types = [msgs.REGISTRY[s] for s in topics] + list(telemetry)
     tables = {c.SUFFIX: np.zeros(n, msgs.dtype(c)) for c in types}
     for t in tables.values():
         t["sample"] = np.arange(n)
     ref = result.reference
-    state, truth, r = tables[_STATE], tables[_TRUTH], tables[_REF]
+    state, r = tables[_STATE], tables[_REF]
     state["sim_time"], state["angle"], state["counts"] = ref.t, result.measured, result.counts
-    for name, at in msgs.TRUTH_VALUES.items():
-        truth[name] = result.truth[:, at]
+    if result.truth is not None:  # a plant without truth: no truth topic
+        for name, at in msgs.TRUTH_VALUES.items():
+            tables[_TRUTH][name] = result.truth[:, at]
     r["angle"], r["rate"], r["x"], r["y"] = ref.angle, ref.rate, ref.x, ref.y
     tables[_CMD]["duty"] = result.duty
     error = ref.angle - result.measured

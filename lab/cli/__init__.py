@@ -17,7 +17,7 @@ from typing import Any
 import typer
 from typer.core import TyperGroup
 
-from lab.cli import model, plugins, recordings, run, security, view
+from lab.cli import fieldbus, model, plugins, recordings, run, security, view
 from lab.errors import LabError
 
 __all__ = ["INTERRUPTED", "app", "main"]
@@ -96,10 +96,12 @@ for command in (
     model.identify,
     model.tune,
     plugins.controllers,
+    plugins.plants,
 ):
     app.command()(command)
 app.command("set")(view.set_)
 app.add_typer(view.params, name="params")
+app.add_typer(fieldbus.emulate, name="emulate")
 
 
 def main() -> None:

@@ -45,7 +45,18 @@ TrajectoryOpt = Annotated[
 ]
 ModelOpt = Annotated[
     ModelName | None,
-    typer.Option("--model", help="Rig model (default from the config).", show_default=False),
+    typer.Option(
+        "--model", help="Simulated excavator's model (default [rig] model).", show_default=False
+    ),
+]
+PlantOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--plant",
+        help="What the device drives: a name (lab plants lists them), FILE.py:Class or "
+        "package.module:Class (default [rig] plant: excavator).",
+        show_default=False,
+    ),
 ]
 DurationOpt = Annotated[
     float | None,
@@ -128,6 +139,7 @@ def run_options(
     listen: list[str] | None = None,
     connect: list[str] | None = None,
     sample_time: float | None = None,
+    plant: str | None = None,
 ) -> RunOptions:
     """The options of a `lab up` run, from the command line's."""
     return RunOptions(
@@ -141,4 +153,5 @@ def run_options(
         tuple(listen or ()),
         tuple(connect or ()),
         sample_time,
+        plant,
     )

@@ -1,4 +1,5 @@
-"""`lab controllers`: every controller lab can find, with what it declares."""
+"""`lab controllers` and `lab plants`: every controller and plant lab can find, with what each
+declares."""
 
 from __future__ import annotations
 
@@ -22,24 +23,46 @@ def declaration(found: Any) -> dict[str, Any]:
     """What a controller declares, as JSON: its parameters and telemetry terms."""
     cls = found.cls
     return {
+        **_declared(found),
+        "kernel": hasattr(cls, "kernel"),
+        "telemetry": [{"name": t.name, "unit": t.unit} for t in cls.telemetry],
+    }
+
+
+def _declared(found: Any) -> dict[str, Any]:
+    """What a controller or a plant declares: name, origin, doc line, parameters."""
+    cls = found.cls
+    return {
         "name": cls.name,
         "origin": found.origin,
-        "kernel": hasattr(cls, "kernel"),
-        "doc": (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else "",
+        "doc": (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else "",  # first line
         "parameters": [
             {
                 "name": p.name,
                 "unit": p.unit,
                 "default": p.default,
-                "bounds": list(p.bounds) if p.kind is float else None,
+                "bounds": list(p.bounds) if p.kind in (float, int) else None,
                 "choices": list(p.choices) or None,
                 "tune": list(r) if (r := p.range()) is not None else None,
                 "doc": p.doc,
             }
             for p in cls.parameters
         ],
-        "telemetry": [{"name": t.name, "unit": t.unit} for t in cls.telemetry],
     }
+
+
+def _parameters(console: Any, parameters: list[dict[str, Any]]) -> None:
+    from rich.table import Table
+
+    table = Table()
+    table.add_column("parameter", no_wrap=True)
+    for head in ("unit", "default", "bounds", "tuned within", "where from"):
+        table.add_column(head)
+    for p in parameters:
+        bounds = "|".join(p["choices"]) if p["choices"] else _bounds(*p["bounds"] or (0, 0))
+        tune = _bounds(*p["tune"]) if p["tune"] else ""
+        table.add_row(p["name"], p["unit"], str(p["default"]), bounds, tune, p["doc"])
+    console.print(table)
 
 
 def controllers(
@@ -63,25 +86,56 @@ def controllers(
         sys.stdout.write(json.dumps(out) + "\n")
         return
     from rich.console import Console
-    from rich.table import Table
+    from rich.markup import escape
 
     console = Console()
     for c in out:
         kind = "numba kernel" if c["kernel"] else "Python"
         console.print(
-            f"[bold]{c['name']}[/bold]: {c['doc']} ({kind}; {c['origin']})", soft_wrap=True
+            f"[bold]{c['name']}[/bold]: {escape(c['doc'])} ({kind}; {c['origin']})",
+            soft_wrap=True,
         )
-        table = Table()
-        table.add_column("parameter", no_wrap=True)
-        for head in ("unit", "default", "bounds", "tuned within", "where from"):
-            table.add_column(head)
-        for p in c["parameters"]:
-            bounds = "|".join(p["choices"]) if p["choices"] else _bounds(*p["bounds"] or (0, 0))
-            tune = _bounds(*p["tune"]) if p["tune"] else ""
-            table.add_row(p["name"], p["unit"], str(p["default"]), bounds, tune, p["doc"])
-        console.print(table)
+        _parameters(console, c["parameters"])
         terms = ", ".join(
             t["name"] + (f" ({t['unit']})" if t["unit"] else "") for t in c["telemetry"]
         )
         console.print(f"telemetry: {terms or 'none'}", highlight=False)
+        console.print()
+
+
+def plants(
+    plant: Annotated[
+        list[str] | None,
+        typer.Argument(
+            help="Only these: names, FILE.py:Class or package.module:Class (default: all found "
+            "by name).",
+            show_default=False,
+        ),
+    ] = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """List the plants lab finds (built-in, entry points, files): whether each is simulated
+    (lockstep and lab sim can run it) and has truth, and its parameters ([plants.<name>])."""
+    from lab.plugins import PLANTS, available, resolve
+
+    found = [resolve(s, PLANTS) for s in plant] if plant else list(available(PLANTS).values())
+    out = [{**_declared(f), "simulated": f.cls.simulated, "truth": f.cls.has_truth} for f in found]
+    if json_out:
+        sys.stdout.write(json.dumps(out) + "\n")
+        return
+    from rich.console import Console
+    from rich.markup import escape
+
+    console = Console()
+    for c in out:
+        kind = "simulated" if c["simulated"] else "wall clock"
+        truth = ", with truth" if c["truth"] else ""
+        console.print(
+            f"[bold]{c['name']}[/bold]: {escape(c['doc'])} ({kind}{truth}; {c['origin']})",
+            soft_wrap=True,
+        )
+        if c["parameters"]:
+            _parameters(console, c["parameters"])
+        else:
+            console.print("parameters: none", highlight=False)
         console.print()

@@ -24,6 +24,7 @@ from lab.cli.options import (
     ModelOpt,
     ModeName,
     ModeOpt,
+    PlantOpt,
     RigOpt,
     SampleTimeOpt,
     SplitDurationOpt,
@@ -39,6 +40,7 @@ def sim(
     controller: ControllerOpt = "fpid",
     trajectory: TrajectoryOpt = "circle",
     model: ModelOpt = None,
+    plant: PlantOpt = None,
     duration: DurationOpt = None,
     sample_time: SampleTimeOpt = None,
     config: ConfigOpt = None,
@@ -60,7 +62,8 @@ def sim(
     from lab.runplan import plan, summary
 
     mdl = model.value if model else None
-    p = plan(controller, trajectory, mdl, duration, config, sample_time_s=sample_time)
+    p = plan(controller, trajectory, mdl, duration, config, sample_time_s=sample_time, plant=plant)
+    p.require_simulated("lab sim")
     ops = []
     if events is not None:
         from lab.recording.operations import recorded_operations
@@ -70,7 +73,7 @@ def sim(
     for c in [active.controller, *(active.make(n) for n in p.controllers if ops)]:
         warm_up(p.config.rig, c)
     t0 = time.perf_counter()
-    run = Run(p.config.rig, active.controller, p.reference, p.dt)
+    run = Run(p.make_plant(), active.controller, p.reference, p.dt)
     replay(run, active, ops)
     wall = time.perf_counter() - t0
     out = summary(p, "sim", tracking(run.result.error_deg, p.dt), wall)
@@ -92,6 +95,7 @@ def up(
     trajectory: TrajectoryOpt = "circle",
     mode: ModeOpt = ModeName.realtime,
     model: ModelOpt = None,
+    plant: PlantOpt = None,
     duration: DurationOpt = None,
     sample_time: SampleTimeOpt = None,
     record: Annotated[
@@ -149,7 +153,17 @@ def up(
     from lab.runtime.up import up as run_up
 
     opts = run_options(
-        controller, trajectory, mode, model, duration, config, rig, listen, connect, sample_time
+        controller,
+        trajectory,
+        mode,
+        model,
+        duration,
+        config,
+        rig,
+        listen,
+        connect,
+        sample_time,
+        plant,
     )
     if record is not None and no_record:
         raise typer.BadParameter("--record and --no-record exclude each other")
@@ -197,6 +211,7 @@ def daemon(
     trajectory: TrajectoryOpt = "circle",
     mode: ModeOpt = ModeName.realtime,
     model: ModelOpt = None,
+    plant: PlantOpt = None,
     duration: DurationOpt = None,
     sample_time: SampleTimeOpt = None,
     record: Annotated[
@@ -224,7 +239,17 @@ def daemon(
     from lab.runtime.daemon import Run, serve
 
     opts = run_options(
-        controller, trajectory, mode, model, duration, config, rig, listen, connect, sample_time
+        controller,
+        trajectory,
+        mode,
+        model,
+        duration,
+        config,
+        rig,
+        listen,
+        connect,
+        sample_time,
+        plant,
     )
     plan = opts.plan()
     joined = joiner(opts.bus(plan.config))

@@ -30,8 +30,10 @@ def _factor(x: float) -> str:
 
 def print_run(summary: RunSummary) -> None:
     """A run's summary (`lab sim`, `lab up`): one title line, then its metrics table."""
+    excavator = summary.plant == "excavator"
+    model = f"{summary.model} model" if excavator else f"plant {summary.plant}"
     title = (
-        f"{summary.controller} on {summary.trajectory} ({summary.model} model, {summary.mode}): "
+        f"{summary.controller} on {summary.trajectory} ({model}, {summary.mode}): "
         f"{summary.samples} samples, {summary.sim_time_s:.1f} s sim "
         f"in {summary.wall_s:.2f} s wall ({_factor(summary.realtime_factor)} real time)"
     )

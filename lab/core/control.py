@@ -38,7 +38,8 @@ Value = float | bool | str
 
 @dataclass(frozen=True, slots=True)
 class Parameter:
-    """A controller parameter: a number in ``bounds`` (unit's), a bool, or one of ``choices``.
+    """A controller's or a plant's parameter: a number in ``bounds`` (unit's; an integer if
+    the default is an int), a bool, one of ``choices``, or any string (a str default).
 
     ``tune``: whether ``lab tune`` may move it (numbers only), within ``bounds`` or within
     the narrower (low, high) given; ``doc`` says where the default comes from.
@@ -54,8 +55,10 @@ class Parameter:
 
     @property
     def kind(self) -> type:
-        """The type of its values: float, bool or str."""
-        return str if self.choices else bool if isinstance(self.default, bool) else float
+        """The type of its values: float, int, bool or str."""
+        if self.choices or isinstance(self.default, str):
+            return str
+        return type(self.default) if isinstance(self.default, bool | int) else float
 
     def range(self) -> tuple[float, float] | None:
         """Where ``lab tune`` may move it, or None if it may not."""
@@ -70,8 +73,10 @@ class Parameter:
         low, high = self.bounds
         if not low <= high:
             raise ValueError(f"{self.name}: bounds [{low:g}, {high:g}] have low > high")
-        if self.kind is str and self.default not in self.choices:
+        if self.choices and self.default not in self.choices:
             raise ValueError(f"{self.name}: default {self.default!r} is not one of its choices")
+        if self.kind is int:
+            self.check(self.default)
         if self.kind is float:
             self.check(self.default)
             tuned = self.range()
@@ -90,19 +95,24 @@ class Parameter:
                 raise ValueError(f"{self.name}: expected true or false, got {value!r}")
             return value
         if kind is str:
-            if value not in self.choices:
+            if not isinstance(value, str):
+                raise ValueError(f"{self.name}: expected a string, got {value!r}")
+            if self.choices and value not in self.choices:
                 choices = ", ".join(map(repr, self.choices))
                 raise ValueError(f"{self.name}: {value!r} is not one of {choices}")
-            return str(value)
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ValueError(f"{self.name}: expected a number, got {value!r}")
+            return value
+        if isinstance(value, bool) or not isinstance(value, int if kind is int else int | float):
+            wanted = "an integer" if kind is int else "a number"
+            raise ValueError(f"{self.name}: expected {wanted}, got {value!r}")
         low, high = self.bounds
         if not (math.isfinite(value) and low <= value <= high):
             raise ValueError(f"{self.name} = {value:g} is outside [{low:g}, {high:g}]")
-        return float(value)
+        return value if kind is int else float(value)
 
     def number(self, value: Value) -> float:
         """The value as a float for a kernel's parameter vector (a choice: its index)."""
+        if self.kind is str and not self.choices:
+            raise ValueError(f"{self.name}: a free string has no number for a kernel")
         return float(self.choices.index(value)) if self.kind is str else float(value)
 
 
@@ -155,8 +165,9 @@ class Controller:
         raise NotImplementedError
 
 
-def configure(cls: type[Controller], table: Mapping[str, Any]) -> dict[str, Value]:
-    """The values of ``cls``'s parameters: ``table``'s, checked, with defaults for the rest.
+def configure(cls: Any, table: Mapping[str, Any]) -> dict[str, Value]:
+    """The values of ``cls``'s parameters (a controller's or a plant's class): ``table``'s,
+    checked, with defaults for the rest.
     ValueError naming the key for an unknown name, a value out of bounds, or one that
     ``cls.check`` refuses."""
     declared = {p.name: p for p in cls.parameters}
@@ -248,10 +259,7 @@ def declared(cls: Any) -> None:
     names = [p.name for p in cls.parameters] + [t.name for t in cls.telemetry]
     if len(set(names)) < len(names):
         raise ValueError(f"{cls.__name__}: a parameter or term name is declared twice")
-    for p in cls.parameters:
-        if not isinstance(p, Parameter):
-            raise ValueError(f"{cls.__name__}.parameters holds {p!r}, not a lab.Parameter")
-        p.declared()
+    declared_parameters(cls)
     for t in cls.telemetry:
         if not isinstance(t, Term) or not NAME.match(t.name) or t.name in RESERVED:
             raise ValueError(f"{cls.__name__}: telemetry term {t!r} is not a Term with a free name")
@@ -262,4 +270,16 @@ def declared(cls: Any) -> None:
         )
         if not (compiled or (numba.config.DISABLE_JIT and callable(step))):  # type: ignore[attr-defined]
             raise ValueError(f"{cls.__name__}.kernel is not compiled with @lab.kernel")
-    cls.check({p.name: p.default for p in cls.parameters})
+
+
+def declared_parameters(cls: type) -> None:
+    """ValueError naming what is wrong if ``cls.parameters`` (a controller's or a plant's) is
+    not a tuple of sound :class:`Parameter` declarations that ``cls.check`` takes as defaults."""
+    for p in cls.parameters:  # type: ignore[attr-defined]
+        if not isinstance(p, Parameter):
+            raise ValueError(f"{cls.__name__}.parameters holds {p!r}, not a lab.Parameter")
+        p.declared()
+    names = [p.name for p in cls.parameters]  # type: ignore[attr-defined]
+    if len(set(names)) < len(names):
+        raise ValueError(f"{cls.__name__}: a parameter name is declared twice")
+    cls.check({p.name: p.default for p in cls.parameters})  # type: ignore[attr-defined]

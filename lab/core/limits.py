@@ -34,6 +34,12 @@ class SoftLimits:
                 raise ValueError(f"{name} must be finite (min, max) with min < max, got {lo, hi}")
 
 
+def joint_bounds(limits: SoftLimits) -> np.ndarray:
+    """The soft joint ranges as bounds, rad [joint, (min, max)] (any plant's; the simulated
+    excavator narrows them to its soft stroke range: ``rig.soft_bounds``)."""
+    return np.radians(np.array([limits.boom_deg, limits.arm_deg], dtype=np.float64))
+
+
 @numba.njit(cache=True)
 def hold(angle: np.ndarray, duty: np.ndarray, bounds: np.ndarray, out: np.ndarray) -> int:
     """``duty`` into ``out`` with zero on each joint whose ``angle`` (rad) is at or past one of

@@ -6,10 +6,12 @@ Sample k, at sim time t = k T:
   3. the device zeroes duty k on a joint it drives past a soft limit (``limits.hold``)
   4. the rig holds that duty for T seconds: x_k -> x_{k+1}
 
-``lab sim`` runs all samples in one jitted loop for a kernel controller (:func:`_loop`, the
-kernel called through a function pointer) and in a Python loop over the same jitted steps of
-the rig for any other; the daemons run the same steps one sample at a time in separate
-processes, so a lockstep run over zenoh gives the same samples bit for bit.
+On the simulated excavator (``lab.core.excavator``) ``lab sim`` runs all samples in one
+jitted loop for a kernel controller (:func:`_loop`, the kernel called through a function
+pointer) and in a Python loop over the same jitted steps of the rig for any other; on any
+other simulated plant (``lab.core.plant``) a Python loop calls its ``read`` and ``write``.
+The daemons run the same steps one sample at a time in separate processes, so a lockstep run
+over zenoh gives the same samples bit for bit.
 """
 
 from __future__ import annotations
@@ -26,7 +28,9 @@ from numba.extending import intrinsic
 
 from lab.core import rig
 from lab.core.control import KERNEL, Controller, KernelController, Term, checked_duty
+from lab.core.excavator import Excavator
 from lab.core.limits import hold
+from lab.core.plant import Plant, failing
 from lab.core.trajectory import Trajectory
 from lab.core.units import DEG_PER_RAD
 from lab.errors import LabError, one_line
@@ -59,7 +63,7 @@ class SimResult:
     counts: np.ndarray  # (n, 2) int64 encoder counts
     measured: np.ndarray  # (n, 2) rad, encoder angles
     duty: np.ndarray  # (n, 2) command, -1..1 (the rig holds it less the soft limits: truth)
-    truth: np.ndarray  # (n, NTRUTH) simulator ground truth before the step
+    truth: np.ndarray | None  # (n, NTRUTH) ground truth before the step; None: the plant has none
 
     @property
     def error_deg(self) -> np.ndarray:
@@ -177,27 +181,36 @@ class Run:
 
     def __init__(
         self,
-        rig_params: rig.RigParams,
+        plant: Plant | rig.RigParams,
         controller: Controller,
         reference: Trajectory,
         dt: float,
     ) -> None:
-        """The rig at rest at the reference's first sample, nothing run yet; ``controller``
-        as it is (a fresh one is reset to output zero)."""
+        """``plant`` (unconfigured; a [rig] table: the simulated excavator) configured and
+        active at the reference's first sample, nothing run yet; ``controller`` as it is (a
+        fresh one is reset to output zero). ValueError for a plant that is not simulated."""
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt}")
+        plant = Excavator(plant) if isinstance(plant, rig.RigParams) else plant
+        if not plant.simulated:
+            raise ValueError(f"plant {plant.name} is not simulated: its time does not wait")
         n = len(reference)
         q0 = (float(reference.angle[0, 0]), float(reference.angle[0, 1]))
-        self._x = rig.initial_state(rig_params, q0)
-        self._prig = rig.pack(rig_params)
+        with failing(plant):
+            plant.configure(q0, dt)
+            plant.activate()
+        self._plant = plant
+        self._excavator = isinstance(plant, Excavator)
+        if self._excavator:  # its kernels, called from the loop directly
+            self._x, self._prig = plant.sim.x, plant.sim.p
         self._ref_deg = np.ascontiguousarray(reference.angle * DEG_PER_RAD, dtype=np.float64)
-        self._bounds = rig.soft_bounds(rig_params)
+        self._bounds = plant.limits()
         self._telemetry: dict[str, Telemetry] = {}
         self.done = 0  # samples run so far
         self._dt, self._first, self._reference = dt, controller.name, reference
         self._counts = np.zeros((n, 2), dtype=np.int64)
         self._measured, self._duty = np.zeros((n, 2)), np.zeros((n, 2))
-        self._truth = np.zeros((n, rig.NTRUTH))
+        self._truth = np.zeros((n, rig.NTRUTH)) if plant.has_truth else None
         self.switch(controller)
 
     @property
@@ -236,7 +249,9 @@ class Run:
         c, dt, tel = self.controller, self._dt, self._telemetry[self.controller.name]
         counts, measured, duty, truth = self._counts, self._measured, self._duty, self._truth
         tel.stepped[k0:k1] = True
-        if isinstance(c, KernelController):
+        if not self._excavator:
+            self._advance_plant(k0, k1)
+        elif isinstance(c, KernelController):
             try:
                 bad = _loop()(
                     self._x,
@@ -274,6 +289,30 @@ class Run:
                 actuate(self._x, self._prig, measured[k], duty[k], self._bounds, applied, dt)
         self.done = max(k0, k1)
 
+    def _advance_plant(self, k0: int, k1: int) -> None:
+        """:meth:`advance` on a plant other than the excavator: its read and write a sample."""
+        c, dt, plant = self.controller, self._dt, self._plant
+        tel = self._telemetry[c.name]
+        applied = np.zeros(2)
+        for k in range(k0, k1):
+            with failing(plant):
+                self._counts[k], self._measured[k] = plant.read()
+                if self._truth is not None:
+                    self._truth[k] = plant.truth()
+            try:
+                returned = c.step(self._measured[k] * DEG_PER_RAD, self._ref_deg[k], dt)
+            except Exception as exc:
+                raise _failed(c, k, one_line(exc)) from None
+            try:
+                self._duty[k] = checked_duty(returned)
+            except ValueError as exc:
+                raise _failed(c, k, str(exc)) from None
+            tel.values[k] = c.terms
+            hold(self._measured[k], self._duty[k], self._bounds, applied)
+            with failing(plant):
+                plant.write(applied, dt)
+            self.done = k + 1
+
 
 def _failed(c: Controller, k: int, why: str) -> ControllerError:
     return ControllerError(
@@ -282,10 +321,10 @@ def _failed(c: Controller, k: int, why: str) -> ControllerError:
 
 
 def simulate(
-    rig_params: rig.RigParams, controller: Controller, reference: Trajectory, dt: float
+    plant: Plant | rig.RigParams, controller: Controller, reference: Trajectory, dt: float
 ) -> SimResult:
-    """Run the whole reference in one process; the rig starts at rest at its first sample."""
-    run = Run(rig_params, controller, reference, dt)
+    """Run the whole reference in one process; the plant starts at its first sample (``Run``)."""
+    run = Run(plant, controller, reference, dt)
     run.advance(len(reference))
     return run.result
 

@@ -46,7 +46,7 @@ import numpy as np
 
 from lab.core.arm_dynamics import NDYN, LinkParams, bias, gravity, mass_matrix, pack_links, solve2
 from lab.core.geometry import NGEOM, CylinderMount, angle_at_stroke, cylinder, pack_mount
-from lab.core.limits import SoftLimits
+from lab.core.limits import SoftLimits, joint_bounds
 from lab.core.mmp import (
     M_AA,
     M_AB,
@@ -104,8 +104,10 @@ sample, in that order; SI units."""
 
 @dataclass(frozen=True, slots=True)
 class RigParams:
-    """Everything the simulated rig needs; built from the [rig] table of the configuration."""
+    """Everything the simulated rig needs, and the plant a device drives (``[rig] plant``:
+    ``lab.plugins``); built from the [rig] table of the configuration."""
 
+    plant: str  # a plant's name, FILE.py:Class or package.module:Class
     model: Literal["full", "reduced"]
     substep_s: float  # full model integration substep (upper bound; dt is split evenly), s
     links: LinkParams
@@ -173,12 +175,11 @@ def joint_limits(params: RigParams) -> tuple[tuple[float, float], tuple[float, f
 def soft_bounds(params: RigParams) -> np.ndarray:
     """The soft limits the device enforces as joint angle bounds, rad, [joint, (min, max)]:
     each joint's soft angle range within the angles its soft stroke range reaches."""
-    lim = params.limits
-    stroke_lo, stroke_hi = lim.stroke_m
-    bounds = np.empty((2, 2))
-    for j, (mount, (lo, hi)) in enumerate(((params.boom, lim.boom_deg), (params.arm, lim.arm_deg))):
-        bounds[j, 0] = max(math.radians(lo), mount.angle_at_stroke(stroke_lo))
-        bounds[j, 1] = min(math.radians(hi), mount.angle_at_stroke(stroke_hi))
+    stroke_lo, stroke_hi = params.limits.stroke_m
+    bounds = joint_bounds(params.limits)
+    for j, mount in enumerate((params.boom, params.arm)):
+        bounds[j, 0] = max(bounds[j, 0], mount.angle_at_stroke(stroke_lo))
+        bounds[j, 1] = min(bounds[j, 1], mount.angle_at_stroke(stroke_hi))
     return bounds
 
 

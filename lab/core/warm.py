@@ -14,25 +14,32 @@ from collections.abc import Iterable
 import numpy as np
 
 from lab.core import messages as msgs
-from lab.core import rig
 from lab.core.control import Controller
 from lab.core.limits import hold
+from lab.core.plant import Plant
 
 
-def device(params: rig.RigParams, dt: float) -> None:
-    """The rig's step, encoder, truth and output, the soft limits, and the device's messages,
-    at sample time ``dt`` (s)."""
-    (boom_lo, boom_hi), (arm_lo, arm_hi) = rig.joint_limits(params)
-    plant = rig.Rig(params, ((boom_lo + boom_hi) / 2, (arm_lo + arm_hi) / 2))
-    counts, angles = plant.encoder()
+def device(plant: Plant, dt: float) -> None:
+    """The plant's step, encoder, truth and output if it is simulated (``plant``: a scratch
+    one, unconfigured), the soft limits, and the device's messages, at sample time ``dt``
+    (s). A real plant's hardware is not touched."""
     stamp = msgs.stamp_from_ns(0)
+    bounds = plant.limits()
+    angles = bounds.mean(axis=1)
+    if plant.simulated:
+        plant.configure((float(angles[0]), float(angles[1])), dt)
+        counts, angles = plant.read()
+        if plant.has_truth:
+            msgs.encode_values(msgs.RigTruth, stamp, 0, plant.truth())
+        plant.write(np.zeros(2), dt)
+        plant.off()
+        plant.cleanup()
+    else:
+        counts = np.zeros(2, dtype=np.int64)
     state = msgs.RigState(stamp, 0, 0.0, tuple(angles), tuple(counts))
     msgs.decode(msgs.RigState, msgs.encode(state))
-    msgs.encode_values(msgs.RigTruth, stamp, 0, plant.truth())
     msgs.decode(msgs.Command, msgs.encode(msgs.Command(stamp, 0, (0.0, 0.0))))
-    plant.step(np.zeros(2), dt)
-    hold(angles, np.zeros(2), rig.soft_bounds(params), np.zeros(2))
-    plant.output_off()
+    hold(angles, np.zeros(2), bounds, np.zeros(2))
 
 
 def controller(controllers: Iterable[Controller], dt: float) -> None:

@@ -183,8 +183,15 @@ class Daemon:
         self._compiled_at_ready = self._compiles.count
         self._token = bus.declare_alive(self.session, self.rig, self.name)
         deadline = time.monotonic() + READY_TIMEOUT_S
-        while self._presence.wait_alive(self.run.expect, 0.1):
-            self.check_stop()
+        while missing := self._presence.wait_alive(self.run.expect, 0.1):
+            try:
+                self.check_stop()
+            except Stopped:  # lab up gave up waiting: say what this daemon lacked
+                lacked = ", ".join(sorted(missing))
+                print(
+                    f"lab {self.name}: stopped before ready: no sign of {lacked}", file=sys.stderr
+                )
+                raise
             if time.monotonic() > deadline:
                 missing = ", ".join(sorted(self._presence.wait_alive(self.run.expect, 0)))
                 raise BusError(

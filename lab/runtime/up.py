@@ -47,6 +47,7 @@ from lab.runtime.daemon import READY_TIMEOUT_S, schemas
 POLL_S = 0.05  # how often lab up takes the states that came, while the run goes
 COMPILING_HINT_S = 3.0  # waiting this long for ready means kernels compile: say so
 EXIT_WAIT_S = 10.0  # how long children get to exit after the run, before SIGTERM
+ALIVE_QUERY_S = 2.0  # how long the hub's liveliness query of a run that is not ready waits
 
 
 class RunFailed(LabError):
@@ -198,7 +199,7 @@ def _drive(
                 children[name] = supervise.spawn(name, opts, expect, record)
             if standby:
                 spares["recorder"] = supervise.spawn("recorder", opts, expect, record, standby=True)
-            _wait_ready(events, outcome, expect, children, elsewhere, progress)
+            _wait_ready(session, hub.rig, events, outcome, expect, children, elsewhere, progress)
             t0 = time.perf_counter()
             start_pub.put(msgs.encode(_event(msgs.EventKind.START)))
             stopping = False
@@ -278,6 +279,8 @@ def _spawn_view(hub: bus.BusConfig, port: int) -> subprocess.Popen[bytes]:
 
 
 def _wait_ready(
+    session: Any,
+    rig: str,
     events: bus.Fifo,
     outcome: _Outcome,
     expect: tuple[str, ...],
@@ -287,7 +290,7 @@ def _wait_ready(
 ) -> None:
     begun = time.monotonic()
     deadline, told = begun + READY_TIMEOUT_S, not progress
-    while not set(expect) <= outcome.ready:
+    while not set(expect) <= outcome.ready:  # each daemon: warm, alive, linked to its peers
         if not told and time.monotonic() - begun > COMPILING_HINT_S:
             told = True
             waiting = ", ".join(sorted(set(expect) - outcome.ready))
@@ -301,7 +304,11 @@ def _wait_ready(
             raise RunFailed("; ".join(outcome.faults))
         if time.monotonic() > deadline:
             missing = ", ".join(sorted(set(expect) - outcome.ready))
-            raise RunFailed(f"not ready after {READY_TIMEOUT_S:.0f} s: {missing}")
+            seen = ", ".join(sorted(bus.alive(session, rig, ALIVE_QUERY_S))) or "none"
+            raise RunFailed(
+                f"not ready after {READY_TIMEOUT_S:.0f} s: {missing} (alive at the hub: {seen};"
+                " an alive daemon waits for a link to each of its peers)"
+            )
 
 
 def _take_events(events: bus.Fifo, outcome: _Outcome, timeout: float = 0) -> None:

@@ -160,7 +160,7 @@ class Child:
     def stderr_tail(self) -> str:
         """The last lines of stderr; only once the child has exited."""
         assert self.proc.stderr is not None and self.proc.returncode is not None
-        return " | ".join(self.proc.stderr.read().strip().splitlines()[-5:])
+        return " | ".join(self.proc.stderr.read().strip().splitlines()[-12:])
 
     def close(self) -> None:
         self.kill()

@@ -47,6 +47,7 @@ SIM_KEYS = {
     "controller",
     "trajectory",
     "model",
+    "plant",
     "mode",
     "samples",
     "sim_time_s",
@@ -423,10 +424,11 @@ def assert_equals_lab_sim(
     duration_s: float,
     out: dict[str, Any],
     config: Path | None = None,
+    plant: str | None = None,
 ) -> None:
     """The recording at ``path`` and the summary ``out`` of a lockstep run are `lab sim`'s."""
-    p = plan(controller, trajectory, None, duration_s, config)
-    sim = simulate(p.config.rig, p.controller.make(), p.reference, p.dt)
+    p = plan(controller, trajectory, None, duration_s, config, plant=plant)
+    sim = simulate(p.make_plant(), p.controller.make(), p.reference, p.dt)
     recorded = read_recording(path)
     state = msgs.decode_many(msgs.RigState, recorded.payloads[msgs.key(msgs.RigState, rig)])
     command = msgs.decode_many(msgs.Command, recorded.payloads[msgs.key(msgs.Command, rig)])

@@ -22,8 +22,8 @@ def outcome(**extra: object) -> UpOutcome:
 def test_the_summary_is_the_json_contract_sim_and_up_share() -> None:
     out = run().as_dict()
     assert list(out) == [
-        *("controller", "trajectory", "model", "mode", "samples", "sim_time_s", "wall_s"),
-        *("realtime_factor", "metrics"),
+        *("controller", "trajectory", "model", "plant", "mode", "samples", "sim_time_s"),
+        *("wall_s", "realtime_factor", "metrics"),
     ]
     assert out["realtime_factor"] == 1.001 / 1.05
     assert out["metrics"]["arm"] == METRICS["arm"].as_dict()
@@ -35,7 +35,7 @@ def test_the_summary_is_the_json_contract_sim_and_up_share() -> None:
 
 def test_up_adds_its_keys_and_only_the_faults_and_estop_it_had() -> None:
     out = outcome().as_dict()
-    assert list(out)[9:] == [
+    assert list(out)[10:] == [
         *("record", "segments", "restarts", "drops", "loop", "daemons", "placement"),
     ]
     failed = outcome(faults=["device exited with 1"], estop={"sample": 5, "by": "estop"})
