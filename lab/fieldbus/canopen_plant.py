@@ -39,7 +39,7 @@ class CanopenPlant(Plant):
         Parameter("arm_node", "", 2, (1, 127), doc="the arm drive's node id"),
         Parameter("interface", "", drives.UDP_MULTICAST, doc="python-can interface (socketcan)"),
         Parameter("channel", "", drives.DEFAULT_CHANNEL, doc="python-can channel (can0)"),
-        Parameter("silent_syncs", "", 10, (1, 1000), doc="SYNCs a drive may miss in a row"),
+        Parameter("silent_syncs", "", 50, (1, 10000), doc="SYNCs a drive may miss in a row"),
         Parameter("pdo_wait", "", 0.4, (0.01, 0.9), doc="share of T read() waits for TPDOs"),
     )
 

@@ -1,0 +1,174 @@
+"""The canopen plant against drives emulated with the same stack (`lab emulate canopen`), on
+python-can's udp_multicast bus with a hop limit of 0 (each test its own multicast group: no
+datagram leaves this host, none reaches another test): the protocol as the EDS says it, a run
+through the drives, the e-stop and a killed controller putting a zero duty in the drives'
+RPDOs, and a killed emulator failing the run with the recording complete."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import struct
+import sys
+import threading
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+import canopen
+import pytest
+from conftest import Child, Children, OpenBus
+from test_up import RUN_TIMEOUT_S, STOP_TIMEOUT_S, daemons_of, json_out, up_argv, wait_state
+from typer.testing import CliRunner
+
+from lab import analysis
+from lab.bus import BusConfig, joiner
+from lab.cli import app
+from lab.core import messages as msgs
+from lab.fieldbus import drives
+from lab.outcome import ESTOP_EXIT
+from lab.recording import is_unfinished
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
+
+EMULATOR_S = 60.0  # a bound on the emulator's start, on a loaded machine
+SILENT_SYNCS = 200  # a loaded 2-core machine may hold the emulator back for tens of ms
+NODES = (1, 2)
+
+
+@dataclass
+class Sniffer:
+    """Every frame on the test's bus, as python-can receives it (its own socket)."""
+
+    bus: can.BusABC
+    frames: list[can.Message] = field(default_factory=list)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def on_message(self, msg: can.Message) -> None:
+        with self.lock:
+            self.frames.append(msg)
+
+    def of(self, can_id: int) -> list[bytes]:
+        with self.lock:
+            return [bytes(m.data) for m in self.frames if m.arbitration_id == can_id]
+
+
+@dataclass(frozen=True)
+class Bench:
+    """The emulated drives on a bus of their own: the config naming it, the emulator, and a
+    sniffer on the same group."""
+
+    config: Path
+    emulator: Child
+    sniffer: Sniffer
+
+
+@pytest.fixture
+def bench(children: Children, tmp_path: Path) -> Iterator[Bench]:
+    group = f"239.{random.randrange(1, 255)}.{random.randrange(255)}.{random.randrange(1, 255)}"
+    config = tmp_path / "canopen.toml"
+    config.write_text(f'[plants.canopen]\nchannel = "{group}"\nsilent_syncs = {SILENT_SYNCS}\n')
+    bus = can.Bus(interface=drives.UDP_MULTICAST, channel=group, hop_limit=0)
+    sniffer = Sniffer(bus)
+    notifier = can.Notifier(bus, [sniffer.on_message])
+    emulator = children.run(
+        [sys.executable, "-m", "lab", "emulate", "canopen", "--config", str(config)]
+    )
+    emulator.expect("lab emulate canopen:", EMULATOR_S)
+    try:
+        yield Bench(config, emulator, sniffer)
+    finally:
+        notifier.stop()
+        bus.shutdown()
+
+
+def _up(children: Children, hub: BusConfig, bench: Bench, *args: str) -> Child:
+    argv = ("--plant", "canopen", "--config", str(bench.config), "-c", "fpid", *args, "--json")
+    return children.run(up_argv(hub.rig, hub.listen[0], *argv))
+
+
+def test_the_bus_carries_sync_pdos_and_heartbeats_as_the_eds_says(
+    children: Children, hub: BusConfig, bench: Bench, tmp_path: Path
+) -> None:
+    path = tmp_path / "run.mcap"
+    up = _up(children, hub, bench, "--duration", "2", "--record", str(path))
+    assert up.proc.wait(timeout=RUN_TIMEOUT_S) == 0, up.stderr_tail()
+    samples = json_out(up)["loop"]["samples"]
+    sniffed = bench.sniffer
+    syncs = sniffed.of(drives.load_od("", NODES[0])[0x1005].default & 0x7FF)
+    assert len(syncs) >= samples and set(syncs) == {b""}  # one SYNC a sample, no data
+    for node in NODES:
+        od = canopen.import_od(str(drives.DEFAULT_EDS), node)
+        tpdo, rpdo = od[0x1800][1].default, od[0x1400][1].default  # COB-IDs, the EDS's
+        assert (tpdo, rpdo) == (0x180 + node, 0x200 + node)
+        counts = sniffed.of(tpdo)
+        assert len(counts) >= samples - 10 and {len(c) for c in counts} == {4}  # INTEGER32
+        duties = [struct.unpack("<h", d)[0] for d in sniffed.of(rpdo)]  # INTEGER16
+        assert len(duties) >= samples and max(map(abs, duties)) <= drives.DUTY_FULL
+        assert duties[-1] == 0  # deactivated: a zero duty
+        states = [d[0] & 0x7F for d in sniffed.of(0x700 + node)]  # heartbeats
+        assert states[0] == 0 and {127, 5} <= set(states)  # boot-up, pre-op, operational
+        commands = [(d[0], d[1]) for d in sniffed.of(0)]  # NMT, master -> node
+        reset, start, pre_op, stop = 0x82, 0x01, 0x80, 0x02
+        assert [c for c, n in commands if n == node] == [reset, start, pre_op, stop]
+    df = analysis.load(path)
+    assert len(df) == samples and df["boom_deg"].notna().all()
+    assert not [c for c in df if "_true_" in c]  # a real rig has no truth
+
+
+def _trailing_zeros(sniffer: Sniffer, node: int) -> int:
+    """How many of the node's last RPDO duties are 0."""
+    duties = [struct.unpack("<h", d)[0] for d in sniffer.of(0x200 + node)]
+    return len(duties) - max((i + 1 for i, d in enumerate(duties) if d != 0), default=0)
+
+
+def test_a_killed_controller_puts_a_zero_duty_in_the_drives(
+    children: Children, sessions: OpenBus, hub: BusConfig, bench: Bench, tmp_path: Path
+) -> None:
+    """The device's watchdog zeroes the duty 20 ms after the last command: every RPDO from
+    its trip to the end of the run carries 0 (read from the bus)."""
+    path = tmp_path / "run.mcap"
+    up = _up(children, hub, bench, "--duration", "30", "--record", str(path))
+    wait_state(sessions(joiner(hub)), hub.rig, up, 500, RUN_TIMEOUT_S)
+    os.kill(daemons_of(up.pid)["controller"].pid, signal.SIGKILL)
+    assert up.proc.wait(timeout=STOP_TIMEOUT_S) == 1  # a dead controller fails the run
+    events = analysis.load_topics(path)[msgs.key(msgs.Event, hub.rig)]
+    tripped = events.loc[events["kind"] == "watchdog", "sample"].max()  # the last trip
+    assert not (events.loc[events["kind"] == "watchdog_cleared", "sample"] > tripped).any()
+    (last,) = events.loc[(events["kind"] == "finished") & (events["daemon"] == "device"), "sample"]
+    for node in NODES:  # the samples from the trip on, and the deactivation's
+        assert _trailing_zeros(bench.sniffer, node) >= last - tripped, (node, tripped, last)
+
+
+def test_an_estop_puts_a_zero_duty_in_the_drives(
+    children: Children, sessions: OpenBus, hub: BusConfig, bench: Bench
+) -> None:
+    up = _up(children, hub, bench, "--duration", "30", "--no-record")
+    wait_state(sessions(joiner(hub)), hub.rig, up, 500, RUN_TIMEOUT_S)
+    estop = CliRunner().invoke(app, ["estop", "--rig", hub.rig, "--connect", hub.listen[0]])
+    assert estop.exit_code == 0, estop.output
+    k = int(estop.stdout.split()[-1])
+    assert up.proc.wait(timeout=STOP_TIMEOUT_S) == ESTOP_EXIT
+    out = json_out(up)
+    assert out["estop"]["sample"] == k
+    for node in NODES:  # from the e-stop's sample to the end of the run, then deactivated
+        assert _trailing_zeros(bench.sniffer, node) >= out["loop"]["samples"] - k
+
+
+def test_a_killed_emulator_is_a_fault_within_its_syncs_and_the_recording_is_complete(
+    children: Children, sessions: OpenBus, hub: BusConfig, bench: Bench, tmp_path: Path
+) -> None:
+    path = tmp_path / "run.mcap"
+    up = _up(children, hub, bench, "--duration", "30", "--record", str(path))
+    seen = wait_state(sessions(joiner(hub)), hub.rig, up, 500, RUN_TIMEOUT_S)
+    bench.emulator.kill()
+    assert up.proc.wait(timeout=RUN_TIMEOUT_S) == 1, up.stderr_tail()
+    out = json_out(up)
+    (fault,) = out["faults"]
+    assert fault.startswith(f"device: boom drive (node 1) silent for {SILENT_SYNCS} SYNCs"), fault
+    assert out["loop"]["samples"] > seen.sample
+    assert not is_unfinished(path)
+    events = analysis.load_topics(path)[msgs.key(msgs.Event, hub.rig)]
+    assert "fault" in set(events["kind"])
