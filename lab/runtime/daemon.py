@@ -40,6 +40,7 @@ from lab.runtime import placement
 COMMAND_LINE_ENV = "LAB_COMMAND_LINE"  # the command that started the run, for the recording
 READY_TIMEOUT_S = 120.0  # a cold numba cache takes tens of seconds to compile on 2 cores
 MALFORMED_EVERY_S = 0.5  # how often a daemon that refused payloads says how many
+WAITED_LONG_S = 10.0  # stopped after waiting this long for its peers, a daemon says for whom
 
 
 def schemas() -> dict[str, Any]:
@@ -182,15 +183,18 @@ class Daemon:
         """Announce this daemon, wait for its peers, emit ``ready``; raise Stopped or BusError."""
         self._compiled_at_ready = self._compiles.count
         self._token = bus.declare_alive(self.session, self.rig, self.name)
-        deadline = time.monotonic() + READY_TIMEOUT_S
+        begun = time.monotonic()
+        deadline = begun + READY_TIMEOUT_S
         while missing := self._presence.wait_alive(self.run.expect, 0.1):
             try:
                 self.check_stop()
-            except Stopped:  # lab up gave up waiting: say what this daemon lacked
-                lacked = ", ".join(sorted(missing))
-                print(
-                    f"lab {self.name}: stopped before ready: no sign of {lacked}", file=sys.stderr
-                )
+            except Stopped:  # after a long wait, lab up gave up: say what this daemon lacked
+                if time.monotonic() - begun > WAITED_LONG_S:
+                    lacked = ", ".join(sorted(missing))
+                    print(
+                        f"lab {self.name}: stopped before ready, no sign of {lacked}",
+                        file=sys.stderr,
+                    )
                 raise
             if time.monotonic() > deadline:
                 missing = ", ".join(sorted(self._presence.wait_alive(self.run.expect, 0)))

@@ -48,12 +48,19 @@ POLL_S = 0.05  # how often lab up takes the states that came, while the run goes
 COMPILING_HINT_S = 3.0  # waiting this long for ready means kernels compile: say so
 EXIT_WAIT_S = 10.0  # how long children get to exit after the run, before SIGTERM
 ALIVE_QUERY_S = 2.0  # how long the hub's liveliness query of a run that is not ready waits
+ALIVE_EVERY_S = 2.0  # while waiting for ready: how often the hub asks who is alive
+LINK_GRACE_S = 30.0  # every daemon alive at the hub this long, yet one not ready: no mesh
+READY_ATTEMPTS = 2  # a run whose daemons did not all become ready starts them once more
 
 
 class RunFailed(LabError):
     """A daemon failed or the run could not complete."""
 
     exit_code = 1
+
+
+class NotReady(RunFailed):
+    """The daemons of a run did not all become ready in time."""
 
 
 class Terminated(LabError):
@@ -195,11 +202,28 @@ def _drive(
         )
         view = None if view_port is None else _spawn_view(hub, view_port)
         try:
-            for name in local:
-                children[name] = supervise.spawn(name, opts, expect, record)
-            if standby:
-                spares["recorder"] = supervise.spawn("recorder", opts, expect, record, standby=True)
-            _wait_ready(session, hub.rig, events, outcome, expect, children, elsewhere, progress)
+            for attempt in range(READY_ATTEMPTS):
+                for name in local:
+                    children[name] = supervise.spawn(name, opts, expect, record)
+                if standby:
+                    spares["recorder"] = supervise.spawn(
+                        "recorder", opts, expect, record, standby=True
+                    )
+                try:
+                    _wait_ready(
+                        session, hub.rig, events, outcome, expect, children, elsewhere, progress
+                    )
+                    break
+                except NotReady as exc:
+                    if attempt + 1 == READY_ATTEMPTS or set(local) != set(expect):
+                        raise
+                    print(f"lab: {exc}; starting the daemons again", file=sys.stderr)
+                    start_pub.put(msgs.encode(_event(msgs.EventKind.STOP)))
+                    supervise.reap(children, EXIT_WAIT_S)
+                    supervise.reap(spares, EXIT_WAIT_S)
+                    children.clear()
+                    spares.clear()
+                    outcome.ready.clear()
             t0 = time.perf_counter()
             start_pub.put(msgs.encode(_event(msgs.EventKind.START)))
             stopping = False
@@ -290,6 +314,7 @@ def _wait_ready(
 ) -> None:
     begun = time.monotonic()
     deadline, told = begun + READY_TIMEOUT_S, not progress
+    asked, all_alive = begun, None  # when the hub last asked; since when all were alive
     while not set(expect) <= outcome.ready:  # each daemon: warm, alive, linked to its peers
         if not told and time.monotonic() - begun > COMPILING_HINT_S:
             told = True
@@ -302,11 +327,17 @@ def _wait_ready(
         elsewhere.check(outcome.said, outcome.faults)
         if outcome.faults:
             raise RunFailed("; ".join(outcome.faults))
-        if time.monotonic() > deadline:
+        now = time.monotonic()
+        if now - asked > ALIVE_EVERY_S:  # warm and alive, yet unlinked: the mesh did not form
+            asked = now
+            alive = set(expect) <= bus.alive(session, rig, ALIVE_QUERY_S)
+            all_alive = (all_alive or now) if alive else None
+        linkless = all_alive is not None and now - all_alive > LINK_GRACE_S
+        if now > deadline or linkless:
             missing = ", ".join(sorted(set(expect) - outcome.ready))
             seen = ", ".join(sorted(bus.alive(session, rig, ALIVE_QUERY_S))) or "none"
-            raise RunFailed(
-                f"not ready after {READY_TIMEOUT_S:.0f} s: {missing} (alive at the hub: {seen};"
+            raise NotReady(
+                f"not ready after {now - begun:.0f} s: {missing} (alive at the hub: {seen};"
                 " an alive daemon waits for a link to each of its peers)"
             )
 
