@@ -26,6 +26,7 @@ def canopen(
     from lab.fieldbus import drives
     from lab.fieldbus.emulator import Emulator
     from lab.runplan import plan
+    from lab.runtime import placement
 
     p = plan(
         "pid",
@@ -37,6 +38,8 @@ def canopen(
     )
     v = p.plant.values
     nodes = (int(v["boom_node"]), int(v["arm_node"]))
+    # hardware beside the host: the drives keep off the loop's CPU, with the run's other processes
+    placement.place("emulator", p.config.run, placement.allowed())
     network = drives.open_network(str(v["interface"]), str(v["channel"]))
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

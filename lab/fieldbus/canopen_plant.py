@@ -53,7 +53,6 @@ class CanopenPlant(Plant):
         self._rad_per_count = self.rig.encoder.rad_per_count
         self._counts = np.zeros(2, dtype=np.int64)
         self._silent = [0, 0]
-        self._fresh = [False, False]
         self._answered = threading.Condition()
         self._network = drives.open_network(str(p["interface"]), str(p["channel"]))
         self._nodes, self._tpdo, self._rpdo = [], [], []
@@ -90,25 +89,55 @@ class CanopenPlant(Plant):
                 self._answered.notify_all()
 
     def activate(self) -> None:
+        """Zero duty, each joint's count read by SDO, the drives started; from here on ``read``
+        takes the bus's frames itself
+        (the network's thread stopped: no hand-over between threads on the loop's path)."""
+        import can
+
         self.off()
+        for j, node in enumerate(self._nodes):  # where each joint is, before the first SYNC
+            try:
+                self._counts[j] = node.sdo[drives.POSITION].raw
+            except Exception as exc:
+                raise PlantFault(
+                    f"{drives.JOINT_NAMES[j]} drive (node {node.id}): reading its"
+                    f" {drives.POSITION} by SDO: {exc}"
+                ) from None
         for node in self._nodes:
             node.nmt.send_command(drives.NMT_START)
         self._started = time.monotonic()
+        self._network.notifier.stop()
+        self._network.notifier = None
+        self._bus = self._network.bus
+        self._sync = can.Message(arbitration_id=self._network.sync.cob_id, is_extended_id=False)
+        self._position = {}  # TPDO COB-ID: joint, the count's byte offset and struct
+        for j, tpdo in enumerate(self._tpdo):
+            var = tpdo[drives.POSITION]
+            layout = var.od.STRUCT_TYPES[var.od.data_type]
+            self._position[tpdo.cob_id] = (j, var.offset // 8, layout)
+        self._heartbeat = {0x700 + node.id: j for j, node in enumerate(self._nodes)}
+        self._states = [drives.OPERATIONAL_STATE] * 2
 
     def _on_tpdo(self, j: int, pdo: Any) -> None:
-        """A drive's TPDO (the network's thread): its count, and that it answered."""
+        """A drive's TPDO before activation (the network's thread): its count."""
         with self._answered:
             self._counts[j] = pdo[drives.POSITION].raw
-            self._fresh[j] = True
-            self._answered.notify_all()
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
-        with self._answered:
-            self._fresh = [False, False]
-        self._network.sync.transmit()
-        with self._answered:
-            self._answered.wait_for(lambda: all(self._fresh), self._wait_s)
-            fresh, counts = list(self._fresh), self._counts.copy()
+        self._bus.send(self._sync)
+        fresh = [False, False]
+        deadline = time.perf_counter() + self._wait_s
+        while not all(fresh) and (left := deadline - time.perf_counter()) > 0:
+            frame = self._bus.recv(left)
+            if frame is None:
+                break
+            if (pdo := self._position.get(frame.arbitration_id)) is not None:
+                j, offset, layout = pdo
+                self._counts[j] = layout.unpack_from(frame.data, offset)[0]
+                fresh[j] = True
+            elif (j := self._heartbeat.get(frame.arbitration_id)) is not None:
+                self._states[j] = frame.data[0] & 0x7F
+        counts = self._counts.copy()
         for j, node in enumerate(self._nodes):
             self._silent[j] = 0 if fresh[j] else self._silent[j] + 1
             if self._silent[j] >= int(self.params["silent_syncs"]):
@@ -116,9 +145,14 @@ class CanopenPlant(Plant):
                     f"{drives.JOINT_NAMES[j]} drive (node {node.id}) silent for"
                     f" {self._silent[j]} SYNCs"
                 )
-            state = node.nmt.state
-            if state != "OPERATIONAL" and time.monotonic() - self._started > HEARTBEAT_GRACE_S:
-                raise PlantFault(f"{drives.JOINT_NAMES[j]} drive (node {node.id}) is {state}")
+            state = self._states[j]
+            if state != drives.OPERATIONAL_STATE and (
+                time.monotonic() - self._started > HEARTBEAT_GRACE_S
+            ):
+                raise PlantFault(
+                    f"{drives.JOINT_NAMES[j]} drive (node {node.id}) left the operational state"
+                    f" (NMT state {state})"
+                )
         return counts, counts * self._rad_per_count
 
     def write(self, duty: np.ndarray, dt: float) -> None:

@@ -27,6 +27,7 @@ UDP_MULTICAST = "udp_multicast"
 DEFAULT_CHANNEL = "239.74.163.2"  # python-can's udp_multicast IPv4 group
 JOINT_NAMES = ("boom", "arm")
 NMT_START, NMT_STOP, NMT_PRE_OPERATIONAL, NMT_RESET_COMMUNICATION = 0x01, 0x02, 0x80, 0x82
+OPERATIONAL_STATE = 5  # a heartbeat's NMT state, operational
 BOOT_TIMEOUT_S = 2.0  # how long a drive may take to boot after a reset of its communication
 
 

@@ -13,6 +13,7 @@ that leaves the operational state holds a zero duty.
 
 from __future__ import annotations
 
+import functools
 import threading
 from typing import Any
 
@@ -50,10 +51,11 @@ class Emulator:
         self._first = True
         self.syncs = 0  # SYNCs answered, for the log
         self.nodes, self._tpdo, self._rpdo = [], [], []
-        for node_id in nodes:
+        for j, node_id in enumerate(nodes):
             node = canopen.LocalNode(node_id, drives.load_od(eds, node_id))
             network.add_node(node)
             tpdo, rpdo = drives.process_data(node)
+            node.add_read_callback(functools.partial(self._on_read, j))
             self.nodes.append(node)
             self._tpdo.append(tpdo)
             self._rpdo.append(rpdo)
@@ -84,6 +86,13 @@ class Emulator:
             elif node.nmt.state != OPERATIONAL:
                 with self._lock:
                     self._sim.output_off()
+
+    def _on_read(self, j: int, index: int, subindex: int, od: Any) -> int | None:
+        """An SDO read of joint ``j``'s drive: its encoder count now; None for the rest."""
+        if od.name != drives.POSITION:
+            return None
+        with self._lock:
+            return int(self._sim.counts()[j])
 
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
         if not all(node.nmt.state == OPERATIONAL for node in self.nodes):

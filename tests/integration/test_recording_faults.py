@@ -19,10 +19,12 @@ from typing import TYPE_CHECKING
 
 import pytest
 from test_up import RUN_TIMEOUT_S, daemons_of, json_out, running, up_argv, wait_state
+from typer.testing import CliRunner
 
 import lab
 from lab import analysis
 from lab.bus import BusConfig, Flow, Publisher, joiner, viewer_endpoints
+from lab.cli import app
 from lab.core import messages as msgs
 from lab.recording import TruncatedRecordingWarning, is_unfinished
 from lab.recording.segments import segment_paths
@@ -196,6 +198,8 @@ def test_malformed_payloads_are_counted_by_topic_and_publisher_shown_and_recorde
             assert status.proc.wait(timeout=60) == 0, status.stderr_tail()
             shown = json.loads(status.expect("{", 10.0))["malformed"]
     assert seen(shown), shown
+    stop = CliRunner().invoke(app, ["stop", "--rig", hub.rig, "--connect", hub.listen[0]])
+    assert stop.exit_code == 0, stop.output  # the rest of the run adds nothing here
     assert child.proc.wait(timeout=RUN_TIMEOUT_S) == 0, child.stderr_tail()
     recorded = analysis.info(path)["malformed"]
     assert set(recorded["device"]) == {command_key} and recorded["device"][command_key][me] >= 1
