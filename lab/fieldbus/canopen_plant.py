@@ -45,7 +45,7 @@ class CanopenPlant(Plant):
 
     @classmethod
     def check(cls, params: Mapping[str, Value]) -> None:
-        drives.check_nodes((int(params["boom_node"]), int(params["arm_node"])))
+        drives.check(str(params["eds"]), (int(params["boom_node"]), int(params["arm_node"])))
 
     def configure(self, q0: tuple[float, float], dt: float) -> None:
         p = self.params

@@ -39,10 +39,14 @@ def eds_path(eds: str) -> Path:
     return path
 
 
-def check_nodes(nodes: tuple[int, int]) -> None:
-    """ValueError unless the two node ids differ (each in 1..127 by its declaration)."""
+def check(eds: str, nodes: tuple[int, int]) -> None:
+    """ValueError naming the parameter unless the EDS is a file and the two node ids (each in
+    1..127 by its declaration) differ: what the plant's table must hold before any run."""
+    path = Path(eds).expanduser() if eds else DEFAULT_EDS
+    if not path.is_file():
+        raise ValueError(f"eds: file not found: {path}")
     if nodes[0] == nodes[1]:
-        raise ValueError(f"boom_node and arm_node must differ, both are {nodes[0]}")
+        raise ValueError(f"arm_node: the boom drive's node id too ({nodes[0]}); they must differ")
 
 
 def open_network(interface: str, channel: str) -> Any:

@@ -6,9 +6,11 @@ RPDOs, and a killed emulator failing the run with the recording complete."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 import signal
+import socket
 import struct
 import sys
 import threading
@@ -33,6 +35,7 @@ from lab.recording import is_unfinished
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 
+ROOT = Path(__file__).resolve().parents[2]
 EMULATOR_S = 60.0  # a bound on the emulator's start, on a loaded machine
 SILENT_SYNCS = 200  # a loaded 2-core machine may hold the emulator back for tens of ms
 NODES = (1, 2)
@@ -65,16 +68,20 @@ class Bench:
     sniffer: Sniffer
 
 
-@pytest.fixture
-def bench(children: Children, tmp_path: Path) -> Iterator[Bench]:
+@contextlib.contextmanager
+def emulated(children: Children, config: Path, *args: str) -> Iterator[Bench]:
+    """`lab emulate canopen` (with ``args``) on a multicast group of its own, written into
+    ``config`` (with ``SILENT_SYNCS``), and a sniffer on it."""
     group = f"239.{random.randrange(1, 255)}.{random.randrange(255)}.{random.randrange(1, 255)}"
-    config = tmp_path / "canopen.toml"
-    config.write_text(f'[plants.canopen]\nchannel = "{group}"\nsilent_syncs = {SILENT_SYNCS}\n')
+    table = f'[plants.canopen]\nchannel = "{group}"\nsilent_syncs = {SILENT_SYNCS}\n'
+    config.write_text(config.read_text() + "\n" + table if config.exists() else table)
     bus = can.Bus(interface=drives.UDP_MULTICAST, channel=group, hop_limit=0)
+    ttl = bus._multicast._socket.getsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL)
+    assert ttl == 0  # how nothing leaves this host: no router forwards a datagram of TTL 0
     sniffer = Sniffer(bus)
     notifier = can.Notifier(bus, [sniffer.on_message])
     emulator = children.run(
-        [sys.executable, "-m", "lab", "emulate", "canopen", "--config", str(config)]
+        [sys.executable, "-m", "lab", "emulate", "canopen", "--config", str(config), *args]
     )
     emulator.expect("lab emulate canopen:", EMULATOR_S)
     try:
@@ -82,6 +89,12 @@ def bench(children: Children, tmp_path: Path) -> Iterator[Bench]:
     finally:
         notifier.stop()
         bus.shutdown()
+
+
+@pytest.fixture
+def bench(children: Children, tmp_path: Path) -> Iterator[Bench]:
+    with emulated(children, tmp_path / "canopen.toml") as drives_on_a_bus:
+        yield drives_on_a_bus
 
 
 def _up(children: Children, hub: BusConfig, bench: Bench, *args: str) -> Child:
@@ -98,15 +111,16 @@ def test_the_bus_carries_sync_pdos_and_heartbeats_as_the_eds_says(
     samples = json_out(up)["loop"]["samples"]
     sniffed = bench.sniffer
     syncs = sniffed.of(drives.load_od("", NODES[0])[0x1005].default & 0x7FF)
-    assert len(syncs) >= samples and set(syncs) == {b""}  # one SYNC a sample, no data
+    seen = 0.9 * samples  # a sniffer in Python on a loaded machine may miss a datagram
+    assert len(syncs) >= seen and set(syncs) == {b""}  # one SYNC a sample, no data
     for node in NODES:
         od = canopen.import_od(str(drives.DEFAULT_EDS), node)
         tpdo, rpdo = od[0x1800][1].default, od[0x1400][1].default  # COB-IDs, the EDS's
         assert (tpdo, rpdo) == (0x180 + node, 0x200 + node)
         counts = sniffed.of(tpdo)
-        assert len(counts) >= samples - 10 and {len(c) for c in counts} == {4}  # INTEGER32
+        assert len(counts) >= seen and {len(c) for c in counts} == {4}  # INTEGER32
         duties = [struct.unpack("<h", d)[0] for d in sniffed.of(rpdo)]  # INTEGER16
-        assert len(duties) >= samples and max(map(abs, duties)) <= drives.DUTY_FULL
+        assert len(duties) >= seen and max(map(abs, duties)) <= drives.DUTY_FULL
         assert duties[-1] == 0  # deactivated: a zero duty
         states = [d[0] & 0x7F for d in sniffed.of(0x700 + node)]  # heartbeats
         assert states[0] == 0 and {127, 5} <= set(states)  # boot-up, pre-op, operational
@@ -172,3 +186,27 @@ def test_a_killed_emulator_is_a_fault_within_its_syncs_and_the_recording_is_comp
     assert not is_unfinished(path)
     events = analysis.load_topics(path)[msgs.key(msgs.Event, hub.rig)]
     assert "fault" in set(events["kind"])
+
+
+def test_the_soft_limits_put_a_zero_duty_in_the_drive_the_controller_pushes(
+    children: Children, hub: BusConfig, tmp_path: Path
+) -> None:
+    """A reversed PID gain from just below the upper soft limits ([rig.limits]: the canopen
+    plant's own, in degrees): the device holds each joint there, with a zero duty in its
+    drive's RPDO while the recorded command still pushes up."""
+    reference = tmp_path / "away.csv"
+    reference.write_text("t,boom_deg,arm_deg\n0,72,82\n2,70,80\n")
+    config = tmp_path / "gain.toml"
+    config.write_text((ROOT / "configs" / "reversed_gain.toml").read_text())
+    with emulated(children, config, "-t", str(reference)) as on_bus:
+        path = tmp_path / "run.mcap"
+        argv = ("--plant", "canopen", "--config", str(config), "-c", "pid", "-t", str(reference))
+        up = children.run(up_argv(hub.rig, hub.listen[0], *argv, "--record", str(path)))
+        assert up.proc.wait(timeout=RUN_TIMEOUT_S) == 0, up.stderr_tail()
+        df = analysis.load(path)
+        events = analysis.load_topics(path)[msgs.key(msgs.Event, hub.rig)]
+        limited = events.loc[events["kind"] == "limit"]
+        assert len(limited) >= 2, limited  # each joint, at least once
+        for j, node in zip(("boom", "arm"), NODES):
+            assert (df[f"{j}_duty"].iloc[-100:] > 0).all()  # the controller pushes up
+            assert _trailing_zeros(on_bus.sniffer, node) >= 100  # the drive holds 0

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from conftest import Children
 from test_up import assert_equals_lab_sim, json_out, up_argv
-from test_your_controller import RUN_S, lab_cli, readme_block
+from test_your_controller import ROOT, RUN_S, lab_cli, readme_block
 from typer.testing import CliRunner
 
 from lab import analysis
@@ -125,3 +125,12 @@ def test_a_plant_that_fails_mid_run_stops_it_output_off(
     events = analysis.load_topics(path)[msgs.key(msgs.Event, hub.rig)]
     assert "fault" in set(events["kind"])
     assert not is_unfinished(path)  # closed by the recorder: complete
+
+
+def test_the_example_dc_motor_runs_realtime(children: Children, hub: BusConfig) -> None:
+    spec = f"{ROOT / 'examples' / 'plants' / 'dc_motor.py'}:DcMotor"
+    args = ("--plant", spec, "-c", "fn", "--duration", str(DURATION_S), "--no-record", "--json")
+    up = children.run(up_argv(hub.rig, hub.listen[0], *args))
+    assert up.proc.wait(timeout=RUN_S) == 0, up.stderr_tail()
+    out = json_out(up)
+    assert out["plant"] == "dc_motor" and out["loop"]["samples"] == round(DURATION_S * 1000) + 1

@@ -184,3 +184,21 @@ def test_parameters_may_be_integers_and_free_strings() -> None:
     assert port.kind is str and port.check("vcan1") == "vcan1"
     with pytest.raises(ValueError, match="expected a string"):
         port.check(3)
+
+
+@pytest.mark.parametrize(
+    ("table", "message"),
+    [
+        ('eds = "/no/such/drive.eds"', "plants.canopen.eds: file not found: /no/such/drive.eds"),
+        ("boom_node = 0", "plants.canopen.boom_node = 0 is outside [1, 127]"),
+        ("arm_node = 1", "plants.canopen.arm_node: the boom drive's node id too (1)"),
+    ],
+)
+def test_the_canopen_plants_table_is_refused_before_any_run(
+    tmp_path: Path, table: str, message: str
+) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f"[plants.canopen]\n{table}\n")
+    result = runner.invoke(app, ["up", "--plant", "canopen", "--config", str(cfg)])
+    assert result.exit_code == 2, result.output
+    assert message in _one_line(result)
