@@ -85,10 +85,12 @@ def test_a_killed_controller_elsewhere_leaves_both_joints_at_0_v_and_fails_the_r
 
     cfg = config.load()
     silent = round(cfg.run.watchdog_ms * 1e-3 / cfg.run.sample_time_s)  # 20 samples of 1 ms
-    last = max(r.seq for r in iter(lambda: sent.get(0), None))  # put, then the kill
-    # the recording lacks at most the block the killed controller had not put yet
-    block = cfg.run.block
-    assert int(recorded(path, hub.rig, msgs.Command)["sample"].max()) >= last - block
+    put = [r.seq for r in iter(lambda: sent.get(0), None)]  # its commands, then the kill
+    last = max(put)
+    # the recording lacks at most the block the killed controller had not put yet: at most
+    # `block` commands (which span more samples where a loaded controller missed some)
+    recorded_last = int(recorded(path, hub.rig, msgs.Command)["sample"].max())
+    assert sum(seq > recorded_last for seq in put) <= cfg.run.block, (recorded_last, last)
     truth = recorded(path, hub.rig, msgs.RigTruth)
     after = truth[truth["sample"] >= last + silent + 2]
     assert len(after) > 100, f"the run stopped at {truth['sample'].max()}, {last} the last command"
