@@ -47,8 +47,6 @@ from lab.runtime.daemon import READY_TIMEOUT_S, schemas
 POLL_S = 0.05  # how often lab up takes the states that came, while the run goes
 COMPILING_HINT_S = 3.0  # waiting this long for ready means kernels compile: say so
 EXIT_WAIT_S = 10.0  # how long children get to exit after the run, before SIGTERM
-ALIVE_QUERY_S = 2.0  # how long the hub's liveliness query of a run that is not ready waits
-ALIVE_EVERY_S = 2.0  # while waiting for ready: how often the hub asks who is alive
 LINK_GRACE_S = 30.0  # every daemon alive at the hub this long, yet one not ready: no mesh
 READY_ATTEMPTS = 2  # a run whose daemons did not all become ready starts them once more
 
@@ -196,6 +194,7 @@ def _drive(
         supervise.Elsewhere(session, hub.rig, set(expect) - set(local)) as elsewhere,
     ):
         events = bus.Fifo(session, msgs.key(msgs.Event, hub.rig))
+        presence = bus.Presence(session, hub.rig)  # what the hub sees alive, kept current
         states = bus.Tap(session, msgs.key(msgs.RigState, hub.rig))
         start_pub = bus.Publisher(
             session, msgs.key(msgs.Event, hub.rig), bus.Flow.EVENT, "application/json"
@@ -210,9 +209,7 @@ def _drive(
                         "recorder", opts, expect, record, standby=True
                     )
                 try:
-                    _wait_ready(
-                        session, hub.rig, events, outcome, expect, children, elsewhere, progress
-                    )
+                    _wait_ready(presence, events, outcome, expect, children, elsewhere, progress)
                     break
                 except NotReady as exc:
                     if attempt + 1 == READY_ATTEMPTS or set(local) != set(expect):
@@ -249,6 +246,7 @@ def _drive(
                 view.terminate()  # its cue to stop serving
                 view_code = supervise.reap({"view": view}, EXIT_WAIT_S)["view"]
             events.close()
+            presence.close()
             states.close()
             start_pub.close()
     shown = None if view_port is None else {"port": view_port, "exit": view_code}
@@ -303,8 +301,7 @@ def _spawn_view(hub: bus.BusConfig, port: int) -> subprocess.Popen[bytes]:
 
 
 def _wait_ready(
-    session: Any,
-    rig: str,
+    presence: bus.Presence,
     events: bus.Fifo,
     outcome: _Outcome,
     expect: tuple[str, ...],
@@ -314,7 +311,7 @@ def _wait_ready(
 ) -> None:
     begun = time.monotonic()
     deadline, told = begun + READY_TIMEOUT_S, not progress
-    asked, all_alive = begun, None  # when the hub last asked; since when all were alive
+    all_alive = None  # since when the hub has seen every daemon's token
     while not set(expect) <= outcome.ready:  # each daemon: warm, alive, linked to its peers
         if not told and time.monotonic() - begun > COMPILING_HINT_S:
             told = True
@@ -328,14 +325,12 @@ def _wait_ready(
         if outcome.faults:
             raise RunFailed("; ".join(outcome.faults))
         now = time.monotonic()
-        if now - asked > ALIVE_EVERY_S:  # warm and alive, yet unlinked: the mesh did not form
-            asked = now
-            alive = set(expect) <= bus.alive(session, rig, ALIVE_QUERY_S)
-            all_alive = (all_alive or now) if alive else None
+        alive = set(expect) <= presence.alive  # warm and alive, yet unlinked: no mesh formed
+        all_alive = (all_alive or now) if alive else None
         linkless = all_alive is not None and now - all_alive > LINK_GRACE_S
         if now > deadline or linkless:
             missing = ", ".join(sorted(set(expect) - outcome.ready))
-            seen = ", ".join(sorted(bus.alive(session, rig, ALIVE_QUERY_S))) or "none"
+            seen = ", ".join(sorted(presence.alive)) or "none"
             raise NotReady(
                 f"not ready after {now - begun:.0f} s: {missing} (alive at the hub: {seen};"
                 " an alive daemon waits for a link to each of its peers)"
