@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+from collections.abc import Callable
 from typing import Annotated, Any
 
 import typer
@@ -65,23 +66,30 @@ def _parameters(console: Any, parameters: list[dict[str, Any]]) -> None:
     console.print(table)
 
 
-def controllers(
-    controller: Annotated[
-        list[str] | None,
-        typer.Argument(
-            help="Only these: names, FILE.py:Class or package.module:Class (default: all found "
-            "by name).",
-            show_default=False,
-        ),
-    ] = None,
-    json_out: JsonOpt = False,
+SpecsArg = Annotated[
+    list[str] | None,
+    typer.Argument(
+        help="Only these: names, FILE.py:Class or package.module:Class (default: all found "
+        "by name).",
+        show_default=False,
+    ),
+]
+
+
+def _listing(
+    kind: Any,
+    specs: list[str] | None,
+    json_out: bool,
+    declare: Callable[[Any], dict[str, Any]],
+    kind_of: Callable[[dict[str, Any]], str],
+    tail: Callable[[Any, dict[str, Any]], None],
 ) -> None:
-    """List the controllers lab finds (built-in, entry points, files), each with its parameters
-    (unit, default, bounds, tuned range) and telemetry terms."""
+    """Every plugin of ``kind`` found (or those ``specs`` name), as JSON (``declare``'s) or
+    as text: a line each (``kind_of`` says what it is), then ``tail``'s lines."""
     from lab.plugins import available, resolve
 
-    found = [resolve(spec) for spec in controller] if controller else list(available().values())
-    out = [declaration(f) for f in found]
+    found = [resolve(s, kind) for s in specs] if specs else list(available(kind).values())
+    out = [declare(f) for f in found]
     if json_out:
         sys.stdout.write(json.dumps(out) + "\n")
         return
@@ -90,52 +98,49 @@ def controllers(
 
     console = Console()
     for c in out:
-        kind = "numba kernel" if c["kernel"] else "Python"
         console.print(
-            f"[bold]{c['name']}[/bold]: {escape(c['doc'])} ({kind}; {c['origin']})",
+            f"[bold]{c['name']}[/bold]: {escape(c['doc'])} ({kind_of(c)}; {c['origin']})",
             soft_wrap=True,
         )
-        _parameters(console, c["parameters"])
-        terms = ", ".join(
-            t["name"] + (f" ({t['unit']})" if t["unit"] else "") for t in c["telemetry"]
-        )
-        console.print(f"telemetry: {terms or 'none'}", highlight=False)
+        tail(console, c)
         console.print()
 
 
-def plants(
-    plant: Annotated[
-        list[str] | None,
-        typer.Argument(
-            help="Only these: names, FILE.py:Class or package.module:Class (default: all found "
-            "by name).",
-            show_default=False,
-        ),
-    ] = None,
-    json_out: JsonOpt = False,
-) -> None:
+def _telemetry(console: Any, c: dict[str, Any]) -> None:
+    _parameters(console, c["parameters"])
+    terms = ", ".join(t["name"] + (f" ({t['unit']})" if t["unit"] else "") for t in c["telemetry"])
+    console.print(f"telemetry: {terms or 'none'}", highlight=False)
+
+
+def _plant_parameters(console: Any, c: dict[str, Any]) -> None:
+    if c["parameters"]:
+        _parameters(console, c["parameters"])
+    else:
+        console.print("parameters: none", highlight=False)
+
+
+def controllers(controller: SpecsArg = None, json_out: JsonOpt = False) -> None:
+    """List the controllers lab finds (built-in, entry points, files), each with its parameters
+    (unit, default, bounds, tuned range) and telemetry terms."""
+    from lab.plugins import CONTROLLERS
+
+    def kind_of(c: dict[str, Any]) -> str:
+        return "numba kernel" if c["kernel"] else "Python"
+
+    _listing(CONTROLLERS, controller, json_out, declaration, kind_of, _telemetry)
+
+
+def plants(plant: SpecsArg = None, json_out: JsonOpt = False) -> None:
     """List the plants lab finds (built-in, entry points, files): whether each is simulated
     (lockstep and lab sim can run it) and has truth, and its parameters ([plants.<name>])."""
-    from lab.plugins import PLANTS, available, resolve
+    from lab.plugins import PLANTS
 
-    found = [resolve(s, PLANTS) for s in plant] if plant else list(available(PLANTS).values())
-    out = [{**_declared(f), "simulated": f.cls.simulated, "truth": f.cls.has_truth} for f in found]
-    if json_out:
-        sys.stdout.write(json.dumps(out) + "\n")
-        return
-    from rich.console import Console
-    from rich.markup import escape
+    def declare(f: Any) -> dict[str, Any]:
+        return {**_declared(f), "simulated": f.cls.simulated, "truth": f.cls.has_truth}
 
-    console = Console()
-    for c in out:
-        kind = "simulated" if c["simulated"] else "wall clock"
-        truth = ", with truth" if c["truth"] else ""
-        console.print(
-            f"[bold]{c['name']}[/bold]: {escape(c['doc'])} ({kind}{truth}; {c['origin']})",
-            soft_wrap=True,
+    def kind_of(c: dict[str, Any]) -> str:
+        return ("simulated" if c["simulated"] else "wall clock") + (
+            ", with truth" if c["truth"] else ""
         )
-        if c["parameters"]:
-            _parameters(console, c["parameters"])
-        else:
-            console.print("parameters: none", highlight=False)
-        console.print()
+
+    _listing(PLANTS, plant, json_out, declare, kind_of, _plant_parameters)
