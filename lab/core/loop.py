@@ -277,14 +277,7 @@ class Run:
             applied, measured_deg = np.zeros(2), np.zeros(2)
             for k in range(k0, k1):
                 sense(self._x, self._prig, counts[k], measured[k], measured_deg, truth[k])
-                try:
-                    returned = c.step(measured_deg.copy(), self._ref_deg[k], dt)
-                except Exception as exc:  # the controller's own failure, in one line
-                    raise _failed(c, k, one_line(exc)) from None
-                try:
-                    duty[k] = checked_duty(returned)
-                except ValueError as exc:
-                    raise _failed(c, k, str(exc)) from None
+                duty[k] = _stepped(c, k, measured_deg.copy(), self._ref_deg[k], dt)
                 tel.values[k] = c.terms
                 actuate(self._x, self._prig, measured[k], duty[k], self._bounds, applied, dt)
         self.done = max(k0, k1)
@@ -299,19 +292,28 @@ class Run:
                 self._counts[k], self._measured[k] = plant.read()
                 if self._truth is not None:
                     self._truth[k] = plant.truth()
-            try:
-                returned = c.step(self._measured[k] * DEG_PER_RAD, self._ref_deg[k], dt)
-            except Exception as exc:
-                raise _failed(c, k, one_line(exc)) from None
-            try:
-                self._duty[k] = checked_duty(returned)
-            except ValueError as exc:
-                raise _failed(c, k, str(exc)) from None
+            measured_deg = self._measured[k] * DEG_PER_RAD
+            self._duty[k] = _stepped(c, k, measured_deg, self._ref_deg[k], dt)
             tel.values[k] = c.terms
             hold(self._measured[k], self._duty[k], self._bounds, applied)
             with failing(plant):
                 plant.write(applied, dt)
             self.done = k + 1
+
+
+def _stepped(
+    c: Controller, k: int, measured_deg: np.ndarray, reference_deg: np.ndarray, dt: float
+) -> np.ndarray:
+    """Sample ``k``'s duty from a controller's Python step, checked; ControllerError, one
+    line, if it raises or returns anything but two finite duties (clipped to [-1, 1])."""
+    try:
+        returned = c.step(measured_deg, reference_deg, dt)
+    except Exception as exc:  # the controller's own failure, in one line
+        raise _failed(c, k, one_line(exc)) from None
+    try:
+        return checked_duty(returned)
+    except ValueError as exc:
+        raise _failed(c, k, str(exc)) from None
 
 
 def _failed(c: Controller, k: int, why: str) -> ControllerError:
