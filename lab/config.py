@@ -81,10 +81,12 @@ def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def raw(path: Path | None = None) -> dict[str, Any]:
-    """The default table, with the file at ``path`` merged over it when given."""
+def raw(path: Path | None = None, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The default table, with the file at ``path`` merged over it when given, then the
+    nested table ``overrides`` (a campaign's run: its config file, axis values and draws)."""
     data = read_toml(DEFAULT_PATH)
-    return merge(data, read_toml(path)) if path is not None else data
+    data = merge(data, read_toml(path)) if path is not None else data
+    return merge(data, overrides) if overrides else data
 
 
 def build(cls: type[T], value: Any, where: str) -> T:
@@ -260,10 +262,11 @@ def with_sample_time(cfg: LabConfig, sample_time_s: float | None) -> LabConfig:
     return dataclasses.replace(cfg, run=run)
 
 
-def load(path: Path | None = None) -> LabConfig:
-    """The default configuration with the file at ``path`` merged over it, validated."""
+def load(path: Path | None = None, overrides: Mapping[str, Any] | None = None) -> LabConfig:
+    """The default configuration with the file at ``path`` and ``overrides`` merged over it
+    (:func:`raw`), validated."""
     try:
-        return build(LabConfig, raw(path), "")
+        return build(LabConfig, raw(path, overrides), "")
     except ConfigError as exc:  # the file, then the key: "typo.toml: run.block ..."
         raise ConfigError(f"{source(path)}: {exc}") from None
 

@@ -114,12 +114,14 @@ def plan_found(
     *,
     sample_time_s: float | None = None,
     plant: str | None = None,
+    overrides: Mapping[str, Any] | None = None,
 ) -> RunPlan:
     """:func:`plan` with the controller found already (``lab.plugins.resolve``, or a class
     given in process: ``lab.plugins.of_class``); ``parameters``, values by name over those of
     its ``[controllers.<name>]`` table, checked as the table is (ConfigError
-    ``<name>.<parameter>...``)."""
-    cfg = config.with_sample_time(config.load(config_path), sample_time_s)
+    ``<name>.<parameter>...``); ``overrides``, a nested table merged over the configuration
+    (``config.load``)."""
+    cfg = config.with_sample_time(config.load(config_path, overrides), sample_time_s)
     where = f"{config.source(config_path)}: controllers"
     controllers = catalogue(cfg.controllers, found, where=where)
     if parameters:

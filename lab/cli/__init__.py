@@ -2,6 +2,7 @@
 
 ``run`` (sim, up, daemon, latency), ``view`` (echo, status, switch, stop, estop, view),
 ``recordings`` (info, report, compare, recover, replay), ``model`` (identify, tune),
+``campaign`` (campaign),
 ``security`` (certificates); ``options`` holds the option types they share and ``tables``
 the metrics table. Every error a user can cause ends in one line on stderr naming the
 problem and exit code 2; a run that fails ends with exit code 1, an e-stopped run with 3
@@ -17,7 +18,7 @@ from typing import Any
 import typer
 from typer.core import TyperGroup
 
-from lab.cli import fieldbus, model, plugins, recordings, run, security, view
+from lab.cli import campaign, fieldbus, model, plugins, recordings, run, security, view
 from lab.errors import LabError
 
 __all__ = ["INTERRUPTED", "app", "main"]
@@ -95,6 +96,7 @@ for command in (
     recordings.replay,
     model.identify,
     model.tune,
+    campaign.campaign,
     plugins.controllers,
     plugins.plants,
 ):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import enum
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -13,6 +12,7 @@ from typing import Annotated, Any
 import typer
 
 from lab.cli.options import (
+    ClusterOpt,
     ConfigOpt,
     ControllerOpt,
     JsonOpt,
@@ -20,6 +20,7 @@ from lab.cli.options import (
     ModelOpt,
     RecordingArg,
     TrajectoryOpt,
+    WorkersOpt,
 )
 
 OutOpt = Annotated[
@@ -199,14 +200,14 @@ def tune(
     seed: Annotated[
         int, typer.Option("--seed", help="Seed of the search (same seed, same gains).")
     ] = 0,
-    workers: Annotated[
-        int, typer.Option("--workers", help="Processes that run the loop (0: one per CPU).")
-    ] = 0,
+    workers: WorkersOpt = 0,
+    cluster: ClusterOpt = None,
     bound: BoundOpt = None,
     out: OutOpt = None,
     json_out: JsonOpt = False,
 ) -> int:
     """Tune a controller's gains on the in-process loop, not worse on the other paper trajectory."""
+    from lab.campaign import executor
     from lab.core import scoring, tuning
     from lab.runplan import plan
 
@@ -247,14 +248,8 @@ def tune(
             err=True,
         )
 
-    count = workers or len(os.sched_getaffinity(0))
-    if count > 1:
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(count) as pool:
-            result = tuning.tune(problem, evaluations, seed, pool.map, progress)
-    else:
-        result = tuning.tune(problem, evaluations, seed, map, progress)
+    with executor.executor(workers, cluster) as ex:
+        result = tuning.tune(problem, evaluations, seed, ex.map, progress)
     wall = time.perf_counter() - t0
     after = scores(result.config)
     refused = [
@@ -275,7 +270,8 @@ def tune(
         "model": tuned_on.model,
         "objective": objective.value,
         "seed": seed,
-        "workers": count,
+        "workers": None if cluster else executor.workers(workers),
+        "cluster": cluster,
         "evaluations": result.evaluations,
         "wall_s": wall,
         "configured": {g.name: float(chosen.values[g.name]) for g in names},  # type: ignore[arg-type]
@@ -314,8 +310,9 @@ def _print_tuned(s: dict[str, Any]) -> None:
     console.print(
         f"{s['controller']} tuned on {s['tuned_on']} ({s['model']} model,"
         f" objective {s['objective']}, seed {s['seed']}): {s['evaluations']} gain sets"
-        f" in {s['wall_s']:.1f} s on {s['workers']}"
-        f" processes ({s['evaluations'] / max(s['wall_s'], 1e-9):.2f}/s)",
+        f" in {s['wall_s']:.1f} s on "
+        + (f"cluster {s['cluster']}" if s["cluster"] else f"{s['workers']} processes")
+        + f" ({s['evaluations'] / max(s['wall_s'], 1e-9):.2f}/s)",
         highlight=False,
         soft_wrap=True,
     )

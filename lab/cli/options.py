@@ -155,3 +155,20 @@ def run_options(
         sample_time,
         plant,
     )
+
+
+WorkersOpt = Annotated[
+    int,
+    typer.Option(
+        "--workers",
+        help="Processes on this machine that run the loop (0: one per CPU; 1: this one).",
+    ),
+]
+ClusterOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--cluster",
+        help="A Dask scheduler (tcp://HOST:8786) whose workers run the loop instead.",
+        show_default=False,
+    ),
+]

@@ -16,6 +16,7 @@ import numpy as np
 from lab.core import JOINTS, loop
 from lab.core.control import Controller
 from lab.core.metrics import JointMetrics, tracking
+from lab.core.plant import Plant
 from lab.core.rig import RigParams
 from lab.core.trajectory import Trajectory
 from lab.core.units import DEG_PER_RAD
@@ -38,8 +39,11 @@ class Score:
         return all(math.isfinite(v) for m in self.metrics.values() for v in m.as_dict().values())
 
 
-def score(rig: RigParams, controller: Controller, reference: Trajectory, dt: float) -> Score:
-    """Run ``controller`` on ``reference`` in process and score it."""
+def score(
+    rig: Plant | RigParams, controller: Controller, reference: Trajectory, dt: float
+) -> Score:
+    """Run ``controller`` on ``reference`` in process (on a simulated plant, unconfigured, or
+    the excavator of a [rig] table) and score it."""
     return _whole(loop.simulate(rig, controller, reference, dt))
 
 

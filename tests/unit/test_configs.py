@@ -1,4 +1,5 @@
-"""Every run configuration in configs/ runs as its header says, through `lab sim` in process.
+"""Every run configuration in configs/ runs as its header says, through `lab sim` in process;
+every campaign there loads (each of its runs planned) as its header says.
 
 Each file's header has a ``# Run: lab ...`` line naming the file; its options are given to
 `lab sim` with ``--duration 1 --json`` (every verb that takes a config takes sim's options).
@@ -17,7 +18,8 @@ from lab.cli import app
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
-FILES = sorted(p for p in CONFIGS.iterdir() if p.suffix in (".toml", ".csv"))
+CAMPAIGNS = sorted(p for p in CONFIGS.glob("*.toml") if "[campaign]" in p.read_text())
+FILES = sorted(p for p in CONFIGS.iterdir() if p.suffix in (".toml", ".csv") and p not in CAMPAIGNS)
 SIM_OPTIONS = {"--controller", "-c", "--trajectory", "-t", "--model", "--config"}
 
 
@@ -46,3 +48,16 @@ def test_each_file_runs_as_documented(path: Path, monkeypatch: pytest.MonkeyPatc
     out = json.loads(result.stdout)
     assert set(out["metrics"]) == {"boom", "arm"}
     assert all(v >= 0 for m in out["metrics"].values() for v in m.values())
+
+
+@pytest.mark.parametrize("path", CAMPAIGNS, ids=lambda p: p.name)
+def test_each_campaign_loads_as_documented(path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from lab.campaign import spec
+
+    monkeypatch.chdir(ROOT)
+    assert f"# Run: lab campaign configs/{path.name}" in path.read_text()
+    c = spec.load(path.relative_to(ROOT))
+    grid = 1
+    for values in c.axes.values():
+        grid *= len(values)
+    assert len(c.runs) == grid * max(c.count, 1) * c.repetitions
