@@ -7,8 +7,10 @@ joint ``{j}_max_abs_error_deg``, ``{j}_rms_error_deg``, ``{j}_iae_deg_s``,
 ``{j}_p2p_error_deg``, ``{j}_saturated_share`` (of samples at |duty| = 1, 0..1) and
 ``{j}_tail_rms_deg`` (RMS error over the run's last tenth), ``settled`` and ``failed``.
 
-``settled``: every error finite, and each joint's RMS error over the last tenth no more than
-its RMS error over the whole run plus one encoder count: the error does not grow at the end.
+``settled``: every error finite, and each joint's RMS error over the last tenth at most
+``UNSTABLE_FACTOR`` (3, the factor of `lab tune`'s stability check) times its RMS error over
+the whole run plus one encoder count: the error does not grow at the end. (A tracked
+circle's last tenth is a fifth of a lap, whose RMS error is 0.2 to 1.5 times the run's.)
 ``failed``: "" or why the run stopped (a controller that raised, a plant's fault); its
 metrics are then NaN.
 """
@@ -22,6 +24,7 @@ from lab.campaign.spec import OPTIONS, Run
 from lab.core import JOINTS, scoring
 from lab.core.metrics import JointMetrics
 from lab.core.rig import rad_per_count
+from lab.core.tuning import UNSTABLE_FACTOR
 from lab.core.units import DEG_PER_RAD
 from lab.errors import LabError
 
@@ -49,5 +52,6 @@ def row(run: Run) -> dict[str, Any]:
         out |= {f"{j}_{k}": float(v) for k, v in m.as_dict().items()}
         out[f"{j}_saturated_share"] = s.saturated[i]
         out[f"{j}_tail_rms_deg"] = s.tail_rms_deg[i]
-        settled = settled and s.tail_rms_deg[i] <= m.rms_error_deg + count_deg
+        bound = UNSTABLE_FACTOR * m.rms_error_deg + count_deg
+        settled = settled and s.tail_rms_deg[i] <= bound
     return out | {"settled": bool(settled), "failed": ""}

@@ -1,4 +1,4 @@
-"""bench/pingpong.py and bench/loop_realtime.py run on a tiny size, on loopback.
+"""Bench scripts (pingpong, loop_realtime, campaign_scaling, ...) run on a tiny size, on loopback.
 
 No timing is asserted (the machine is shared): only that the script ran and measured.
 """
@@ -115,3 +115,19 @@ def test_view_realtime_measures_the_loop_with_and_without_a_client(children: Chi
     out = json.loads(child.expect("{", 10.0))
     assert set(out["late_commands"]) == {"alone", "view"} and len(out["rows"]) == 2
     assert out["client"]["state_messages"] > 0 and out["client"]["channels"] >= 5
+
+
+def test_campaign_scaling_measures_each_executor(children: Children) -> None:
+    script = str(ROOT / "bench" / "campaign_scaling.py")
+    argv = [sys.executable, script, "--draws", "1", "--laps", "0.05", "--repeats", "1", "--json"]
+    child = children.run(argv)
+    line = child.expect("{", 140.0)
+    assert child.proc.wait(timeout=60) == 0, child.stderr_tail()
+    out = json.loads(line)
+    assert out["runs"] == 3 and [len(out[k]) for k in ("serial_s", "cluster_s")] == [1, 1]
+    assert [r["what"].split(":")[0] for r in out["rows"]] == [
+        "serial, in process",
+        "1 worker",
+        "2 workers",
+        "cluster",
+    ]

@@ -227,3 +227,33 @@ def test_the_serial_executor_and_the_worker_count() -> None:
     assert executor.workers(3) == 3 and executor.workers(0) >= 1
     with pytest.raises(ConfigError, match="--workers must be >= 0"):
         executor.workers(-1)
+
+
+def test_lab_campaign_refuses_bad_input_in_one_line_with_exit_2(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from typer.testing import CliRunner
+
+    from lab.cli import app
+
+    monkeypatch.chdir(tmp_path)
+    bad = write(tmp_path, "[axes]\ncontroller = []\n")
+    for args in (
+        ["campaign", str(bad)],
+        ["campaign", str(bad), "--workers", "2", "--cluster", "x"],
+    ):
+        result = CliRunner().invoke(app, args)
+        assert result.exit_code == 2
+        assert len(result.output.strip().splitlines()) == 1 and "Traceback" not in result.output
+    assert not (tmp_path / "campaigns").exists()
+
+
+def test_anyones_controller_and_plant_are_axis_values_as_built_ins_are(tmp_path: Path) -> None:
+    root = Path(__file__).resolve().parents[2] / "examples"
+    controller = f"{root / 'controllers' / 'sliding_mode.py'}:SlidingMode"
+    plant = f"{root / 'plants' / 'dc_motor.py'}:DcMotor"
+    c = campaign(tmp_path, f'controller = ["pid", "{controller}"]\nplant = ["{plant}"]\n', "")
+    rows = [row(r) for r in c.runs]
+    assert [x["controller"] for x in rows] == ["pid", controller]
+    assert {x["plant"] for x in rows} == {"dc_motor"} and all(x["failed"] == "" for x in rows)
+    assert all(np.isfinite(x["arm_rms_error_deg"]) for x in rows)
