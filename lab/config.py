@@ -202,6 +202,7 @@ class RunConfig:
     fallback: str  # what replaces a failing controller: hold, zero or a controller's name
     step_budget: float  # realtime: a controller step longer than this fraction of T overruns
     overruns: int  # overruns in a row that hand the run over to the fallback
+    degraded_late_share: float  # realtime: more late commands than this share: degraded
     block: int  # samples a message on every topic (the loop's link: each state, command alone)
 
     def __post_init__(self) -> None:
@@ -217,6 +218,10 @@ class RunConfig:
             raise ValueError(f"realtime_priority must be in 0..99, got {self.realtime_priority}")
         if not (self.step_budget > 0 and self.overruns >= 1):
             raise ValueError("step_budget must be > 0 and overruns >= 1")
+        if not 0 <= self.degraded_late_share <= 1:
+            raise ValueError(
+                f"degraded_late_share must be in [0, 1], got {self.degraded_late_share}"
+            )
         if not 1 <= self.block <= 1000:
             raise ValueError(f"block must be in 1..1000, got {self.block}")
 

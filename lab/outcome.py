@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from lab.core.host import HIGH_STEAL
 from lab.core.metrics import JointMetrics
 
 ESTOP_EXIT = 3  # the exit code of a run ended by an e-stop (a failed run still says 1)
@@ -77,10 +78,12 @@ class UpOutcome:
     faults: list[str] = field(default_factory=list)  # what failed the run
     estop: Mapping[str, Any] | None = None  # the device's e-stop: sample, by
     view: Mapping[str, Any] | None = None  # lab up --view: port, exit code
+    degraded: list[str] = field(default_factory=list)  # why the run is not representative
 
     @property
     def exit_code(self) -> int:
-        """1 if it failed, ESTOP_EXIT after an e-stop, else 0."""
+        """1 if it failed, ESTOP_EXIT after an e-stop, else 0 (a degraded run too: it ran to
+        its end; ``degraded`` says why its figures are not representative)."""
         return 1 if self.faults else ESTOP_EXIT if self.estop is not None else 0
 
     def as_dict(self) -> dict[str, Any]:
@@ -93,6 +96,7 @@ class UpOutcome:
             "loop": dict(self.loop),
             "daemons": dict(self.daemons),
             "placement": dict(self.placement),
+            "degraded": self.degraded,
         }
         if self.view is not None:
             out["view"] = dict(self.view)
@@ -101,3 +105,25 @@ class UpOutcome:
         if self.estop is not None:
             out["estop"] = dict(self.estop)
         return out
+
+
+def degraded(mode: str, loop: Mapping[str, Any], watchdogs: int, run: Any) -> list[str]:
+    """Why a realtime run's figures are not representative: more late commands than ``run``'s
+    (the [run] table's) ``degraded_late_share``, any of ``watchdogs`` (the device's watchdog
+    events), or a host that stole CPU time (``loop``: ``lab.core.durations.loop``)."""
+    if mode != "realtime":
+        return []
+    why = []
+    samples, late = loop.get("samples") or 0, loop.get("late_commands") or 0
+    if samples and late / samples > run.degraded_late_share:
+        why.append(
+            f"{late} of {samples} commands late ({late / samples:.1%}, more than [run]"
+            f" degraded_late_share {run.degraded_late_share:.0%})"
+        )
+    if watchdogs:
+        times = "once" if watchdogs == 1 else f"{watchdogs} times"
+        why.append(f"the watchdog zeroed the PWM {times} (no command for {run.watchdog_ms:g} ms)")
+    steal = loop.get("host_steal")
+    if steal is not None and steal > HIGH_STEAL:
+        why.append(f"the host machine stole {steal:.1%} of the CPUs' time")
+    return why

@@ -79,7 +79,8 @@ def _print_info(out: dict[str, Any]) -> None:
 
 
 def _operator_lines(events: list[dict[str, Any]]) -> list[str]:
-    """A line per switch, set of parameters and fallback of the run, at its sim time."""
+    """A line per switch, set of parameters, fallback and watchdog trip of the run, at its sim
+    time."""
     lines = []
     for e in events:
         d, at = e["detail"], f"  at {e['t_s']:.3f} s"
@@ -93,6 +94,12 @@ def _operator_lines(events: list[dict[str, Any]]) -> list[str]:
             lines.append(f"{at}: params {moves}")
         elif e["kind"] == "fallback":
             lines.append(f"{at}: {d.get('controller')} {d.get('reason')}: {d.get('fallback')}")
+        elif e["kind"] == "watchdog":
+            silent = d.get("silent_ms")
+            after = "" if silent is None else f" after {silent:.0f} ms without a command"
+            lines.append(f"{at}: watchdog: the device zeroed the PWM{after}")
+        elif e["kind"] == "watchdog_cleared":
+            lines.append(f"{at}: watchdog cleared: commands came back")
     return lines
 
 

@@ -199,6 +199,12 @@ def up(
         typer.echo(f"recorded {where} ({drops} samples missing across topics)")
     for fault in out.faults:
         typer.echo(f"lab: {fault}", err=True)
+    if out.degraded:
+        typer.echo(
+            f"lab: degraded run, its figures are not representative: {'; '.join(out.degraded)}."
+            " Try lab latency (what this host holds at 1 kHz), or --mode lockstep",
+            err=True,
+        )
     if out.estop is not None:
         estop = out.estop
         typer.echo(f"lab: e-stop at sample {estop['sample']} (by {estop['by']})", err=True)

@@ -37,7 +37,7 @@ from lab.core import durations
 from lab.core import messages as msgs
 from lab.core.metrics import tracking
 from lab.errors import ConfigError, LabError
-from lab.outcome import UpOutcome
+from lab.outcome import UpOutcome, degraded
 from lab.recorder import RecordOptions
 from lab.recording.segments import segment_paths
 from lab.runplan import RunOptions, RunPlan, summary
@@ -84,6 +84,7 @@ class _Outcome:
     fallbacks: list[str] = field(default_factory=list)  # controllers that failed; the run went on
     said: set[str] = field(default_factory=set)  # daemons that sent their last event
     restarts: list[dict[str, Any]] = field(default_factory=list)  # daemons replaced, and why
+    watchdogs: int = 0  # the device's watchdog events: PWM zeroed after silence
 
 
 def default_record_path(plan: RunPlan) -> Path:
@@ -285,6 +286,7 @@ def _summarise(
         faults=failed,
         estop=outcome.estop,
         view=view,
+        degraded=degraded(mode, loop, outcome.watchdogs, plan.config.run),
     )
 
 
@@ -356,6 +358,8 @@ def _take_events(events: bus.Fifo, outcome: _Outcome, timeout: float = 0) -> Non
             outcome.controller = event.detail
         elif event.kind == msgs.EventKind.RECORDED:
             outcome.recorded = event.detail
+        elif event.kind == msgs.EventKind.WATCHDOG:
+            outcome.watchdogs += 1
         elif event.kind == msgs.EventKind.ESTOPPED and outcome.estop is None:
             outcome.estop = {"sample": event.sample, **event.detail}
         elif event.kind == msgs.EventKind.FAULT:
