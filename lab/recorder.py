@@ -28,6 +28,7 @@ import select
 import shlex
 import sys
 import time
+import uuid
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -39,7 +40,7 @@ from lab.core.drain import Drain
 from lab.errors import ConfigError
 from lab.recording import RecordingWriter, recover_unfinished
 from lab.recording.segments import SegmentedWriter
-from lab.runtime.daemon import COMMAND_LINE_ENV, Daemon, Stopped
+from lab.runtime.daemon import COMMAND_LINE_ENV, RUN_ID_ENV, Daemon, Stopped
 
 DRAIN_S = 1.0  # after the last loop sample or a stop, how long samples may still trickle in
 BATCH_S = 0.01  # the recorder wakes this often and writes what came, not once per message
@@ -47,6 +48,7 @@ LOSSLESS = (msgs.RigState, msgs.Command, msgs.Reference)
 STANDBY_SAMPLES = 1 << 16  # a standby's ring: the newest samples of the bus, ~10 s of a run
 STANDBY_POLL_S = 0.05  # how often a standby looks for its cue (or a stop)
 GO = b"go\n"  # the line on a standby's stdin that makes it the recorder
+_OWN_RUN_ID = uuid.uuid4().hex[:16]  # a recorder started alone: the run is its own
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,6 +113,7 @@ def run_metadata(d: Daemon) -> dict[str, str]:
         "plant": plan.plant.name,
         "mode": d.run.mode,
         "rig": d.rig,
+        "run_id": os.environ.get(RUN_ID_ENV) or _OWN_RUN_ID,
         "sample_time_s": repr(plan.dt),
         "samples": str(len(plan.reference)),
         "command_line": os.environ.get(COMMAND_LINE_ENV, shlex.join(sys.argv)),

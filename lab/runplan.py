@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import uuid
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -199,6 +200,8 @@ class RunOptions:
     connect: tuple[str, ...]
     sample_time_s: float | None = None  # over [run] sample_time_s
     plant: str | None = None  # over [rig] plant
+    # the run's id, in every daemon's environment and every segment's run metadata
+    run_id: str = dataclasses.field(default_factory=lambda: uuid.uuid4().hex[:16], compare=False)
 
     def plan(self) -> RunPlan:
         """The run's plan; ConfigError for lockstep on a plant that is not simulated."""

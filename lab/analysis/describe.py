@@ -9,7 +9,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lab.analysis.reading import frame_of, run_config, run_metadata, scan_recording
+from lab.analysis.reading import (
+    frame_of,
+    pick_rig,
+    run_config,
+    run_metadata,
+    scan_recording,
+    scan_runs,
+)
 from lab.analysis.steps import step_metrics
 from lab.analysis.tracking import AnalysisError, metrics, sample_time
 from lab.core import durations
@@ -28,9 +35,17 @@ def info(path: Sources) -> dict[str, Any]:
     Durations and rates: ``duration_s`` is sim time, first to last sample, ``wall_duration_s``
     and ``rate_hz`` come from the receive (log) times. Metrics and steps need rig/state and
     trajectory/reference, else they are None. Segments are joined (see :func:`lab.load`);
-    their samples are counted once, in sample order.
+    their samples are counted once, in sample order. Files of several runs give
+    ``{"runs": [...]}``, each run's info apart, in the order their first files come.
     """
-    return load_with_info(path)[1]
+    runs = scan_runs(path)
+    described = [_described(scan) for scan in runs]
+    return described[0] if len(described) == 1 else {"runs": described}
+
+
+def _described(scan: Scan) -> dict[str, Any]:
+    rig_name = pick_rig(scan.path, scan.topics, run_metadata(scan.metadata), None)
+    return _describe(scan, rig_name, frame_of(scan, rig_name))
 
 
 def load_with_info(path: Sources) -> tuple[pd.DataFrame, dict[str, Any]]:

@@ -15,7 +15,7 @@ import math
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
@@ -50,7 +50,7 @@ def _load_indexed(
     if found is None:
         return None
     run = run_metadata(found.metadata)
-    rig_name = _pick_rig(found.path, found.channels.values(), run, rig_name)
+    rig_name = pick_rig(found.path, found.channels.values(), run, rig_name)
     try:
         dt = float(run["sample_time_s"])
     except (KeyError, ValueError):
@@ -73,19 +73,48 @@ def _load_indexed(
 
 def scan_recording(path: Sources, rig_name: str | None = None) -> tuple[Scan, str | None]:
     """Scan a recording (its segments joined), warning once about damage; and the rig whose
-    topics to join. RecordingError if a file holds nothing readable: no message, no metadata.
+    topics to join. RecordingError if a file holds nothing readable (no message, no
+    metadata), or if the files hold more than one run (:func:`scan_runs` takes them apart).
     """
-    scans = [scan_file(p) for p in sources(path)]
-    for s in scans:
+    runs = scan_runs(path)
+    if len(runs) > 1:
+        listed = "; ".join(f"{_run_key(s)[:16]} ({_files(s)})" for s in runs)
+        raise RecordingError(
+            f"the files given hold {len(runs)} runs: {listed}; give one run's files"
+            " (lab.load(files, runs='concat') stacks them with a run column)"
+        )
+    scan = runs[0]
+    return scan, pick_rig(scan.path, scan.topics, run_metadata(scan.metadata), rig_name)
+
+
+def scan_runs(path: Sources) -> list[Scan]:
+    """Each run among the files of ``path``, its segments joined in segment order, in the
+    order the runs' first files come; a file's run is its ``run_id`` (a recording from
+    before run ids: its whole run metadata). Warns once per run about damage."""
+    groups: dict[str, list[Scan]] = {}
+    for p in sources(path):
+        s = scan_file(p)
         if s.problems and not (s.message_count or s.metadata):
             raise RecordingError(f"{s.path}: nothing readable ({s.problems[0]})")
-    scan = join_scans(scans)
-    if scan.problems:
-        warn_damaged(scan.path, scan.problems, scan.message_count, stacklevel=3)
-    return scan, _pick_rig(scan.path, scan.topics, run_metadata(scan.metadata), rig_name)
+        groups.setdefault(_run_key(s), []).append(s)
+    runs = [join_scans(g) for g in groups.values()]
+    for scan in runs:
+        if scan.problems:
+            warn_damaged(scan.path, scan.problems, scan.message_count, stacklevel=4)
+    return runs
 
 
-def _pick_rig(
+def _run_key(scan: Scan) -> str:
+    run = run_metadata(scan.metadata)
+    return run.get("run_id") or json.dumps(run, sort_keys=True)
+
+
+def _files(scan: Scan) -> str:
+    names = [p.name for p in scan.parts or (scan.path,)]
+    return names[0] if len(names) == 1 else f"{names[0]} and {len(names) - 1} more"
+
+
+def pick_rig(
     path: Path, topics: Iterable[str], run: Mapping[str, str], rig_name: str | None
 ) -> str | None:
     """The rig asked for, else the run metadata's, else the only one (None: no topic of ours)."""
@@ -168,23 +197,36 @@ def frame_of(scan: Scan, rig_name: str | None, topics: Iterable[str] | None = No
 
 
 def load(
-    path: Sources, topics: Iterable[str] | None = None, rig: str | None = None
+    path: Sources,
+    topics: Iterable[str] | None = None,
+    rig: str | None = None,
+    runs: Literal["one", "concat"] = "one",
 ) -> pd.DataFrame:
     """The recording at ``path`` as one frame: a row per sample index, index ``t_s`` (s).
 
     ``path`` may be a file, a glob, a segmented recording's name (``run.mcap`` for
-    ``run-000.mcap``, ``run-001.mcap``, ...) or a list of them: their samples are joined in
-    sample order (a sample two segments hold is read once). ``topics`` limits the joined
-    topics (suffixes such as ``"rig/state"``, or full keys); ``rig`` picks the rig of a
-    multi-rig file (default: the run metadata's, or the only one).
+    ``run-000.mcap``, ``run-001.mcap``, ...) or a list of them: the segments of one run are
+    joined in sample order (a sample two segments hold is read once). Files of different
+    runs are refused (RecordingError), unless ``runs="concat"``: then each run's frame, one
+    after another, with a ``run`` column (its id). ``topics`` limits the joined topics
+    (suffixes such as ``"rig/state"``, or full keys); ``rig`` picks the rig of a multi-rig
+    file (default: the run metadata's, or the only one).
     A truncated or damaged file gives every intact message and a TruncatedRecordingWarning.
     """
+    if runs not in ("one", "concat"):
+        raise RecordingError(f"runs: {runs!r} is not 'one' or 'concat'")
     files = sources(path)
-    fast = _load_indexed(files[0], topics, rig) if len(files) == 1 else None
+    fast = _load_indexed(files[0], topics, rig) if len(files) == 1 and runs == "one" else None
     if fast is not None:
         return fast
-    scan, rig_name = scan_recording(files, rig)
-    return frame_of(scan, rig_name, topics)
+    if runs == "one":
+        scan, rig_name = scan_recording(files, rig)
+        return frame_of(scan, rig_name, topics)
+    frames = []
+    for scan in scan_runs(files):
+        rig_name = pick_rig(scan.path, scan.topics, run_metadata(scan.metadata), rig)
+        frames.append(frame_of(scan, rig_name, topics).assign(run=_run_key(scan)))
+    return pd.concat(frames) if len(frames) > 1 else frames[0]
 
 
 def load_topics(path: Sources) -> dict[str, pd.DataFrame]:

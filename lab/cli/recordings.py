@@ -32,7 +32,10 @@ def info(path: RecordingArg, json_out: JsonOpt = False) -> None:
     if json_out:
         sys.stdout.write(json.dumps(out) + "\n")
         return
-    _print_info(out)
+    for i, one in enumerate(out.get("runs", [out])):
+        if "runs" in out:
+            typer.echo(f"{'' if i == 0 else chr(10)}run {i + 1} of {len(out['runs'])}:")
+        _print_info(one)
 
 
 def _print_info(out: dict[str, Any]) -> None:

@@ -21,7 +21,7 @@ from typing import Any
 from lab import bus
 from lab.recorder import GO, RecordOptions
 from lab.runplan import RunOptions
-from lab.runtime.daemon import COMMAND_LINE_ENV
+from lab.runtime.daemon import COMMAND_LINE_ENV, RUN_ID_ENV
 
 GONE_GRACE_S = 0.5  # s a daemon elsewhere may be gone before its last event arrives
 Children = dict[str, subprocess.Popen[bytes]]
@@ -40,6 +40,7 @@ def spawn(
     if name == "recorder" and record is not None:
         args += record.argv() + (["--standby"] if standby else [])
     env = {**os.environ, COMMAND_LINE_ENV: os.environ.get(COMMAND_LINE_ENV, shlex.join(sys.argv))}
+    env[RUN_ID_ENV] = opts.run_id  # every daemon and segment of the run carries it
     stdin = subprocess.PIPE if standby else subprocess.DEVNULL
     return subprocess.Popen(args, stdin=stdin, stdout=sys.stderr, env=env)
 

@@ -211,3 +211,37 @@ def test_record_config_is_checked(tmp_path: Path, text: str, needle: str) -> Non
     path.write_text(text)
     with pytest.raises(lab.errors.ConfigError, match=needle):
         load(path)
+
+
+def run_file(path: Path, samples: range, run_id: str) -> Path:
+    with r.RecordingWriter(path, flush_interval_ns=100 * DT) as writer:
+        writer.start({**RUN, "run_id": run_id}, time_ns=T0)
+        feed(writer, samples)
+    return path
+
+
+def test_files_of_two_runs_are_listed_apart_refused_together_or_stacked(tmp_path: Path) -> None:
+    a = run_file(tmp_path / "a.mcap", range(300), "aaaa")
+    b = run_file(tmp_path / "b.mcap", range(500), "bbbb")
+    with pytest.raises(r.RecordingError) as info:
+        lab.load([a, b])
+    message = str(info.value)
+    assert "hold 2 runs: aaaa (a.mcap); bbbb (b.mcap)" in message and "\n" not in message
+    stacked = lab.load([a, b], runs="concat")
+    assert len(stacked) == 800 and list(stacked["run"].unique()) == ["aaaa", "bbbb"]
+    assert (stacked[stacked["run"] == "bbbb"]["sample"] == np.arange(500)).all()
+    listed = analysis.info([a, b])["runs"]
+    assert [x["samples"] for x in listed] == [300, 500]
+    text = runner.invoke(app, ["info", str(a), str(b)])
+    assert text.exit_code == 0 and "run 1 of 2:" in text.output and "run 2 of 2:" in text.output
+    refused = runner.invoke(app, ["report", str(a), str(b), "--out", str(tmp_path / "rep")])
+    assert refused.exit_code == 2 and "hold 2 runs" in refused.output
+    assert len(refused.output.strip().splitlines()) == 1
+
+
+def test_the_segments_of_one_run_join_in_sample_order(tmp_path: Path) -> None:
+    first = run_file(tmp_path / "r-000.mcap", range(400), "cccc")
+    second = run_file(tmp_path / "r-001.mcap", range(400, 700), "cccc")
+    joined = lab.load([second, first])
+    assert len(joined) == 700 and (joined["sample"] == np.arange(700)).all()
+    assert "runs" not in analysis.info([first, second])
