@@ -29,77 +29,21 @@ import shlex
 import sys
 import time
 import uuid
-from dataclasses import dataclass
 from importlib import metadata
-from pathlib import Path
 
 from lab import bus
-from lab.config import RecordConfig
 from lab.core import messages as msgs
 from lab.core.drain import Drain
-from lab.errors import ConfigError
-from lab.recording import RecordingWriter, recover_unfinished
-from lab.recording.segments import SegmentedWriter
-from lab.runtime.daemon import COMMAND_LINE_ENV, RUN_ID_ENV, Daemon, Stopped
+from lab.recording import recover_unfinished
+from lab.recording.options import RecordOptions
+from lab.runtime.daemon import COMMAND_LINE_ENV, GO, RUN_ID_ENV, Daemon, Stopped
 
 DRAIN_S = 1.0  # after the last loop sample or a stop, how long samples may still trickle in
 BATCH_S = 0.01  # the recorder wakes this often and writes what came, not once per message
 LOSSLESS = (msgs.RigState, msgs.Command, msgs.Reference)
 STANDBY_SAMPLES = 1 << 16  # a standby's ring: the newest samples of the bus, ~10 s of a run
 STANDBY_POLL_S = 0.05  # how often a standby looks for its cue (or a stop)
-GO = b"go\n"  # the line on a standby's stdin that makes it the recorder
 _OWN_RUN_ID = uuid.uuid4().hex[:16]  # a recorder started alone: the run is its own
-
-
-@dataclass(frozen=True, slots=True)
-class RecordOptions:
-    """How the recorder writes ``path``: chunk compression, and numbered segments
-    (``segmented``) split every ``split_mb`` MB or ``split_s`` s of log time (0: never)."""
-
-    path: Path
-    compression: str
-    split_mb: float = 0.0
-    split_s: float = 0.0
-    segmented: bool = False
-    restart: bool = False  # lab up restarts the recorder if it dies (segmented, then)
-
-    @classmethod
-    def resolve(
-        cls,
-        path: Path,
-        cfg: RecordConfig,
-        *,
-        compression: str | None = None,
-        split_mb: float | None = None,
-        split_s: float | None = None,
-        restart: bool = False,
-    ) -> RecordOptions:
-        """The config's ``[record]`` with the command line's choices over it."""
-        mb = cfg.split_size_mb if split_mb is None else split_mb
-        sec = cfg.split_duration_s if split_s is None else split_s
-        if not (mb >= 0 and sec >= 0):
-            raise ConfigError(f"--split-size and --split-duration must be >= 0, got {mb}, {sec}")
-        again = restart or "recorder" in cfg.restart
-        return cls(path, compression or cfg.compression, mb, sec, again or mb > 0 or sec > 0, again)
-
-    def argv(self) -> list[str]:
-        """These options as ``lab daemon recorder`` arguments."""
-        args = ["--record", str(self.path), "--compression", self.compression]
-        args += ["--split-size", repr(self.split_mb), "--split-duration", repr(self.split_s)]
-        return args + (["--segmented"] if self.segmented else [])
-
-    def writer(self) -> RecordingWriter | SegmentedWriter:
-        def make(path: Path) -> RecordingWriter:
-            return RecordingWriter(path, compression=self.compression)
-
-        if not self.segmented:
-            return make(self.path)
-        return SegmentedWriter(
-            self.path,
-            make,
-            split_bytes=round(self.split_mb * 1e6) or None,
-            split_ns=round(self.split_s * 1e9) or None,
-        )
 
 
 def run_metadata(d: Daemon) -> dict[str, str]:

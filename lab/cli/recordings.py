@@ -188,7 +188,7 @@ def _lockstep_runner(
 ) -> Any:
     """Runs `lab up --mode lockstep` for a controller and loads its recording."""
     from lab import analysis
-    from lab.recorder import RecordOptions
+    from lab.recording.options import RecordOptions
     from lab.runtime.up import RunFailed
     from lab.runtime.up import up as run_up
 

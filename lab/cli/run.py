@@ -148,7 +148,7 @@ def up(
     Exit code 0 when it ran to the end, 1 if a daemon failed, 3 after an e-stop (`lab estop`),
     130 on Ctrl-C and 143 on SIGTERM (both stop the daemons and finish the recording first).
     """
-    from lab.recorder import RecordOptions
+    from lab.recording.options import RecordOptions
     from lab.runtime.up import default_record_path
     from lab.runtime.up import up as run_up
 

@@ -38,6 +38,7 @@ from lab.runplan import RunPlan
 from lab.runtime import placement
 
 COMMAND_LINE_ENV = "LAB_COMMAND_LINE"  # the command that started the run, for the recording
+GO = b"go\n"  # the line on a standby recorder's stdin that makes it the recorder
 RUN_ID_ENV = "LAB_RUN_ID"  # the run's id, one for every daemon (and segment) of a lab up
 READY_TIMEOUT_S = 120.0  # a cold numba cache takes tens of seconds to compile on 2 cores
 MALFORMED_EVERY_S = 0.5  # how often a daemon that refused payloads says how many

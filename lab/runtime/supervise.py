@@ -19,9 +19,9 @@ from collections.abc import Iterable
 from typing import Any
 
 from lab import bus
-from lab.recorder import GO, RecordOptions
+from lab.recording.options import RecordOptions
 from lab.runplan import RunOptions
-from lab.runtime.daemon import COMMAND_LINE_ENV, RUN_ID_ENV
+from lab.runtime.daemon import COMMAND_LINE_ENV, GO, RUN_ID_ENV
 
 GONE_GRACE_S = 0.5  # s a daemon elsewhere may be gone before its last event arrives
 Children = dict[str, subprocess.Popen[bytes]]

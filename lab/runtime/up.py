@@ -38,7 +38,7 @@ from lab.core import messages as msgs
 from lab.core.metrics import tracking
 from lab.errors import ConfigError, LabError
 from lab.outcome import UpOutcome, degraded
-from lab.recorder import RecordOptions
+from lab.recording.options import RecordOptions
 from lab.recording.segments import segment_paths
 from lab.runplan import RunOptions, RunPlan, summary
 from lab.runtime import placement, supervise

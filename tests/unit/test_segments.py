@@ -178,7 +178,7 @@ def test_a_truncated_segment_still_joins(tmp_path: Path) -> None:
 
 def test_record_options_take_the_config_with_the_command_line_over_it(tmp_path: Path) -> None:
     from lab.config import load
-    from lab.recorder import RecordOptions
+    from lab.recording.options import RecordOptions
 
     cfg = load().record
     plain = RecordOptions.resolve(tmp_path / "a.mcap", cfg)
