@@ -1,4 +1,4 @@
-"""Two-link Lagrangian dynamics of boom and arm (MODEL.md section 2).
+"""Two-link Lagrangian dynamics of boom and arm (docs/MODEL.md section 2).
 
 Links are uniform rods (centre of mass at l/2, Ic = m l^2 / 12); q2 is the arm angle relative
 to the boom, both rad, positive counter-clockwise from the horizontal::

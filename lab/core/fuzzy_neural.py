@@ -1,6 +1,6 @@
 """FN: fuzzy self-tuning with a single-node neural network and a PD tuning block (eqs 18-24).
 
-``form = "recommended"`` (MODEL.md section 4c): the neural node weighs the P, I and D channels
+``form = "recommended"`` (docs/MODEL.md section 4c): the neural node weighs the P, I and D channels
 of the fuzzy output, x = [uF, IF, filtered duF/dt] (the D channel only with
 ``derivative_channel``: on a 0.09 deg encoder its input is count noise, which its learnt
 weight turns into chatter), u = sat(w . x + u_PD) with u_PD = Kpd e + Kdd ed, and the
@@ -43,7 +43,7 @@ PARAMETERS = (
         "form",
         default="recommended",
         choices=("recommended", "literal"),
-        doc="P/I/D channels (MODEL.md 4c), or eqs 18-23 as printed",
+        doc="P/I/D channels (docs/MODEL.md 4c), or eqs 18-23 as printed",
     ),
     Parameter("derivative_channel", default=False, doc="assumed: learn a weight on duF/dt"),
     Parameter("k1_per_deg", "1/deg", 0.5, (1e-6, 100.0), (0.05, 5.0), doc="assumed, as fpid"),

@@ -1,4 +1,4 @@
-"""Cylinder-to-joint geometry: the law of cosines at each joint pivot (MODEL.md section 2).
+"""Cylinder-to-joint geometry: the law of cosines at each joint pivot (docs/MODEL.md section 2).
 
 The cylinder base sits ``a`` from the pivot, the rod eye ``b`` from it, and the angle between
 the two attachment lines is ``g0 + theta``::

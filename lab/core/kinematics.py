@@ -6,7 +6,7 @@ takes floats or numpy arrays (broadcast together) and returns floats for floats,
 for arrays. The link lengths l1 (boom) and l2 (arm), m, are arguments: their values are the
 configuration's (``[rig.links]``).
 
-Inverse kinematics is written with atan2 (MODEL.md section 5), equivalent to the paper's
+Inverse kinematics is written with atan2 (docs/MODEL.md section 5), equivalent to the paper's
 eqs 6-12 but exact near the workspace edge, where the printed asin/atan forms lose accuracy
 or the quadrant:
 

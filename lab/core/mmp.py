@@ -1,4 +1,4 @@
-"""One mini motion package: DC motor -> bidirectional pump -> cylinder (MODEL.md section 1).
+"""One mini motion package: DC motor -> bidirectional pump -> cylinder (docs/MODEL.md section 1).
 
 Gauge pressures, tank at 0 Pa; x is the piston stroke from fully retracted (m)::
 

@@ -1,7 +1,7 @@
 """The reduced model's parameters: one first-order MMP per joint, and their block in P.
 
 Per joint, tau vdot + v = K(u') u' on the piston speed v (m/s), with u' the shifted deadzone
-of the PWM voltage and K = K+ extending or K- retracting (MODEL.md "Reduced-order default";
+of the PWM voltage and K = K+ extending or K- retracting (docs/MODEL.md "Reduced-order default";
 the kernel is ``lab.core.rig``'s). Each value is one number for both joints or a (boom, arm)
 pair: ``lab identify`` fits one per joint.
 """

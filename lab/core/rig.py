@@ -2,7 +2,7 @@
 
 Two models behind one interface, chosen by ``RigParams.model`` (and carried in P):
 
-``full``: MODEL.md section 1 per joint (motor, pump, chambers, valves, seal friction, end
+``full``: docs/MODEL.md section 1 per joint (motor, pump, chambers, valves, seal friction, end
 stops) through the cylinder geometry into the 2-link Lagrangian dynamics (modules mmp,
 geometry, arm_dynamics). State x: q[2] rad, qd[2] rad/s, applied V[2], i[2] A, w[2] rad/s,
 PA[2] Pa, PB[2] Pa. Integration: fixed substeps h = dt / ceil(dt / substep_s), each one RK4

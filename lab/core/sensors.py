@@ -1,4 +1,4 @@
-"""Encoder and PWM stage of the rig (MODEL.md section 3).
+"""Encoder and PWM stage of the rig (docs/MODEL.md section 3).
 
 Encoder: absolute joint angle quantised to 2 pi / counts_per_rev, zero at joint angle 0,
 counts = round(theta / q) (halves away from zero).

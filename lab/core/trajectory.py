@@ -7,7 +7,7 @@ Three sources (``build``):
   time (k = round(t_start / dt)), so the boundaries are exactly the table's for any dt that
   divides them.
 - ``"circle"``: the Case 2 circle (paper: 70 mm diameter; centre, period, start and direction
-  assumed, MODEL.md section 5), x = xc + R cos(phi), y = yc + R sin(phi),
+  assumed, docs/MODEL.md section 5), x = xc + R cos(phi), y = yc + R sin(phi),
   phi = phi0 +/- 2 pi t / period; joint angles by IK, rates by the inverse Jacobian of the
   analytic tip velocity. "ccw" is counter-clockwise in the x-y plane (x forward, y up).
 - ``"prbs"``, ``"chirp"``: excitation for identification runs (:mod:`lab.core.excitation`).

@@ -51,7 +51,7 @@ def mean_rate_deg_s(model: str, duty: float) -> np.ndarray:
 
 @pytest.mark.parametrize("q0_deg", [(0, 0), (20, 60), (45, 60), (-15, -20), (70, 85)])
 def test_full_model_holds_at_rest(q0_deg: tuple[float, float]) -> None:
-    """Zero duty for 3 s: no jump at the start, creep within MODEL.md's 0.05 mm/s."""
+    """Zero duty for 3 s: no jump at the start, creep within docs/MODEL.md section 1's 0.05 mm/s."""
     q0 = (q0_deg[0] * DEG, q0_deg[1] * DEG)
     start = rig.Rig(params("full"), q0).truth()
     out = simulate("full", q0, (0.0, 0.0), 3.0)
@@ -68,7 +68,8 @@ def test_reduced_model_holds_at_rest() -> None:
 
 @pytest.mark.parametrize("model", MODELS)
 def test_full_duty_speeds_match_model_md(model: str) -> None:
-    """MODEL.md: 6.6-7.5 deg/s extending, 10-11 deg/s retracting (load-dependent, so 5 % / 15 %)."""
+    """docs/MODEL.md section 1: 6.6-7.5 deg/s extending, 10-11 deg/s retracting
+    (load-dependent, so 5 % / 15 %)."""
     extend, retract = mean_rate_deg_s(model, 1.0), -mean_rate_deg_s(model, -1.0)
     assert np.all((extend >= 6.6 * 0.95) & (extend <= 7.5 * 1.05)), extend
     assert np.all((retract >= 10.0 * 0.85) & (retract <= 11.0 * 1.15)), retract

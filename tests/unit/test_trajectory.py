@@ -35,7 +35,7 @@ TABLE_3 = [  # paper Table 3: (t from, t to) s, boom deg, arm deg
     ((75, 100), 15, 24),
     ((100, 120), 0, 0),
 ]
-# End stops of MODEL.md section 2 (the rig module derives them from the cylinder strokes).
+# End stops of docs/MODEL.md section 2 (the rig module derives them from the cylinder strokes).
 LIMITS = ((math.radians(-19.5), math.radians(77.7)), (math.radians(-24.1), math.radians(88.8)))
 
 
