@@ -30,6 +30,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import socket
 import time
 from collections.abc import Iterable
 from types import TracebackType
@@ -45,6 +46,8 @@ from lab.core.messages import LOOP, NAMESPACE
 from lab.errors import BusError, ConfigError
 
 CLIENT_RETRY_S = 0.25  # how often a viewer tries again to reach the hub
+REFUSED_TRIES = 2  # a viewer's opens refused by a listening endpoint before it says so
+PROBE_S = 1.0  # how long a viewer waits for a TCP endpoint to accept, to tell refused from absent
 RUNTIME = (
     "(app:(worker_threads:1),tx:(worker_threads:1),"
     "rx:(handover:app),net:(handover:app),acc:(handover:app))"
@@ -147,7 +150,9 @@ def _view_policy(read_only: bool) -> dict[str, Any]:
     """All flows one way, only observing the other: a viewer's (read_only) or the hub's public
     side's, whose links may subscribe, watch liveliness and query schemas, nothing else."""
     open_flow, observe_flow = ("ingress", "egress") if read_only else ("egress", "ingress")
-    schemas = f"{NAMESPACE}/*/{SCHEMA_PREFIX}**"  # every rig's schemas
+    # every rig's schemas, asked for as lab/<rig>/schema/** or, by a viewer that does not
+    # know the rigs yet, lab/**/schema/** (an ACL key must include the query's whole key)
+    schemas = f"{NAMESPACE}/**/{SCHEMA_PREFIX}**"
     rules = [
         _allow("all", open_flow, _ALL_MESSAGES, ["**"]),
         _allow("observe", observe_flow, _OBSERVE, ["**"]),
@@ -231,14 +236,19 @@ def open_session(
     conf = json.dumps(zenoh_config(cfg, creds, read_only=read_only, public=public, router=router))
     os.environ.setdefault("ZENOH_RUNTIME", RUNTIME)  # read when the first session opens
     deadline = time.monotonic() + wait_s
+    refused = 0  # failed opens in a row while an endpoint answers: its listener refuses us
     while True:
         try:
             return zenoh.open(zenoh.Config.from_json5(conf))
         except zenoh.ZError as exc:
             text = one_line(exc)
-            if not (
-                read_only and text.startswith("Unable to connect") and time.monotonic() < deadline
-            ):
+            unreachable = read_only and text.startswith("Unable to connect")
+            answering = [e for e in cfg.connect if unreachable and _answers(e)]
+            refused = refused + 1 if answering else 0
+            retrying = unreachable and time.monotonic() < deadline
+            if answering and (refused >= REFUSED_TRIES or not retrying):
+                raise BusError(_refusal(answering[0])) from None
+            if not retrying:
                 break
         time.sleep(CLIENT_RETRY_S)
     if read_only and text.startswith("Unable to connect"):
@@ -256,6 +266,29 @@ def open_session(
     in_use = "in use" in m["reason"]
     raise BusError(
         f"cannot listen on {m['endpoint']}: {m['reason'].lower()}{hint if in_use else ''}"
+    )
+
+
+def _answers(endpoint: str) -> bool:
+    """Whether a TCP (or TLS) endpoint accepts a connection: something listens there."""
+    m = re.fullmatch(r"(?:tcp|tls)/\[?([^\]]+?)\]?:(\d+)", endpoint)
+    if m is None:
+        return False
+    try:
+        with socket.create_connection((m[1], int(m[2])), timeout=PROBE_S):
+            return True
+    except OSError:
+        return False
+
+
+def _refusal(endpoint: str) -> str:
+    """What a viewer says when ``endpoint`` listens but refuses its session."""
+    host, _, port = endpoint.rpartition(":")
+    viewers = f"{host}:{int(port) + 1}" if port.isdigit() else "the hub's port + 1"
+    return (
+        f"{endpoint} listens but refused this session: it is a rig's hub, which takes only"
+        f" sessions with the rig's credentials; viewers connect to its viewer port"
+        f" (--connect {viewers})"
     )
 
 

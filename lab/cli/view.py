@@ -15,6 +15,9 @@ from lab.cli.options import ConfigOpt, ConnectOpt, JsonOpt, RigOpt
 VIEW_PORT = 8765  # Foxglove's default WebSocket port
 
 
+ECHO_WAIT_S = 10.0  # lab echo: how long it waits for its first sample without --follow
+
+
 def echo(
     key: Annotated[
         str,
@@ -33,12 +36,23 @@ def echo(
         int | None,
         typer.Option("--count", "-n", min=1, help="Exit after N samples.", show_default=False),
     ] = None,
+    wait: Annotated[
+        float,
+        typer.Option("--wait", help="Seconds to wait for the first sample, then exit 1."),
+    ] = ECHO_WAIT_S,
+    follow: Annotated[
+        bool, typer.Option("--follow", help="Wait for the first sample as long as it takes.")
+    ] = False,
 ) -> None:
     """Print decoded samples of KEY as they arrive (read-only viewer; Ctrl-C ends it)."""
+    import math
+
     from lab.runtime import viewer
 
+    if not wait > 0:
+        raise typer.BadParameter(f"--wait must be > 0 s, got {wait}")
     cfg = viewer.joining_bus(rig, connect or (), config, viewer=True)
-    viewer.echo(cfg, key, as_csv=csv_out, count=count)
+    viewer.echo(cfg, key, as_csv=csv_out, count=count, wait_s=math.inf if follow else wait)
 
 
 def status(

@@ -19,6 +19,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -45,6 +46,12 @@ class ViewerError(LabError, ValueError):
     """A viewer was asked for something that cannot be shown (bad key, --csv of many topics)."""
 
 
+class NoSample(LabError):
+    """A viewer that waited for its first sample in vain."""
+
+    exit_code = 1
+
+
 class NotConfirmed(LabError):
     """No controller confirmed a switch."""
 
@@ -54,8 +61,9 @@ class NotConfirmed(LabError):
 def joining_bus(
     rig: str | None, connect: Iterable[str], config: Path | None = None, *, viewer: bool = False
 ) -> bus.BusConfig:
-    """The configured bus (``config`` merged over the defaults) joining its hub and ``connect``:
-    as an operator, or as a ``viewer`` on the hub's viewer endpoints; ``rig`` replaces
+    """The configured bus (``config`` merged over the defaults) joining its hub: as an
+    operator, or as a ``viewer`` on the hub's viewer endpoints; ``connect`` (the command
+    line's), when given, replaces the endpoints it would join; ``rig`` replaces
     ``[bus] rig``."""
     base = load_section("bus", bus.BusConfig, config)
     if rig is not None:
@@ -63,7 +71,11 @@ def joining_bus(
             base = bus.with_rig(base, rig)
         except ValueError as exc:
             raise ConfigError(f"--rig: {exc}") from None
-    return bus.override(bus.watcher(base) if viewer else bus.joiner(base), connect=connect)
+    joining = bus.watcher(base) if viewer else bus.joiner(base)
+    connect = tuple(connect)
+    if connect:
+        joining = dataclasses.replace(joining, connect=())
+    return bus.override(joining, connect=connect)
 
 
 def resolve_key(text: str, rig: str) -> tuple[str, tuple[type[msgs.Message], ...]]:
@@ -102,9 +114,18 @@ def _text(value: Any) -> str:
 
 
 def line(key: str, msg: msgs.Message) -> str:
-    """``key field=value ...``: every field but the stamp."""
-    fields = (f.name for f in dataclasses.fields(msg) if f.name != "stamp")
-    return " ".join([key, *(f"{name}={_text(getattr(msg, name))}" for name in fields)])
+    """``key field=value ...``: every field but the stamp, named with its unit when it has
+    one (``angle_rad=``, ``sim_time_s=``)."""
+    fields = [f for f in dataclasses.fields(msg) if f.name != "stamp"]
+    return " ".join([key, *(f"{_named(f)}={_text(getattr(msg, f.name))}" for f in fields)])
+
+
+def _named(f: dataclasses.Field[Any]) -> str:
+    """A field's name with its SI unit as the frames name them (``rad/s``: ``_rad_s``)."""
+    unit = f.metadata.get("unit", "").split(",")[0].strip()
+    if not re.fullmatch(r"[A-Za-z][A-Za-z0-9/]*", unit):
+        return f.name
+    return f"{f.name}_{re.sub(r'[^0-9a-z]+', '_', unit.lower())}"
 
 
 def columns(cls: type[msgs.Message]) -> list[str]:
@@ -132,15 +153,17 @@ def echo(
     *,
     as_csv: bool = False,
     count: int | None = None,
+    wait_s: float = math.inf,
     out: TextIO | None = None,
     err: TextIO | None = None,
 ) -> int:
     """Print every sample of key ``text`` (see :func:`resolve_key`); return how many.
 
     One line per sample, or CSV rows after a header (``as_csv``: one topic only). A sample
-    that does not decode gives one line naming the problem (on ``err`` with CSV). Ends
-    after ``count`` samples, on Ctrl-C, or when ``out`` is closed (a pipe to ``head``).
-    ``out`` and ``err`` default to sys.stdout and sys.stderr.
+    that does not decode gives one line naming the problem (on ``err`` with CSV). Says on
+    ``err`` at once what it waits for; NoSample if the first sample has not come within
+    ``wait_s`` (s, from the start). Ends after ``count`` samples, on Ctrl-C, or when ``out``
+    is closed (a pipe to ``head``). ``out`` and ``err`` default to sys.stdout and sys.stderr.
     """
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
@@ -150,16 +173,27 @@ def echo(
         raise ViewerError(f"--csv needs one topic, and {expr} matches {names}")
     writer = csv.writer(out, lineterminator="\n") if as_csv else None
     shown = 0
+    where = ", ".join(cfg.connect)
+    bound = "" if math.isinf(wait_s) else f", up to {wait_s:g} s (--follow: as long as it takes)"
+    err.write(f"lab: waiting for {expr} of rig {cfg.rig!r} at {where}{bound}\n")
+    err.flush()
+    deadline = time.monotonic() + wait_s
     try:
         if writer is not None:
             writer.writerow(columns(types[0]))
         with (
-            bus.open_session(cfg, read_only=True, wait_s=math.inf) as session,
+            bus.open_session(cfg, read_only=True, wait_s=wait_s) as session,
             bus.Fifo(session, expr) as fifo,
         ):
             while count is None or shown < count:
                 received = fifo.get(POLL_S)
                 if received is None:
+                    if not shown and time.monotonic() > deadline:
+                        raise NoSample(
+                            f"no sample of {expr} within {wait_s:g} s: the hub at {where}"
+                            f" answers, but not for rig {cfg.rig!r} or not now (lab status"
+                            " shows the run; --follow waits as long as it takes)"
+                        )
                     continue
                 _show(received, writer, out, err)
                 shown += 1

@@ -110,7 +110,7 @@ def test_over_tls_only_the_rigs_certificate_links_and_viewers_keep_tcp(
 
     viewers = f"tcp/127.0.0.1:{port + 1}"
     echo = children.run([sys.executable, "-m", "lab", "echo", "rig/state", "--rig", hub.rig,
-                         "--connect", viewers, "--count", "3"])  # fmt: skip
+                         "--connect", viewers, "--count", "3", "--follow"])  # fmt: skip
     assert echo.expect(f"lab/{hub.rig}/rig/state sample=", RUN_TIMEOUT_S)
     assert echo.proc.wait(timeout=STOP_TIMEOUT_S) == 0
 

@@ -204,7 +204,7 @@ def test_a_viewer_on_another_host_watches_and_an_operator_there_switches_and_sto
                 "--listen", f"tcp/0.0.0.0:{HUB}", "--json")  # fmt: skip
     viewer = f"tcp/{hosts.rig_address}:{VIEWERS}"
     echo = in_ns(children, hosts.other, b_home, "-m", "lab", "echo", "rig/state", "--rig", rig,
-                 "--connect", viewer, "--count", "5")  # fmt: skip
+                 "--connect", viewer, "--count", "5", "--follow")  # fmt: skip
     assert echo.expect(f"lab/{rig}/rig/state sample=", STARTUP_S)
     assert echo.proc.wait(timeout=EXIT_S) == 0
     status = in_ns(children, hosts.other, b_home, "-m", "lab", "status", "--rig", rig,

@@ -26,6 +26,8 @@ from lab.core.messages import rig_key
 from lab.plugins import available
 
 if TYPE_CHECKING:  # fixtures' types; tests/ is not a package
+    from collections.abc import Callable
+
     from conftest import Child, Children, OpenBus
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
@@ -37,7 +39,8 @@ EXIT_S = 60.0  # s: a short run's end and its daemons' shutdown
 MAX_SWITCH_JUMP = 0.05  # duty: bumpless means no step larger than 5 % at the switch
 MAX_ERROR_DEG = 5.0  # bounded: a realtime run on a shared 2-core box, not a tuned figure
 LINE = re.compile(
-    r"lab/\S+/rig/state sample=(?P<sample>\d+) sim_time=\S+ angle=(?P<angle>\[.*?\]) counts=\[.*\]"
+    r"lab/\S+/rig/state sample=(?P<sample>\d+) sim_time_s=\S+"
+    r" angle_rad=(?P<angle>\[.*?\]) counts=\[.*\]"
 )
 
 
@@ -98,7 +101,7 @@ def test_echo_notes_undecodable_samples_and_ends_on_ctrl_c(
     children: Children, hub: BusConfig, sessions: OpenBus
 ) -> None:
     session = sessions(hub, listen=viewer_endpoints(hub), public=True)  # puts what no daemon would
-    echo = lab(children, hub, "echo", "**")
+    echo = lab(children, hub, "echo", "**", "--follow")
     for suffix, payload in (("rig/state", b"\x00\x01\x00\x00short"), ("no/such", b"{}")):
         with Publisher(session, rig_key(hub.rig, suffix), Flow.EVENT, "application/cdr") as pub:
             assert pub.wait_matched(STARTUP_S)
@@ -108,7 +111,47 @@ def test_echo_notes_undecodable_samples_and_ends_on_ctrl_c(
     assert "unknown topic" in echo.expect(f"lab/{hub.rig}/no/such ", EXIT_S)
     echo.proc.send_signal(signal.SIGINT)
     assert echo.proc.wait(timeout=EXIT_S) == 0
-    assert echo.proc.stderr is not None and echo.proc.stderr.read() == ""
+    assert echo.proc.stderr is not None
+    assert echo.proc.stderr.read().startswith(f"lab: waiting for lab/{hub.rig}/** of rig")
+
+
+def test_echo_that_gets_no_sample_says_what_it_waited_for_and_exits_1(
+    children: Children, hub: BusConfig, sessions: OpenBus
+) -> None:
+    sessions(hub, listen=viewer_endpoints(hub), public=True)  # a hub for viewers, no run
+    echo = lab(children, hub, "echo", "rig/state", "--wait", "1")
+    assert echo.proc.wait(timeout=EXIT_S) == 1
+    assert echo.proc.stderr is not None
+    waiting, said = echo.proc.stderr.read().strip().splitlines()
+    assert waiting == (
+        f"lab: waiting for lab/{hub.rig}/rig/state of rig {hub.rig!r} at"
+        f" {viewer_endpoints(hub)[0]}, up to 1 s (--follow: as long as it takes)"
+    )  # only the endpoint given: --connect replaces the configured ones
+    assert said.startswith(f"lab: no sample of lab/{hub.rig}/rig/state within 1 s")
+
+
+def test_viewers_given_the_hubs_port_say_it_is_the_hub_in_one_line(
+    children: Children, hub: BusConfig, sessions: OpenBus, free_port: Callable[[str], int]
+) -> None:
+    up = lab_up(children, hub, "--duration", "600", "--no-record")
+    wait_running(sessions, hub, ("device", "controller", "trajectory"))
+    viewers = viewer_endpoints(hub)[0]
+    at_hub = ["--rig", hub.rig, "--connect", hub.listen[0]]
+    port = str(free_port("127.0.0.1"))
+    for argv in (["echo", "rig/state", "--follow"], ["status"], ["view", "--port", port]):
+        child = children.run([*LAB, *argv, *at_hub])
+        assert child.proc.wait(timeout=STARTUP_S) == 2
+        assert child.proc.stderr is not None
+        said = child.proc.stderr.read().strip().splitlines()[-1]
+        assert said == (
+            f"lab: {hub.listen[0]} listens but refused this session: it is a rig's hub, which"
+            " takes only sessions with the rig's credentials; viewers connect to its viewer"
+            f" port (--connect {viewers})"
+        ), argv
+    assert up.proc.poll() is None
+    stop = lab(children, hub, "stop")
+    assert stop.proc.wait(timeout=STARTUP_S) == 0
+    assert up.proc.wait(timeout=STARTUP_S) == 0
 
 
 def test_operators_without_a_run_fail_with_one_line(children: Children, hub: BusConfig) -> None:
@@ -120,8 +163,8 @@ def test_remote_echo_sees_rig_state_while_a_realtime_run_goes(
     children: Children, hub: BusConfig
 ) -> None:
     up = lab_up(children, hub, "--duration", "5", "--no-record")
-    echo = lab(children, hub, "echo", "rig/state", "--count", "20")  # joins once the hub is up
-    as_csv = lab(children, hub, "echo", "controller/command", "--csv", "--count", "3")
+    echo = lab(children, hub, "echo", "rig/state", "--count", "20", "--follow")  # joins the hub
+    as_csv = lab(children, hub, "echo", "controller/command", "--csv", "--count", "3", "--follow")
     lines = [echo.expect(f"lab/{hub.rig}/rig/state ", STARTUP_S)]
     lines += [echo.expect(f"lab/{hub.rig}/rig/state ", EXIT_S) for _ in range(19)]
     assert echo.proc.wait(timeout=EXIT_S) == 0
@@ -231,7 +274,20 @@ def test_a_running_lab_answers_schema_queries(
     assert set(found) == {c.SUFFIX for c in run_types}  # a telemetry of each it may run
     for cls in run_types:
         assert found[cls.SUFFIX] == msgs.schema(cls)  # name, encoding and text
+    raw = children.run([sys.executable, "-c", RAW_QUERY, viewer_endpoints(hub)[0]])
+    keys = json.loads(raw.expect("[", EXIT_S))  # a client that does not know the rig yet
+    assert set(keys) == {f"lab/{hub.rig}/schema/{c.SUFFIX}" for c in run_types}
     assert run.proc.wait(timeout=EXIT_S) == 0
+
+
+RAW_QUERY = r"""
+import json, sys, zenoh
+conf = {"mode": "client", "connect": {"endpoints": [sys.argv[1]]},
+        "scouting": {"multicast": {"enabled": False}}}
+with zenoh.open(zenoh.Config.from_json5(json.dumps(conf))) as session:
+    replies = session.get("lab/**/schema/**", timeout=10.0, target=zenoh.QueryTarget.ALL)
+    print(json.dumps(sorted({str(r.ok.key_expr) for r in replies if r.ok is not None})))
+"""
 
 
 def test_stop_ends_a_realtime_run_early(
