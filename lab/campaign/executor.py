@@ -97,7 +97,7 @@ def check(found: dict[str, Any], address: str) -> None:
         if isinstance(theirs, BaseException) or theirs is None:
             why = f" ({type(theirs).__name__}: {theirs})" if theirs is not None else ""
             raise ConfigError(f"--cluster {address}: worker {worker} cannot import this lab{why}")
-        if theirs != mine:
+        if (theirs[0], theirs[2]) != (mine[0], mine[2]):  # where it lives may differ
             raise ConfigError(
                 f"--cluster {address}: worker {worker} runs lab {theirs[0]} from"
                 f" {theirs[1]} ({theirs[2]}), not this lab {mine[0]} ({mine[2]}):"

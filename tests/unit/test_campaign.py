@@ -213,6 +213,8 @@ def test_a_worker_without_this_lab_is_refused_by_name() -> None:
     mine = executor.sources()
     assert mine is not None
     executor.check({"tcp://127.0.0.1:1": mine}, "tcp://s:8786")
+    elsewhere = (mine[0], "/site-packages/lab", mine[2])  # the same sources, installed apart
+    executor.check({"tcp://127.0.0.1:1": elsewhere}, "tcp://s:8786")
     with pytest.raises(ConfigError, match=r"worker tcp://127.0.0.1:2 cannot import this lab"):
         executor.check({"tcp://127.0.0.1:1": mine, "tcp://127.0.0.1:2": ImportError("no")}, "s")
     other = (mine[0], "/elsewhere/lab", "0" * 12)
