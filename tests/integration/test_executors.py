@@ -47,10 +47,17 @@ count = 6
 RUNS = 18
 
 
-def until(condition: Callable[[], bool], what: str, timeout: float = RUN_TIMEOUT_S) -> None:
-    """Wait for ``condition`` (a file's contents), polled; AssertionError after ``timeout``."""
+def until(
+    condition: Callable[[], bool], what: str, child: Child, timeout: float = RUN_TIMEOUT_S
+) -> None:
+    """Wait for ``condition`` (a file's contents), polled while ``child`` runs; AssertionError
+    if it exits first or after ``timeout``."""
     end = time.monotonic() + timeout
     while not condition():
+        if child.proc.poll() is not None:
+            raise AssertionError(
+                f"no {what}: exited {child.proc.returncode}, {child.stderr_tail()}"
+            )
         if time.monotonic() > end:
             raise AssertionError(f"no {what} within {timeout} s")
         time.sleep(0.02)
@@ -131,7 +138,7 @@ def test_a_worker_killed_mid_campaign_loses_no_row_and_doubles_none(
     address, (victim, survivor) = cluster(module_children, 2)
     out = campaign_file.parent / "killed"
     child = lab_campaign(module_children, campaign_file, out, "--cluster", address)
-    until(lambda: rows_in(out) >= 2, "first rows")
+    until(lambda: rows_in(out) >= 2, "first rows", child)
     assert rows_in(out) < RUNS
     os.kill(victim.pid, signal.SIGKILL)
     finished(child)
@@ -148,7 +155,7 @@ def test_an_interrupted_campaign_resumes_to_the_uninterrupted_table(
 ) -> None:
     out = campaign_file.parent / "interrupted"
     child = lab_campaign(children, campaign_file, out, "--workers", "2")
-    until(lambda: rows_in(out) >= 3, "first rows")
+    until(lambda: rows_in(out) >= 3, "first rows", child)
     os.killpg(child.pid, signal.SIGINT)  # Ctrl-C reaches the terminal's whole group
     assert child.proc.wait(RUN_TIMEOUT_S) == 130
     assert "lab: interrupted" in child.stderr_tail()
