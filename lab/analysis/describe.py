@@ -32,7 +32,9 @@ def info(path: Sources) -> dict[str, Any]:
     """What ``lab info`` prints, JSON-ready: file, duration, topics with counts, rates and
     sample-index gaps, events, the run and recorder metadata, and the tracking metrics.
 
-    Durations and rates: ``duration_s`` is sim time, first to last sample, ``wall_duration_s``
+    ``samples`` counts the samples with a rig state (the other topics' counts are theirs:
+    the reference runs ahead of it). Durations and rates: ``duration_s`` is sim time, first
+    to last of those samples, ``wall_duration_s``
     and ``rate_hz`` come from the receive (log) times. Metrics and steps need rig/state and
     trajectory/reference, else they are None. Segments are joined (see :func:`lab.load`);
     their samples are counted once, in sample order. Files of several runs give
@@ -98,6 +100,7 @@ def _describe(scan: Scan, rig_name: str | None, df: pd.DataFrame) -> dict[str, A
     finished = {e["daemon"]: e["detail"] for e in events if e["kind"] == EventKind.FINISHED}
     malformed = {e["daemon"]: e["detail"] for e in events if e["kind"] == EventKind.MALFORMED}
     malformed |= {d: f["malformed"] for d, f in finished.items() if "malformed" in f}
+    measured = df[df["boom_deg"].notna()] if "boom_deg" in df else df  # what the rig measured
     summary = scan.metadata.get("summary")
     try:
         recorder = Summary.from_metadata(summary) if summary else None
@@ -110,9 +113,9 @@ def _describe(scan: Scan, rig_name: str | None, df: pd.DataFrame) -> dict[str, A
         "complete": scan.complete,
         "problems": scan.problems,
         "rig": rig_name,
-        "samples": len(df),
+        "samples": len(measured),
         "sample_time_s": dt,
-        "duration_s": len(df) and float(df.index[-1] - df.index[0]),
+        "duration_s": len(measured) and float(measured.index[-1] - measured.index[0]),
         "wall_duration_s": float(wall),
         "topics": topics,
         "events": events,

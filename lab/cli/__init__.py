@@ -13,6 +13,7 @@ they need when they run, so that `lab sim` never loads zenoh.
 from __future__ import annotations
 
 import sys
+import warnings
 from typing import Any
 
 import typer
@@ -106,6 +107,21 @@ app.add_typer(view.params, name="params")
 app.add_typer(fieldbus.emulate, name="emulate")
 
 
+def _plain_warning(message: Any, category: type[Warning], *args: Any, **kwargs: Any) -> None:
+    """A recording's warning as one line (``lab: warning: ...``), without Python's file and
+    source line; any other warning as Python shows it."""
+    from lab.recording import TruncatedRecordingWarning
+
+    if issubclass(category, TruncatedRecordingWarning):
+        typer.echo(f"lab: warning: {message}", err=True)
+    else:
+        _show_warning(message, category, *args, **kwargs)
+
+
+_show_warning = warnings.showwarning
+
+
 def main() -> None:
     """Console entry point."""
+    warnings.showwarning = _plain_warning
     app()

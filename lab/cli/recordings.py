@@ -47,6 +47,11 @@ def _print_info(out: dict[str, Any]) -> None:
     console = Console()
     run = out.get("run", {})
     state = "complete" if out["complete"] else "damaged: " + "; ".join(out["problems"])
+    ends = {k: t["last_sample"] for k, t in out["topics"].items() if "last_sample" in t}
+    if not out["complete"] and len(set(ends.values())) > 1:
+        state += "; the topics end at sample " + ", ".join(
+            f"{k.split('/', 2)[-1]} {v}" for k, v in ends.items()
+        )
     parts = len(out["segments"])
     name = out["path"] + (f" and {parts - 1} more segments" if parts > 1 else "")
     console.print(
