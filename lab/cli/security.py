@@ -11,7 +11,12 @@ from lab.cli.options import ConfigOpt
 
 
 def certificates(
-    folder: Annotated[Path, typer.Argument(help="Where to write them (a new or empty folder).")],
+    folder: Annotated[
+        Path,
+        typer.Argument(
+            help="Where to write them (made if missing; refused if it holds certificates)."
+        ),
+    ],
     config: ConfigOpt = None,
 ) -> None:
     """Make the rig's TLS CA and certificate with openssl, and print the \\[bus.tls] table that

@@ -294,6 +294,11 @@ def _read_csv(path: Path) -> tuple[Literal["xy", "deg"], list[int], Array]:
     try:
         text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
+        if path.suffix == "":  # a name, not a file's: list the names
+            names = ", ".join(["steps", "circle", *excitation.KINDS])
+            raise TrajectoryError(
+                f"unknown trajectory {str(path)!r}: one of {names}, a CSV file or a recording"
+            ) from None
         raise TrajectoryError(f"{path}: trajectory file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         reason = exc.strerror if isinstance(exc, OSError) else exc.reason

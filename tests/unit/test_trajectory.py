@@ -223,6 +223,9 @@ def test_bad_file_gives_one_line_error_naming_it(tmp_path: Path, text: str, mess
 def test_missing_or_unreadable_file(tmp_path: Path) -> None:
     with pytest.raises(TrajectoryError, match=r"nope\.csv: trajectory file not found"):
         build(tmp_path / "nope.csv", CFG, DT, l1=L1, l2=L2)
+    names = r"^unknown trajectory 'square': one of steps, circle, prbs, chirp, a CSV file"
+    with pytest.raises(TrajectoryError, match=names):
+        build("square", CFG, DT, l1=L1, l2=L2)
     with pytest.raises(TrajectoryError, match="cannot read trajectory file"):
         build(tmp_path, CFG, DT, l1=L1, l2=L2)
     (tmp_path / "bin.csv").write_bytes(b"\xff\xfe\x00t,x,y")
