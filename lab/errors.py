@@ -19,6 +19,13 @@ class BusError(LabError):
     """The message bus cannot be opened or used as asked (endpoint, port, peer reply)."""
 
 
+class NoHub(BusError):
+    """Nothing answers where a run's hub would be: no run is going (as an operator's command
+    that no daemon confirms, exit 1)."""
+
+    exit_code = 1
+
+
 def one_line(exc: BaseException) -> str:
     """``Type: first line of the message``: an exception someone else's code raised, named
     in one line."""

@@ -43,7 +43,7 @@ from lab.bus.config import BusConfig, TlsConfig, override
 from lab.bus.credentials import Credentials
 from lab.bus.schemas import SCHEMA_PREFIX
 from lab.core.messages import LOOP, NAMESPACE
-from lab.errors import BusError, ConfigError
+from lab.errors import BusError, ConfigError, NoHub
 
 CLIENT_RETRY_S = 0.25  # how often a viewer tries again to reach the hub
 REFUSED_TRIES = 2  # a viewer's opens refused by a listening endpoint before it says so
@@ -252,7 +252,7 @@ def open_session(
                 break
         time.sleep(CLIENT_RETRY_S)
     if read_only and text.startswith("Unable to connect"):
-        raise BusError(
+        raise NoHub(
             f"no lab hub for viewers at {', '.join(cfg.connect)} "
             "(is a run going? viewers join [bus] viewers, the hub's port + 1: see --connect)"
         ) from None

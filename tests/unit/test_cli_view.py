@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from typer.testing import CliRunner
 
@@ -40,3 +42,17 @@ def test_status_prints_the_loop_so_far_from_the_device_s_progress() -> None:
     assert loop_so_far({"samples": 0, "late_commands": 0, "latency_p99_us": None}) == (
         "loop so far: 0 samples, 0 late commands"
     )
+
+
+def test_viewers_with_no_run_going_exit_1_as_operators_do(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    import socket
+
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path))
+    with socket.socket() as s:  # a port nothing listens on once closed
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    result = CliRunner().invoke(app, ["status", "--connect", f"tcp/127.0.0.1:{port}"])
+    assert result.exit_code == 1
+    assert f"no lab hub for viewers at tcp/127.0.0.1:{port} (is a run going?" in result.output
