@@ -187,16 +187,13 @@ def up(
     if json_out:
         sys.stdout.write(json.dumps(out.as_dict()) + "\n")
         return out.exit_code
-    from lab.cli.tables import loop_lines, print_run
+    from lab.cli.tables import loop_lines, print_run, recorded_line
 
     print_run(out.run)
     for line in loop_lines(out.loop):
         typer.echo(line)
     if out.record:
-        drops = sum(out.drops.values())
-        files = out.segments
-        where = files[0] if len(files) == 1 else f"{out.record} in {len(files)} segments"
-        typer.echo(f"recorded {where} ({drops} samples missing across topics)")
+        typer.echo(recorded_line(out.record, out.segments, sum(out.drops.values())))
     for fault in out.faults:
         typer.echo(f"lab: {fault}", err=True)
     if out.degraded:

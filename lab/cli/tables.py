@@ -96,6 +96,12 @@ def loop_lines(loop: Mapping[str, Any]) -> list[str]:
     return lines
 
 
+def recorded_line(record: str, segments: list[str], drops: int) -> str:
+    """`lab up`'s line on its recording: the file (or its segments) and the samples missing."""
+    where = segments[0] if len(segments) == 1 else f"{record} in {len(segments)} segments"
+    return f"recorded {where} ({drops} samples missing across topics)"
+
+
 def loop_so_far(progress: Mapping[str, Any]) -> str:
     """The device's latest ``progress`` event as `lab status` prints it."""
     samples, late = progress.get("samples") or 0, progress.get("late_commands") or 0
