@@ -132,7 +132,7 @@ def compare(
         run = runner_for(path)
         for c in tuned_controllers(path):
             extra[f"{LABELS[c]} {path.stem}"] = run(c)
-    return compare_runs(runner, trajectory, mode, Path(out_dir), extra)
+    return compare_runs(runner, trajectory, mode, Path(out_dir), extra, shortened=duration)
 
 
 def tuned_controllers(path: Path) -> list[str]:
@@ -182,7 +182,7 @@ def _table(metrics: dict[str, pd.DataFrame], paper: bool) -> pd.DataFrame:
     return pd.DataFrame(cols, index)
 
 
-def _cell(v: float, metric: str, column: str) -> str | None:
+def cell(v: float, metric: str, column: str) -> str | None:
     """Ours to 3 decimals (percentages to 1), the paper's as it prints them."""
     if not np.isfinite(v):
         return None
@@ -205,11 +205,14 @@ def compare_runs(
     mode: str,
     out_dir: Path,
     extra: dict[str, pd.DataFrame] | None = None,
+    *,
+    shortened: float | None = None,
 ) -> CompareResult:
     """The hook for any way of running: ``run(controller)`` gives that controller's frame
     (from ``frame_from_sim``, or ``analysis.load`` of a lockstep recording); ``extra`` adds
     frames by label (tuned runs); writes the overlaid figures and ``compare.md`` into
-    ``out_dir``.
+    ``out_dir``; ``shortened``: the run's --duration (s), which the page says the paper's
+    values are not of.
     """
     out_dir = report.out_folder(out_dir)
     frames = {c: run(c) for c in CONTROLLERS} | (extra or {})
@@ -236,7 +239,7 @@ def compare_runs(
     ]
     heads = ["joint", "metric", *table.columns]
     rows = [
-        [report.JOINT_TITLES[j], ROWS[key], *(_cell(v, key, c) for c, v in row.items())]
+        [report.JOINT_TITLES[j], ROWS[key], *(cell(v, key, c) for c, v in row.items())]
         for (j, key), row in table.iterrows()
     ]
     lines += [
@@ -245,6 +248,12 @@ def compare_runs(
         report.markdown_table(heads, rows),
         "",
     ]
+    if paper and shortened is not None:
+        lines += [
+            f"These runs are {shortened:g} s long (--duration); the paper's values are of its"
+            " whole runs, so the columns compare unlike spans.",
+            "",
+        ]
     if paper:  # (a step table's max error is the step itself: no ranking by it)
         ours, theirs = (
             _ranking(table, lambda c: LABELS[c]),
@@ -268,8 +277,9 @@ def compare_runs(
             lines += [f"### {LABELS.get(c, c)}", "", report.steps_table(s), ""]
         lines.append(report.STEPS_NOTE)
     lines += ["", "## Figures", ""]
+    said = report.captions(trajectory, list(frames))
     for name, p in drawn.items():
-        lines += [f"![{name}]({p.name})", "", report.CAPTIONS[name], ""]
+        lines += [f"![{name}]({p.name})", "", said[name], ""]
     md = out_dir / "compare.md"
     md.write_text("\n".join(lines))
     return CompareResult(trajectory, mode, frames, table, steps, [*drawn.values(), md])

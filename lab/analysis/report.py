@@ -1,10 +1,11 @@
 """Figures and a one-page markdown report of a run, headless (matplotlib's Agg canvas).
 
-The figures follow the paper's: joint angles against the reference (Figs 17-19), angle
-errors against time (Figs 20-22), the end-effector x-y path against the reference (Figs
-23-25), plus PWM duty and chamber pressures. Each plotting function takes one or more
-frames by label (as :func:`lab.analysis.load` gives them), so ``lab compare`` overlays
-controllers with the same code; a figure whose columns are missing is not drawn (None).
+The figures follow the paper's: joint angles against the reference (its Figs 17-19 for the
+steps, 20-22 for the circle), angle errors against time (Figs 20-22), the end-effector x-y
+path against the reference (Figs 23-25), plus PWM duty and chamber pressures. Each
+plotting function takes one or more frames by label (as :func:`lab.analysis.load` gives
+them), so ``lab compare`` overlays controllers with the same code; a figure whose columns
+are missing is not drawn (None).
 """
 
 from __future__ import annotations
@@ -133,7 +134,7 @@ def _plot_signal(
 
 
 def plot_joints(frames: Frames, path: Path, title: str) -> Path | None:
-    """Joint angles of each frame against the reference of the first (paper Figs 17-19)."""
+    """Joint angles of each frame against the reference of the first (paper Figs 17-22)."""
     return _plot_signal(frames, path, title, "angle [deg]", "deg", reference="ref_deg")
 
 
@@ -169,8 +170,25 @@ def plot_path(frames: Frames, path: Path, title: str) -> Path | None:
 
 
 def plot_duty(frames: Frames, path: Path, title: str) -> Path | None:
-    """PWM duty of each frame (-1..1) against time."""
-    return _plot_signal(frames, path, title, "duty [-]", "duty", linewidth=0.8)
+    """PWM duty (-1..1) against time: one run's per joint; several runs as small multiples,
+    a row per run on shared axes, so that one's chatter hides none of the others'."""
+    if len(frames) == 1:
+        return _plot_signal(frames, path, title, "duty [-1..1]", "duty", linewidth=0.8)
+    if not _has(frames, [f"{j}_duty" for j in JOINTS]):
+        return None
+    fig = Figure(figsize=(11, 2.2 * len(frames) + 1), layout="constrained")
+    grid = fig.subplots(len(frames), len(JOINTS), sharex=True, sharey=True, squeeze=False)
+    fig.suptitle(title)
+    for row, (label, df) in zip(grid, frames.items()):
+        for ax, joint in zip(row, JOINTS):
+            ax.plot(*_envelope(_time(df), df[f"{joint}_duty"].to_numpy()), linewidth=0.6)
+            ax.set_ylim(-1.05, 1.05)
+            ax.grid(True, alpha=0.3)
+            ax.set_title(f"{label}: {JOINT_TITLES[joint]}", fontsize="medium")
+        row[0].set_ylabel("duty [-1..1]")
+    for ax in grid[-1]:
+        ax.set_xlabel("time [s]")
+    return _save(fig, path)
 
 
 def plot_pressures(df: pd.DataFrame, path: Path, title: str) -> Path | None:
@@ -268,15 +286,37 @@ def figures(frames: Frames, out_dir: Path, title: str, stem: str = "") -> dict[s
 
 
 CAPTIONS = {
-    "joints": "Joint angles (encoder) against the reference, as the paper's Figs 17-19.",
-    "errors": "Angle error, reference minus encoder, as the paper's Figs 20-22.",
-    "path": "End-effector path (FK of the encoder angles) against the reference, as Figs 23-25.",
-    "duty": "PWM duty commanded by the controller.",
+    "joints": "Joint angles (encoder) against the reference.",
+    "errors": "Angle error, reference minus encoder.",
+    "path": "End-effector path (FK of the encoder angles) against the reference.",
+    "duty": "PWM duty commanded by the controller (-1..1: full voltage either way).",
     "pressures": "Cylinder chamber pressures (simulator truth).",
     "latency": "The loop's timing over the run, samples per bin (10 a decade): the "
     "state->command latency, the device's tick wake-up lateness and period (realtime), and "
     "the controller's step alone, against the device's command deadline.",
 }
+"""Each figure's caption; :func:`captions` adds the paper's figures that show the same."""
+PAPER_FIGURES = {  # (trajectory, figure): the paper's figures for PID, FPID, FN
+    ("steps", "joints"): (17, 18, 19),
+    ("circle", "joints"): (20, 21, 22),
+    ("circle", "errors"): (20, 21, 22),
+    ("circle", "path"): (23, 24, 25),
+}
+PAPER_CONTROLLERS = ("pid", "fpid", "fn")
+
+
+def captions(trajectory: str | None, controllers: Sequence[str] = ()) -> dict[str, str]:
+    """:data:`CAPTIONS`, each citing the paper's figures of ``trajectory`` that show it (for
+    ``controllers`` of the paper's three, theirs alone): Case 1 (steps) Figs 17-19, Case 2
+    (circle) Figs 20-22 and 23-25; none for another trajectory."""
+    out = dict(CAPTIONS)
+    for (case, name), numbers in PAPER_FIGURES.items():
+        if case != trajectory:
+            continue
+        shown = [n for c, n in zip(PAPER_CONTROLLERS, numbers) if c in controllers] or numbers
+        cited = f"Fig. {shown[0]}" if len(shown) == 1 else f"Figs {shown[0]}-{shown[-1]}"
+        out[name] = out[name].removesuffix(".") + f", as the paper's {cited}."
+    return out
 
 
 def write_report(
@@ -292,7 +332,9 @@ def write_report(
     ``loop``: its timing as ``lab info`` gives it, for the latency plot (with ``deadline_us``).
     """
     out_dir = out_folder(Path(out_dir))
-    drawn = figures({"encoder": df}, out_dir, title)
+    meta = metadata or {}
+    controller = str(meta.get("controller") or "run")
+    drawn = figures({controller: df}, out_dir, title)  # its trace named by what drove it
     pressures = plot_pressures(df, out_dir / "pressures.png", f"{title}: chamber pressures")
     if pressures is not None:
         drawn["pressures"] = pressures
@@ -300,9 +342,7 @@ def write_report(
     if latency is not None:
         drawn["latency"] = latency
     lines = [f"# {title}", ""]
-    facts = [
-        (k, v) for k, v in (metadata or {}).items() if isinstance(v, str | int | float) and v != ""
-    ]
+    facts = [(k, v) for k, v in meta.items() if isinstance(v, str | int | float) and v != ""]
     facts += [("samples", len(df)), ("sample time (s)", la.sample_time(df))]
     if len(df):
         facts.append(("sim time (s)", float(df.index[-1] - df.index[0])))
@@ -323,7 +363,8 @@ def write_report(
         ]
     lines += ["## Figures", ""]
     for name, p in drawn.items():
-        lines += [f"![{name}]({p.name})", "", CAPTIONS[name], ""]
+        said = captions(meta.get("trajectory"), [controller])
+        lines += [f"![{name}]({p.name})", "", said[name], ""]
     md = out_dir / "report.md"
     md.write_text("\n".join(lines))
     return [*drawn.values(), md]

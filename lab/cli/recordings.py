@@ -180,6 +180,11 @@ def compare(
         tuned_runner,
         controller or (),
     )
+    from rich.console import Console
+
+    from lab.cli.tables import comparison_table, print_whole
+
+    print_whole(Console(), comparison_table(result.table))
     for written in result.files:
         typer.echo(str(written))
 
@@ -205,7 +210,9 @@ def _lockstep_runner(
         outcome = run_up(opts, options, None, progress=False, overwrite=True)  # its own files
         if outcome.exit_code != 0:
             raise RunFailed(f"lab up --controller {controller} failed: {'; '.join(outcome.faults)}")
-        return analysis.load(record)
+        df = analysis.load(record)
+        df.attrs["model"] = opts.plan().model  # as the in-process frames carry it
+        return df
 
     return run
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 from rich.measure import Measurement
@@ -12,6 +12,9 @@ from rich.table import Table
 from lab.core import durations, host
 from lab.core.metrics import LABELS
 from lab.outcome import RunSummary
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 def metrics_table(metrics: Mapping[str, Mapping[str, float]]) -> Table:
@@ -22,6 +25,18 @@ def metrics_table(metrics: Mapping[str, Mapping[str, float]]) -> Table:
     for joint, m in metrics.items():
         table.add_row(joint, *(f"{m[k]:.3f}" for k in LABELS))
     return table
+
+
+def comparison_table(table: pd.DataFrame) -> Table:
+    """`lab compare`'s table (``lab.analysis.compare``: rows (joint, metric), a column per
+    controller, and the paper's beside them) as `lab sim` prints its metrics."""
+    from lab.analysis.compare import ROWS, cell
+
+    out = Table("joint", "metric", *map(str, table.columns))
+    for (joint, key), row in table.iterrows():
+        cells = [cell(v, key, str(c)) or "" for c, v in row.items()]
+        out.add_row(joint, ROWS[key], *cells)
+    return out
 
 
 def _factor(x: float) -> str:

@@ -119,3 +119,4 @@ def test_compare_in_lockstep_runs_each_controller(
     ]
     page = (tmp_path / "compare.md").read_text()
     assert "paper" in page.lower() and "FPID" in page
+    assert "| model | full |" in page  # as the in-process page says it

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from matplotlib.figure import Figure
 from matplotlib.image import imread
 
 from lab import analysis as la
@@ -122,6 +123,20 @@ def test_compare_on_the_circle_stands_beside_the_paper(tmp_path: Path) -> None:
     assert np.isnan(t.loc[("boom", "max_reduction_pct"), "PID"])
     page = result.files[-1].read_text()
     assert "beside the paper's" in page and "| 1.6 |" in page and "by max error: ours" in page
+    assert "These runs are 2 s long (--duration); the paper's values are of its whole" in page
+    assert "as the paper's Figs 23-25." in page and "| model | full |" in page
+
+
+def test_lab_compare_prints_its_table_as_lab_sim_prints_metrics(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from lab.cli import app
+
+    out = CliRunner().invoke(app, ["compare", "--duration", "0.5", "--out", str(tmp_path)])
+    assert out.exit_code == 0, out.output
+    head = next(line for line in out.output.splitlines() if "metric" in line)
+    assert all(c in head for c in ("joint", "PID", "PID paper", "FPID", "FN paper"))
+    assert "max |e| (deg)" in out.output and str(tmp_path / "compare.md") in out.output
 
 
 def test_compare_on_steps_shows_ours_and_the_step_responses(tmp_path: Path) -> None:
@@ -168,3 +183,45 @@ def test_the_latency_plot_draws_the_loop_s_histograms_against_the_deadline(
     assert "![latency](latency.png)" in files[-1].read_text()
     assert report.plot_latency({"cycle": {"histograms": {}}}, tmp_path / "x.png", "", None) is None
     assert report.plot_latency(None, tmp_path / "x.png", "", None) is None
+
+
+def test_captions_cite_the_paper_figures_of_the_trajectory_and_controller() -> None:
+    steps, circle = report.captions("steps", ["fpid"]), report.captions("circle", ["fn"])
+    assert steps["joints"].endswith("as the paper's Fig. 18.") and "Fig" not in steps["path"]
+    assert circle["joints"].endswith("Fig. 22.") and circle["path"].endswith("Fig. 25.")
+    assert report.captions("circle", ["pid", "fpid", "fn"])["errors"].endswith("Figs 20-22.")
+    assert report.captions("circle", ["mine"])["path"].endswith("Figs 23-25.")
+    assert "Fig" not in " ".join(report.captions("prbs", ["pid"]).values())
+
+
+def test_a_run_report_names_its_traces_by_the_controller(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    df = sim("pid", "circle", 0.5, model="reduced")
+    drawn: dict[str, list[str]] = {}
+    save = report._save
+
+    def keep(fig: Figure, path: Path) -> Path:  # what each figure's first panel shows
+        drawn[path.stem] = fig.axes[0].get_legend_handles_labels()[1]
+        return save(fig, path)
+
+    monkeypatch.setattr(report, "_save", keep)
+    meta = {"controller": "pid", "trajectory": "circle"}
+    page = report.write_report(df, tmp_path, "PID", meta)[-1].read_text()
+    assert "Joint angles (encoder) against the reference, as the paper's Fig. 20." in page
+    assert drawn["duty"] == ["pid"] and drawn["joints"] == ["reference", "pid"]
+
+
+def test_the_duty_of_several_runs_is_drawn_a_run_a_row_on_shared_axes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    frames = {c: sim(c, "circle", 0.3, model="reduced") for c in ("pid", "fn")}
+    shown: list[Figure] = []
+    save = report._save
+    monkeypatch.setattr(report, "_save", lambda fig, path: shown.append(fig) or save(fig, path))
+    assert report.plot_duty(frames, tmp_path / "duty.png", "duty") is not None
+    (fig,) = shown
+    titles = [ax.get_title() for ax in fig.axes]
+    assert titles == ["pid: joint 1 (boom)", "pid: joint 2 (arm)", "fn: joint 1 (boom)",
+                      "fn: joint 2 (arm)"]  # fmt: skip
+    assert all(ax.get_ylim() == (-1.05, 1.05) and len(ax.lines) == 1 for ax in fig.axes)
