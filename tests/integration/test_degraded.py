@@ -51,11 +51,14 @@ def test_a_run_that_missed_its_deadlines_is_reported_degraded(
 ) -> None:
     path = tmp_path / "stalling.py"
     path.write_text(STALLING)
+    config = tmp_path / "patient.toml"  # its stalls never hand the run to the fallback
+    config.write_text("[run]\nstep_budget = 1000.0\n")
 
     def up(*args: str) -> list[str]:
         endpoint = f"tcp/127.0.0.1:{free_port('127.0.0.1')}"
         argv = [sys.executable, "-m", "lab", "up", "--rig", rig, "--listen", endpoint]
-        return [*argv, "-c", f"{path}:Stalling", "--duration", "3", *args]
+        argv += ["--config", str(config), "-c", f"{path}:Stalling", "--duration", "3"]
+        return [*argv, *args]
 
     child = children.run(up("--no-record", "--json"))
     line = child.expect("{", RUN_TIMEOUT_S)
