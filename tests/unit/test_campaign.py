@@ -259,3 +259,15 @@ def test_anyones_controller_and_plant_are_axis_values_as_built_ins_are(tmp_path:
     assert [x["controller"] for x in rows] == ["pid", controller]
     assert {x["plant"] for x in rows} == {"dc_motor"} and all(x["failed"] == "" for x in rows)
     assert all(np.isfinite(x["arm_rms_error_deg"]) for x in rows)
+
+
+def test_the_readmes_campaign_file_loads_as_written(tmp_path: Path) -> None:
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    section = readme[readme.index("## Campaigns") :]
+    block = section[section.index("```toml\n") + len("```toml\n") :]
+    (tmp_path / "base.toml").write_text("")  # the base config it names, beside it
+    c = spec.load(write(tmp_path, block[: block.index("```")], "readme.toml"))
+    assert len(c.runs) == 4 * 2 * 2 * 2 * 50 and c.reference == "fn"
+    assert {r.labels["controller"] for r in c.runs} == {"pid", "fpid", "fn", "pid-tuned"}
+    tuned = next(r for r in c.runs if r.labels["controller"] == "pid-tuned")
+    assert tuned.controller == "pid" and tuned.parameters == {"kp_v_per_deg": 13.46}
