@@ -54,6 +54,64 @@ Distribution = Literal["uniform", "normal"]
 
 
 @dataclass(frozen=True, slots=True)
+class _Head:
+    """The ``[campaign]`` table."""
+
+    seed: int = 0
+    repetitions: int = 1
+    config: str = ""  # beside the campaign file; "": none
+    reference: str = ""  # "": the first controller of the axis
+
+    def __post_init__(self) -> None:
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
+        if self.repetitions < 1:
+            raise ValueError(f"repetitions must be >= 1, got {self.repetitions}")
+
+
+@dataclass(frozen=True, slots=True)
+class _Spread:
+    """One ``[draws.parameters]`` entry: a distribution and one of its spreads."""
+
+    distribution: Distribution
+    relative: float | None = None
+    absolute: float | None = None
+
+    def __post_init__(self) -> None:
+        spreads = (("relative", self.relative), ("absolute", self.absolute))
+        given = [(k, v) for k, v in spreads if v is not None]
+        if len(given) != 1:
+            raise ValueError("give one of relative or absolute")
+        name, spread = given[0]
+        if not (math.isfinite(spread) and spread > 0):
+            raise ValueError(f"{name}: expected a number > 0, got {spread!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class _Draws:
+    """The ``[draws]`` table."""
+
+    count: int = 0
+    parameters: Mapping[str, _Spread] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.count < 0:
+            raise ValueError(f"count must be >= 0, got {self.count}")
+        if bool(self.count) != bool(self.parameters):
+            raise ValueError("a count > 0 needs [draws.parameters], and they need a count")
+
+
+@dataclass(frozen=True, slots=True)
+class _File:
+    """A campaign file's tables, their keys and types checked (``config.build``)."""
+
+    campaign: _Head = field(default_factory=_Head)
+    axes: Mapping[str, Any] = field(default_factory=dict)
+    draws: _Draws = field(default_factory=_Draws)
+    variants: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
 class Draw:
     """A distribution over one numeric ``[rig]`` key: its spread is relative (a fraction of
     the nominal value) or absolute (in the key's unit)."""
@@ -136,22 +194,15 @@ def load(path: Path) -> Campaign:
 
 
 def _campaign(path: Path, data: dict[str, Any]) -> Campaign:
-    _known(data, "", ("campaign", "axes", "draws", "variants"))
-    head = _table(data, "campaign")
-    _known(head, "campaign", ("seed", "repetitions", "config", "reference"))
-    seed, reps = head.get("seed", 0), head.get("repetitions", 1)
-    if not _integer(seed) or seed < 0:
-        raise ConfigError(f"campaign.seed: expected an integer >= 0, got {seed!r}")
-    if not _integer(reps) or reps < 1:
-        raise ConfigError(f"campaign.repetitions: expected an integer >= 1, got {reps!r}")
-    base: dict[str, Any] = {}
-    if "config" in head:
-        base = config.read_toml(path.parent / _string(head["config"], "campaign.config"))
+    tables = config.build(_File, data, "")
+    head = tables.campaign
+    seed, reps = head.seed, head.repetitions
+    base = config.read_toml(path.parent / head.config) if head.config else {}
     nominal = config.raw(None, base)
-    variants = _variants(_table(data, "variants"))
-    axes = _axes(_table(data, "axes"), nominal)
-    draws, count = _draws(_table(data, "draws"), nominal)
-    reference = head.get("reference", axes["controller"][0])
+    variants = _variants(tables.variants)
+    axes = _axes(tables.axes, nominal)
+    draws, count = _draws(tables.draws, nominal), tables.draws.count
+    reference = head.reference or axes["controller"][0]
     if reference not in axes["controller"]:
         raise ConfigError(f"campaign.reference: {reference!r} is not on the controller axis")
     drawn = {d.key: d.values(_value(nominal, d.key), count, seed) for d in draws}
@@ -239,35 +290,18 @@ def _axes(table: Mapping[str, Any], nominal: Mapping[str, Any]) -> dict[str, tup
     return axes
 
 
-def _draws(table: Mapping[str, Any], nominal: Mapping[str, Any]) -> tuple[tuple[Draw, ...], int]:
-    _known(table, "draws", ("count", "parameters"))
-    count = table.get("count", 0)
-    if not _integer(count) or count < 0:
-        raise ConfigError(f"draws.count: expected an integer >= 0, got {count!r}")
-    parameters = _table(table, "parameters", "draws.parameters")
-    if bool(count) != bool(parameters):
-        raise ConfigError("draws: a count > 0 needs [draws.parameters], and they need a count")
+def _draws(table: _Draws, nominal: Mapping[str, Any]) -> tuple[Draw, ...]:
     draws = []
-    for key, spec in parameters.items():
+    for key, spec in table.parameters.items():
         where = f"draws.parameters.{key}"
         if not key.startswith("rig."):
             raise ConfigError(f"{where}: only [rig] keys are drawn")
         if not _number(_value(nominal, key, where)):
             raise ConfigError(f"{where}: not a number in the configuration")
-        if not isinstance(spec, Mapping):
-            raise ConfigError(f"{where}: expected a table {{ distribution, relative | absolute }}")
-        _known(spec, where, ("distribution", "relative", "absolute"))
-        kind = spec.get("distribution")
-        if kind not in ("uniform", "normal"):
-            raise ConfigError(f"{where}.distribution: {kind!r} is not 'uniform' or 'normal'")
-        widths = [k for k in ("relative", "absolute") if k in spec]
-        if len(widths) != 1:
-            raise ConfigError(f"{where}: give one of relative or absolute")
-        spread = spec[widths[0]]
-        if not _number(spread) or not math.isfinite(spread) or spread <= 0:
-            raise ConfigError(f"{where}.{widths[0]}: expected a number > 0, got {spread!r}")
-        draws.append(Draw(key, kind, float(spread), widths[0] == "relative"))
-    return tuple(draws), count
+        spread = spec.relative if spec.relative is not None else spec.absolute
+        assert spread is not None  # _Spread holds one
+        draws.append(Draw(key, spec.distribution, spread, spec.relative is not None))
+    return tuple(draws)
 
 
 def _variants(table: Mapping[str, Any]) -> dict[str, tuple[str, dict[str, Any]]]:
@@ -299,28 +333,10 @@ def _nested(key: str, value: Any) -> dict[str, Any]:
     return out
 
 
-def _table(data: Mapping[str, Any], key: str, where: str | None = None) -> Mapping[str, Any]:
-    value = data.get(key, {})
-    if not isinstance(value, Mapping):
-        raise ConfigError(f"{where or key}: expected a table")
-    return value
-
-
-def _known(table: Mapping[str, Any], where: str, keys: tuple[str, ...]) -> None:
-    for k in table:
-        if k not in keys:
-            at = f"{where}.{k}" if where else k
-            raise ConfigError(f"{at}: unknown key (known: {', '.join(keys)})")
-
-
 def _string(value: Any, where: str) -> str:
     if not isinstance(value, str) or not value:
         raise ConfigError(f"{where}: expected a string, got {value!r}")
     return value
-
-
-def _integer(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def _number(value: Any) -> bool:
