@@ -5,10 +5,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from lab.core.host import HIGH_STEAL
 from lab.core.metrics import JointMetrics
+
+if TYPE_CHECKING:
+    from lab.config import RunConfig
 
 ESTOP_EXIT = 3  # the exit code of a run ended by an e-stop (a failed run still says 1)
 
@@ -107,7 +110,7 @@ class UpOutcome:
         return out
 
 
-def degraded(mode: str, loop: Mapping[str, Any], watchdogs: int, run: Any) -> list[str]:
+def degraded(mode: str, loop: Mapping[str, Any], watchdogs: int, run: RunConfig) -> list[str]:
     """Why a realtime run's figures are not representative: more late commands than ``run``'s
     (the [run] table's) ``degraded_late_share``, any of ``watchdogs`` (the device's watchdog
     events), or a host that stole CPU time (``loop``: ``lab.core.durations.loop``)."""

@@ -23,7 +23,6 @@ the field offsets of ``messages.dtype``, into the frame's one float64 block
 from __future__ import annotations
 
 import dataclasses
-import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -35,7 +34,7 @@ from lab.core import JOINTS
 from lab.core import messages as msgs
 from lab.core.kinematics import fk
 from lab.core.loop import SimResult
-from lab.core.units import DEG_PER_RAD, RPM_PER_RAD_S
+from lab.core.units import DEG_PER_RAD, RPM_PER_RAD_S, name_suffix
 from lab.recording import arrays as ma
 
 _STATE, _TRUTH, _REF = msgs.RigState.SUFFIX, msgs.RigTruth.SUFFIX, msgs.Reference.SUFFIX
@@ -51,7 +50,7 @@ def in_frame(suffix: str) -> bool:
 
 def term_column(joint: str, name: str, unit: str) -> str:
     """The frame column of a telemetry term: ``boom_p_v`` (p in V), ``arm_w1`` (no unit)."""
-    tail = re.sub(r"[^0-9a-z]+", "_", unit.lower()).strip("_")
+    tail = name_suffix(unit)
     return f"{joint}_{name}_{tail}" if tail else f"{joint}_{name}"
 
 

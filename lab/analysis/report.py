@@ -362,8 +362,8 @@ def write_report(
             "",
         ]
     lines += ["## Figures", ""]
+    said = captions(meta.get("trajectory"), [controller])
     for name, p in drawn.items():
-        said = captions(meta.get("trajectory"), [controller])
         lines += [f"![{name}]({p.name})", "", said[name], ""]
     md = out_dir / "report.md"
     md.write_text("\n".join(lines))

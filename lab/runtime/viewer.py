@@ -30,6 +30,7 @@ from lab import bus
 from lab.config import load_section
 from lab.core import messages as msgs
 from lab.core.control import NAME
+from lab.core.units import name_suffix
 from lab.errors import BusError, ConfigError, LabError, MessageError
 from lab.plugins import available
 
@@ -125,7 +126,7 @@ def _named(f: dataclasses.Field[Any]) -> str:
     unit = f.metadata.get("unit", "").split(",")[0].strip()
     if not re.fullmatch(r"[A-Za-z][A-Za-z0-9/]*", unit):
         return f.name
-    return f"{f.name}_{re.sub(r'[^0-9a-z]+', '_', unit.lower())}"
+    return f"{f.name}_{name_suffix(unit)}"
 
 
 def columns(cls: type[msgs.Message]) -> list[str]:
