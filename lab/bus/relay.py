@@ -18,10 +18,8 @@ access policy drops every put, query reply, queryable and token its links send.
 
 from __future__ import annotations
 
-import queue
 import threading
 from collections.abc import Mapping
-from typing import Any
 
 import zenoh
 
@@ -70,48 +68,35 @@ class Relay(Closing):
     ) -> None:
         self._bus, self._public, self._schemas = bus, public, schemas
         self._everything = f"{NAMESPACE}/**"
+        self._lock = threading.Lock()
         self._samples: zenoh.Subscriber | None = None
         self._thread: threading.Thread | None = None
         self._tokens: dict[str, zenoh.LivelinessToken] = {}
         self._served: dict[str, zenoh.Queryable] = {}  # by rig
-        # zenoh's callbacks only queue what happened; one thread declares and undeclares, so
-        # no callback waits on a declaration (which may wait on another session's callback)
-        self._changes: queue.SimpleQueue[tuple[str, Any] | None] = queue.SimpleQueue()
-        self._control = threading.Thread(target=self._apply, name="relay-control", daemon=True)
-        self._control.start()
+        self._closed = False
         self._alive = bus.liveliness().declare_subscriber(
-            f"{NAMESPACE}/*/{ALIVE_PREFIX}*",
-            lambda sample: self._changes.put(("token", (str(sample.key_expr), sample.kind))),
-            history=True,
+            f"{NAMESPACE}/*/{ALIVE_PREFIX}*", self._on_token, history=True
         )
         # A publisher on the namespace's wildcard, never put on: its matching status says
         # whether a viewer subscribes to anything.
         self._watch = public.declare_publisher(self._everything)
-        self._listener = self._watch.declare_matching_listener(
-            lambda status: self._changes.put(("matching", status.matching))
-        )
-        self._changes.put(("matching", self._watch.matching_status.matching))
+        self._listener = self._watch.declare_matching_listener(self._on_matching)
+        self._on_matching(self._watch.matching_status)
 
-    def _apply(self) -> None:
-        """Carry out the queued changes, in order, until :meth:`close` queues None."""
-        while (change := self._changes.get()) is not None:
-            what, value = change
-            if what == "matching":
-                self._on_matching(value)
-            else:
-                self._on_token(*value)
-
-    def _on_matching(self, matching: bool) -> None:
-        if matching and self._samples is None:
-            self._samples = self._bus.declare_subscriber(
-                self._everything, zenoh.handlers.RingChannel(QUEUE)
-            )
-            self._thread = threading.Thread(
-                target=self._forward, args=(self._samples,), name="relay", daemon=True
-            )
-            self._thread.start()
-        elif not matching and self._samples is not None:
-            self._stop_forwarding()
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            if status.matching and self._samples is None:
+                self._samples = self._bus.declare_subscriber(
+                    self._everything, zenoh.handlers.RingChannel(QUEUE)
+                )
+                self._thread = threading.Thread(
+                    target=self._forward, args=(self._samples,), name="relay", daemon=True
+                )
+                self._thread.start()
+            elif not status.matching and self._samples is not None:
+                self._stop_forwarding()
 
     def _stop_forwarding(self) -> None:
         """Undeclare the subscriber, which ends the thread's iteration, and wait for it."""
@@ -140,25 +125,30 @@ class Relay(Closing):
         for pub in publishers.values():
             pub.undeclare()
 
-    def _on_token(self, key: str, kind: zenoh.SampleKind) -> None:
-        if kind == zenoh.SampleKind.PUT and key not in self._tokens:
-            rig = key.split("/")[1]
-            if rig not in self._served:  # before the token: alive means it answers
-                self._served[rig] = serve_schemas(self._public, rig, self._schemas)
-            self._tokens[key] = self._public.liveliness().declare_token(key)
-        elif kind == zenoh.SampleKind.DELETE and key in self._tokens:
-            self._tokens.pop(key).undeclare()
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        with self._lock:
+            if self._closed:
+                return
+            if sample.kind == zenoh.SampleKind.PUT and key not in self._tokens:
+                rig = key.split("/")[1]
+                if rig not in self._served:  # before the token: alive means it answers
+                    self._served[rig] = serve_schemas(self._public, rig, self._schemas)
+                self._tokens[key] = self._public.liveliness().declare_token(key)
+            elif sample.kind == zenoh.SampleKind.DELETE and key in self._tokens:
+                self._tokens.pop(key).undeclare()
 
     def close(self) -> None:
         """Stop relaying (idempotent); the sessions stay open."""
-        if not self._control.is_alive():
-            return
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            if self._samples is not None:
+                self._stop_forwarding()
+            tokens, self._tokens = list(self._tokens.values()), {}
+            served, self._served = list(self._served.values()), {}
         self._listener.undeclare()
         self._alive.undeclare()
-        self._changes.put(None)  # after the last change the callbacks may have queued
-        self._control.join()
-        if self._samples is not None:
-            self._stop_forwarding()
-        for entity in (*self._tokens.values(), *self._served.values(), self._watch):
+        for entity in (*tokens, *served, self._watch):
             entity.undeclare()
-        self._tokens, self._served = {}, {}
