@@ -19,7 +19,7 @@ from typing import Any
 import typer
 from typer.core import TyperGroup
 
-from lab.cli import campaign, fieldbus, model, plugins, recordings, run, security, view
+from lab.cli import campaign, fieldbus, helptext, model, plugins, recordings, run, security, view
 from lab.errors import LabError
 
 __all__ = ["INTERRUPTED", "app", "main"]
@@ -34,10 +34,12 @@ class _Group(TyperGroup):
         self, args: list[str] | None = None, *rest: Any, standalone_mode: bool = True, **kwargs: Any
     ) -> Any:
         args = _optional_values(sys.argv[1:] if args is None else list(args))
+        helptext.tidy(self)
         try:
             rv = super().main(args, *rest, standalone_mode=False, **kwargs)
         except typer.TyperException as exc:  # usage errors: bad option, value or command
-            typer.echo(f"lab: {exc.format_message()}", err=True)
+            message = exc.format_message().replace("Value error, ", "")  # typer's pydantic
+            typer.echo(f"lab: {message}", err=True)
             sys.exit(getattr(exc, "exit_code", 2))
         except LabError as exc:
             typer.echo(f"lab: {exc}", err=True)

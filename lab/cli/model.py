@@ -69,7 +69,7 @@ def identify(
         str | None,
         typer.Option(
             "--params",
-            help="Comma-separated keys to fit (\\[rig.reduced] per joint, \\[rig.mmp] for full).",
+            help="Comma-separated keys to fit ([rig.reduced] per joint, [rig.mmp] for full).",
             show_default=False,
         ),
     ] = None,

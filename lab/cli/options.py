@@ -46,7 +46,7 @@ TrajectoryOpt = Annotated[
 ModelOpt = Annotated[
     ModelName | None,
     typer.Option(
-        "--model", help="Simulated excavator's model (default \\[rig] model).", show_default=False
+        "--model", help="Simulated excavator's model (default [rig] model).", show_default=False
     ),
 ]
 PlantOpt = Annotated[
@@ -54,7 +54,7 @@ PlantOpt = Annotated[
     typer.Option(
         "--plant",
         help="What the device drives: a name (lab plants lists them), FILE.py:Class or "
-        "package.module:Class (default \\[rig] plant: excavator).",
+        "package.module:Class (default [rig] plant: excavator).",
         show_default=False,
     ),
 ]
@@ -98,7 +98,7 @@ CompressionOpt = Annotated[
     Compression | None,
     typer.Option(
         "--compression",
-        help="Chunk compression (default \\[record] compression: zstd).",
+        help="Chunk compression (default [record] compression: zstd).",
         show_default=False,
     ),
 ]

@@ -101,7 +101,9 @@ def up(
     record: Annotated[
         Path | None,
         typer.Option(
-            "--record", help="MCAP file (default recordings/<time>-<controller>-<trajectory>.mcap)."
+            "--record",
+            help="MCAP file (default: a new file in recordings/, named by time, controller and "
+            "trajectory).",
         ),
     ] = None,
     no_record: Annotated[bool, typer.Option("--no-record", help="Run without a recorder.")] = False,
@@ -115,7 +117,8 @@ def up(
         list[DaemonName] | None,
         typer.Option(
             "--restart",
-            help="Restart this daemon if it dies (only recorder: into the next segment).",
+            metavar="DAEMON",
+            help="Restart this daemon if it dies; only recorder can be, into the next segment.",
             show_default=False,
         ),
     ] = None,
@@ -234,7 +237,12 @@ def daemon(
     listen: ListenOpt = None,
     connect: ConnectOpt = None,
     expect: Annotated[
-        str, typer.Option("--expect", help="The daemons of the run, comma-separated.")
+        str,
+        typer.Option(
+            "--expect",
+            help=f"The daemons of the run, comma-separated (default: {', '.join(DAEMONS)}).",
+            show_default=False,
+        ),
     ] = ",".join(DAEMONS),
 ) -> int:
     """Run one daemon alone (lab up starts these); it joins the configured hub or --connect."""

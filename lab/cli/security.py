@@ -19,7 +19,7 @@ def certificates(
     ],
     config: ConfigOpt = None,
 ) -> None:
-    """Make the rig's TLS CA and certificate with openssl, and print the \\[bus.tls] table that
+    """Make the rig's TLS CA and certificate with openssl, and print the [bus.tls] table that
     uses them. Copy rig.pem, rig.key and ca.pem to each host of the rig; ca.key signs them."""
     from lab.bus.certificates import make
     from lab.bus.config import BusConfig

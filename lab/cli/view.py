@@ -234,9 +234,7 @@ def _bus(
 @params.command("save")
 def _save(
     ctx: typer.Context,
-    path: Annotated[
-        Path, typer.Argument(help="TOML file to write (\\[controllers.<name>] tables).")
-    ],
+    path: Annotated[Path, typer.Argument(help="TOML file to write ([controllers.<name>] tables).")],
     rig: RigOpt = None,
     connect: ConnectOpt = None,
     config: ConfigOpt = None,
@@ -258,12 +256,12 @@ def _save(
 @params.command("load")
 def _load(
     ctx: typer.Context,
-    path: Annotated[Path, typer.Argument(help="TOML file with \\[controllers.<name>] tables.")],
+    path: Annotated[Path, typer.Argument(help="TOML file with [controllers.<name>] tables.")],
     rig: RigOpt = None,
     connect: ConnectOpt = None,
     config: ConfigOpt = None,
 ) -> None:
-    """Apply a file's \\[controllers.<name>] tables to the running controllers at one sample."""
+    """Apply a file's [controllers.<name>] tables to the running controllers at one sample."""
     from lab import config as lab_config
     from lab.runtime import viewer
 
