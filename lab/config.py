@@ -227,17 +227,36 @@ class RunConfig:
 
 
 @dataclass_frozen
+class TriggerConfig:
+    """``[record.triggers]``: record only windows around the samples where one of ``when``
+    held (lab.core.triggers), from ``pre_s`` before to ``post_s`` after; none: the whole run."""
+
+    when: tuple[str, ...]  # event kinds or conditions on lab.load's columns
+    pre_s: float  # s kept before each trigger
+    post_s: float  # s kept after it
+
+    def __post_init__(self) -> None:
+        if not (self.pre_s >= 0 and self.post_s >= 0):
+            raise ValueError(f"pre_s and post_s must be >= 0, got {self.pre_s}, {self.post_s}")
+
+
+@dataclass_frozen
 class RecordConfig:
-    """How the recorder writes: chunk compression, segments, and restarts by `lab up`."""
+    """How the recorder writes: chunk compression, segments, restarts by `lab up`, the
+    seconds it holds for `lab snapshot`, and triggers."""
 
     compression: Literal["zstd", "lz4", "none"]
     split_size_mb: float  # a new segment once the file holds this many MB (1e6 bytes); 0: never
     split_duration_s: float  # a new segment after this many s of log time; 0: never
     restart: tuple[str, ...]  # daemons lab up restarts when they die: only "recorder" can be
+    ring_s: float  # the newest seconds of the bus the recorder holds for lab snapshot
+    triggers: TriggerConfig
 
     def __post_init__(self) -> None:
         if not (self.split_size_mb >= 0 and self.split_duration_s >= 0):
             raise ValueError("split_size_mb and split_duration_s must be >= 0")
+        if not self.ring_s > 0:
+            raise ValueError(f"ring_s must be > 0, got {self.ring_s}")
         if set(self.restart) - {"recorder"}:
             raise ValueError(f"restart: only the recorder can be restarted, not {self.restart}")
 

@@ -35,12 +35,14 @@ from lab import bus
 from lab.core import messages as msgs
 from lab.core.drain import Drain
 from lab.recording import recover_unfinished
+from lab.recording.capture import Held, sample_of, write_snapshot
 from lab.recording.options import RecordOptions
 from lab.runtime.daemon import COMMAND_LINE_ENV, GO, RUN_ID_ENV, Daemon, Stopped
 
 DRAIN_S = 1.0  # after the last loop sample or a stop, how long samples may still trickle in
 BATCH_S = 0.01  # the recorder wakes this often and writes what came, not once per message
 LOSSLESS = (msgs.RigState, msgs.Command, msgs.Reference)
+SNAPSHOT = "recorder/snapshot"  # the key (under lab/<rig>/) the recorder answers snapshots on
 STANDBY_SAMPLES = 1 << 16  # a standby's ring: the newest samples of the bus, ~10 s of a run
 STANDBY_POLL_S = 0.05  # how often a standby looks for its cue (or a stop)
 _OWN_RUN_ID = uuid.uuid4().hex[:16]  # a recorder started alone: the run is its own
@@ -98,20 +100,20 @@ def run(d: Daemon, options: RecordOptions, *, standby: bool = False) -> None:
     seen = {(r.key, r.payload) for r in held}
     for fixed in recover_unfinished(path.parent):
         d.emit(msgs.EventKind.RECOVERED, path=str(fixed))
-    writer = options.writer()
+    plan = d.run.plan
+    writer = options.writer(plan)
     events_key = msgs.key(msgs.Event, d.rig)
     drain = Drain(DRAIN_S, [msgs.key(c, d.rig) for c in LOSSLESS])
+    ring = Held(round(plan.config.record.ring_s / plan.dt), msgs.key(msgs.RigState, d.rig))
+    requests = bus.Requests(d.session, msgs.rig_key(d.rig, SNAPSHOT))
 
     def on_finished(event: msgs.Event) -> None:
         if event.daemon == "device":
             drain.finished(event.sample)
 
-    def lasts() -> dict[str, int | None]:
-        return {k: t.last for k, t in writer.stats.topics.items()}
-
     d.handlers[msgs.EventKind.FINISHED] = on_finished
     try:
-        writer.start(run_metadata(d), d.run.plan.config_path, time_ns=time.time_ns())
+        writer.start(run_metadata(d), plan.config_path, time_ns=time.time_ns())
         d.ready()
         while True:
             if held:
@@ -121,14 +123,19 @@ def run(d: Daemon, options: RecordOptions, *, standby: bool = False) -> None:
                 batch = _unseen(tap.take(), seen) if seen else tap.take()
             for r in batch:
                 writer.write(r.key, r.payload, r.received_ns, r.sent_ns, r.seq)
+                ring.add(r, sample_of(r.key, r.payload, r.seq))
+            ring.trim()
             writer.maybe_flush(time.time_ns())
+            for request in requests.take():
+                _snapshot(d, options, ring, request)
             d.poll_events()
             now = time.monotonic_ns()
-            drain.update(now, d.stop.is_set(), lasts)
+            drain.update(now, d.stop.is_set(), lambda: ring.newest)
             if drain.over(now, len(batch)):
                 break
     finally:
         tap.close()
+        requests.close()
         summary = writer.close()  # after a failed write: the counters, nothing written
         d.emit(
             msgs.EventKind.RECORDED,
@@ -136,4 +143,28 @@ def run(d: Daemon, options: RecordOptions, *, standby: bool = False) -> None:
             segments=[str(p) for p in getattr(writer, "paths", [path])],
             drops={k: t.missing for k, t in summary.topics.items() if k != events_key},
             counts={k: t.count for k, t in summary.topics.items()},
+            **({"windows": len(writer.paths)} if options.triggers else {}),
         )
+
+
+def _snapshot(d: Daemon, options: RecordOptions, ring: Held, request: bus.Request) -> None:
+    """Answer a `lab snapshot`: the newest samples it asks for (JSON ``{"seconds": S}``),
+    as held, in an MCAP file; a ``snapshot`` event says which."""
+    try:
+        seconds = float(json.loads(request.payload)["seconds"])
+        if not seconds > 0:
+            raise ValueError
+    except (ValueError, KeyError, TypeError):
+        request.fail('a snapshot request is JSON {"seconds": S}, S > 0')
+        return
+    span, messages = ring.last(round(seconds / d.run.plan.dt))
+    if not span:
+        request.fail(f"the recorder of rig {d.rig!r} holds no samples yet")
+        return
+    data = write_snapshot(
+        span, messages, run_metadata(d), d.run.plan.config_path, options.compression
+    )
+    request.reply(data)
+    d.emit(
+        msgs.EventKind.SNAPSHOT, span.stop - 1, first=span.start, samples=len(span), bytes=len(data)
+    )

@@ -57,6 +57,15 @@ class RunPlan:
         """A fresh plant of the run, unconfigured."""
         return self.plant.make(self.config.rig)
 
+    def topics(self) -> tuple[str, ...]:
+        """The suffixes of the run's per-sample topics: state, reference, command, truth (a
+        plant with truth), and each controller's telemetry."""
+        truth = (msgs.RigTruth.SUFFIX,) if self.plant.found.cls.has_truth else ()
+        fixed = (msgs.RigState.SUFFIX, msgs.Reference.SUFFIX, msgs.Command.SUFFIX, *truth)
+        return fixed + tuple(
+            msgs.telemetry_of(c.found.cls).SUFFIX for c in self.controllers.values()
+        )
+
     def require_simulated(self, what: str) -> None:
         """ConfigError unless the run's plant is simulated: ``what`` (lockstep, lab sim) waits
         for each command, and only a simulator's time can."""

@@ -23,7 +23,7 @@ the field offsets of ``messages.dtype``, into the frame's one float64 block
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -46,6 +46,36 @@ FRAME_TOPICS = (_STATE, _REF, _TRUTH, _CMD)
 def in_frame(suffix: str) -> bool:
     """Whether a frame joins the topic of ``suffix``: one of FRAME_TOPICS or a telemetry."""
     return suffix in FRAME_TOPICS or suffix.startswith(msgs.TELEMETRY)
+
+
+def frame_columns(suffixes: Iterable[str]) -> dict[str, frozenset[str]]:
+    """The columns of a frame of the topics ``suffixes`` (those a frame joins), each with
+    the topics it is read from: one for most, any of several for a telemetry term more than
+    one controller declares, all of them for a derived column (``{j}_err_deg``: state and
+    reference)."""
+    given = [s for s in suffixes if in_frame(s) and s in msgs.REGISTRY]
+    out: dict[str, frozenset[str]] = {"sample": frozenset()}
+    for suffix in given:
+        for name in _plan([suffix]).names:
+            out[name] = out.get(name, frozenset()) | {suffix}
+    for name, needs in _DERIVED:
+        if all(n in given for n in needs):
+            for joint_name in [name.format(j=j) for j in JOINTS] if "{j}" in name else [name]:
+                out[joint_name] = frozenset(needs)
+    return out
+
+
+def frame_of_payloads(
+    payloads: Mapping[str, Sequence[bytes]], dt: float, links: tuple[float, float]
+) -> pd.DataFrame:
+    """The frame of payloads as they came off the bus, by topic suffix (each a frame's topic,
+    every payload well formed): a recorder's batch."""
+    tables = {
+        s: ma.Payloads((np.frombuffer(b"".join(p), np.uint8).reshape(len(p), -1),))
+        for s, p in payloads.items()
+        if p
+    }
+    return frame(tables, dt, links)
 
 
 def term_column(joint: str, name: str, unit: str) -> str:

@@ -28,6 +28,7 @@ if TYPE_CHECKING:
     )
     from lab.bus.presence import Presence, alive, declare_alive
     from lab.bus.relay import Hub, Relay
+    from lab.bus.requests import Request, Requests, ask
     from lab.bus.schemas import fetch_schemas, serve_schemas
     from lab.bus.session import intersects, key_expr, open_session, zenoh_config
     from lab.bus.subscribers import Fifo, Flow, Latest, Publisher, Received, Tap
@@ -42,9 +43,12 @@ __all__ = [
     "Publisher",
     "Received",
     "Relay",
+    "Request",
+    "Requests",
     "Tap",
     "TlsConfig",
     "alive",
+    "ask",
     "check_endpoint",
     "check_name",
     "declare_alive",
@@ -68,6 +72,7 @@ _MODULES = (
     "presence",
     "schemas",
     "relay",
+    "requests",
 )  # zenoh-free one first
 
 

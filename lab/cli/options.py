@@ -118,6 +118,32 @@ SplitDurationOpt = Annotated[
         show_default=False,
     ),
 ]
+TriggerOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--trigger",
+        help="Record only windows around the samples where this holds (repeatable): an event "
+        "kind (limit, watchdog, fault, estopped, switched, params) or a condition on lab.load's "
+        "columns, e.g. 'abs(arm_err_deg) > 0.5' (default [record.triggers] when).",
+        show_default=False,
+    ),
+]
+PreOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--pre",
+        help="Seconds kept before each trigger (default [record.triggers] pre_s: 1).",
+        show_default=False,
+    ),
+]
+PostOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--post",
+        help="Seconds kept after each trigger (default [record.triggers] post_s: 1).",
+        show_default=False,
+    ),
+]
 RecordingArg = Annotated[
     list[Path],
     typer.Argument(

@@ -25,11 +25,14 @@ from lab.cli.options import (
     ModeName,
     ModeOpt,
     PlantOpt,
+    PostOpt,
+    PreOpt,
     RigOpt,
     SampleTimeOpt,
     SplitDurationOpt,
     SplitSizeOpt,
     TrajectoryOpt,
+    TriggerOpt,
     run_options,
 )
 from lab.core.messages import DAEMONS
@@ -113,6 +116,9 @@ def up(
     compression: CompressionOpt = None,
     split_size: SplitSizeOpt = None,
     split_duration: SplitDurationOpt = None,
+    trigger: TriggerOpt = None,
+    pre: PreOpt = None,
+    post: PostOpt = None,
     restart: Annotated[
         list[DaemonName] | None,
         typer.Option(
@@ -172,6 +178,9 @@ def up(
         raise typer.BadParameter("--record and --no-record exclude each other")
     if set(restart or ()) - {DaemonName.recorder}:
         raise typer.BadParameter("--restart: only the recorder can be restarted")
+    if no_record and (trigger or pre is not None or post is not None):
+        raise typer.BadParameter("--trigger, --pre and --post choose what a recorder keeps: "
+                                 "not with --no-record")  # fmt: skip
     plan = opts.plan()
     path = None if no_record else record or default_record_path(plan)
     recording = None
@@ -183,7 +192,11 @@ def up(
             split_mb=split_size,
             split_s=split_duration,
             restart=bool(restart),
+            triggers=tuple(trigger or ()),
+            pre_s=pre,
+            post_s=post,
         )
+        recording.check(plan)
     names = None if only is None else tuple(n.strip() for n in only.split(",") if n.strip())
     progress = not json_out and sys.stderr.isatty()
     out = run_up(opts, recording, names, progress=progress, view_port=view, overwrite=overwrite)
@@ -226,6 +239,9 @@ def daemon(
     compression: CompressionOpt = None,
     split_size: SplitSizeOpt = None,
     split_duration: SplitDurationOpt = None,
+    trigger: TriggerOpt = None,
+    pre: PreOpt = None,
+    post: PostOpt = None,
     segmented: Annotated[
         bool, typer.Option("--segmented", help="recorder: numbered segments, even unsplit.")
     ] = False,
@@ -276,7 +292,11 @@ def daemon(
             split_mb=split_size,
             split_s=split_duration,
             restart=segmented,
+            triggers=tuple(trigger or ()),
+            pre_s=pre,
+            post_s=post,
         )
+        options.check(plan)
         return serve(name.value, run, lambda d: recorder.run(d, options, standby=standby))
     module = importlib.import_module(f"lab.{name.value}_daemon")
     return serve(name.value, run, module.run)

@@ -185,6 +185,8 @@ class EventKind(enum.StrEnum):
     FINISHED = "finished"  # the device ran its last sample; detail: loop statistics
     RECORDED = "recorded"  # the recorder closed its file; detail: path, drops, counts
     RECOVERED = "recovered"  # the recorder repaired an unfinished recording; detail: path
+    SNAPSHOT = "snapshot"  # the recorder answered lab snapshot; sample: the newest it held;
+    # detail: first, samples, bytes
     FAULT = "fault"  # a daemon failed; detail: error
     STOPPED = "stopped"  # a daemon ended on a stop
     EXITED = "exited"  # a daemon ended after its work

@@ -80,9 +80,10 @@ class Summary:
         return cls({t: TopicStats(**json.loads(v)) for t, v in items.items()}, rejected)
 
     @classmethod
-    def total(cls, parts: Iterable[Summary]) -> Summary:
-        """The counters of consecutive segments added up; a gap between one segment's last
-        sample and the next one's first counts as missing (an overlap does not)."""
+    def total(cls, parts: Iterable[Summary], *, between: bool = True) -> Summary:
+        """The counters of consecutive segments added up; with ``between``, a gap between one
+        segment's last sample and the next one's first counts as missing (an overlap does
+        not); without, only what is missing within each (windows apart on purpose)."""
         topics: dict[str, TopicStats] = {}
         rejected: dict[str, int] = {}
         for part in parts:
@@ -97,7 +98,7 @@ class Summary:
                 t.backwards += s.backwards
                 if s.first is None or s.last is None:
                     continue
-                if t.last is not None and s.first > t.last + 1:
+                if between and t.last is not None and s.first > t.last + 1:
                     t.missing += s.first - t.last - 1
                     t.gaps += 1
                 t.first = s.first if t.first is None else t.first
@@ -257,6 +258,11 @@ class RecordingWriter:
             channel = self._writer.register_channel(key, s.message_encoding, self._schemas[cls])
         topic = self._topics[key] = (cls, channel, TopicStats(), sequenced(s.message_encoding))
         return topic
+
+    def metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Write a metadata record ``name`` (a window's, at its close)."""
+        with self._io():
+            self._writer.add_metadata(name, dict(data))
 
     def maybe_flush(self, now_ns: int) -> bool:
         """Flush if ``now_ns`` is ``flush_interval_ns`` or more from the last flush.
