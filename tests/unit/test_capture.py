@@ -47,8 +47,8 @@ def _arrivals(run: lab.Simulation) -> list[_Arrived]:
                 key = msgs.rig_key(RIG, suffix)
                 out.append(_Arrived(key, rows[k].tobytes(), int(rows[k]["sample"]), at))
         if 0 <= k - 3 < n:
-            out.append(_Arrived(msgs.rig_key(RIG, msgs.RigTruth.SUFFIX),
-                                tables[msgs.RigTruth.SUFFIX][k - 3].tobytes(), k - 3, at))  # fmt: skip
+            truth = tables[msgs.RigTruth.SUFFIX][k - 3].tobytes()
+            out.append(_Arrived(msgs.rig_key(RIG, msgs.RigTruth.SUFFIX), truth, k - 3, at))
         if k == LIMIT_AT + 2:
             event = msgs.Event.of("device", msgs.EventKind.LIMIT, LIMIT_AT, at, joint="arm")
             out.append(_Arrived(msgs.key(msgs.Event, RIG), msgs.encode(event), None, at))
