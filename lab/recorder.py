@@ -17,6 +17,10 @@ recorder: it holds the last ``STANDBY_SAMPLES`` samples of the bus in a ring ins
 Python runs per sample) and, told on stdin that the recorder died, writes them and carries
 on into the next segment, so the restart loses nothing the ring still holds. A write the
 disk refuses ends the recorder with a ``fault`` naming the file and its filesystem.
+
+With triggers (``lab up --trigger``) it writes only windows around them, a segment each
+(:class:`lab.recording.capture.WindowedWriter`). Whatever it writes, it holds the newest
+``[record] ring_s`` seconds of the bus and answers `lab snapshot` with the newest of them.
 """
 
 from __future__ import annotations
@@ -36,14 +40,14 @@ from lab.core import messages as msgs
 from lab.core.drain import Drain
 from lab.recording import recover_unfinished
 from lab.recording.capture import Held, sample_of, write_snapshot
-from lab.recording.options import RecordOptions
+from lab.recording.options import SNAPSHOT, RecordOptions
 from lab.runtime.daemon import COMMAND_LINE_ENV, GO, RUN_ID_ENV, Daemon, Stopped
 
 DRAIN_S = 1.0  # after the last loop sample or a stop, how long samples may still trickle in
 BATCH_S = 0.01  # the recorder wakes this often and writes what came, not once per message
 LOSSLESS = (msgs.RigState, msgs.Command, msgs.Reference)
-SNAPSHOT = "recorder/snapshot"  # the key (under lab/<rig>/) the recorder answers snapshots on
 STANDBY_SAMPLES = 1 << 16  # a standby's ring: the newest samples of the bus, ~10 s of a run
+SNAPSHOT_WAIT_S = 0.5  # a snapshot waits this long at most for the loop's topics to catch up
 STANDBY_POLL_S = 0.05  # how often a standby looks for its cue (or a stop)
 _OWN_RUN_ID = uuid.uuid4().hex[:16]  # a recorder started alone: the run is its own
 
@@ -105,7 +109,7 @@ def run(d: Daemon, options: RecordOptions, *, standby: bool = False) -> None:
     events_key = msgs.key(msgs.Event, d.rig)
     drain = Drain(DRAIN_S, [msgs.key(c, d.rig) for c in LOSSLESS])
     ring = Held(round(plan.config.record.ring_s / plan.dt), msgs.key(msgs.RigState, d.rig))
-    requests = bus.Requests(d.session, msgs.rig_key(d.rig, SNAPSHOT))
+    snapshots = _Snapshots(d, options, ring)
 
     def on_finished(event: msgs.Event) -> None:
         if event.daemon == "device":
@@ -126,8 +130,7 @@ def run(d: Daemon, options: RecordOptions, *, standby: bool = False) -> None:
                 ring.add(r, sample_of(r.key, r.payload, r.seq))
             ring.trim()
             writer.maybe_flush(time.time_ns())
-            for request in requests.take():
-                _snapshot(d, options, ring, request)
+            snapshots.serve()
             d.poll_events()
             now = time.monotonic_ns()
             drain.update(now, d.stop.is_set(), lambda: ring.newest)
@@ -135,7 +138,7 @@ def run(d: Daemon, options: RecordOptions, *, standby: bool = False) -> None:
                 break
     finally:
         tap.close()
-        requests.close()
+        snapshots.close()
         summary = writer.close()  # after a failed write: the counters, nothing written
         d.emit(
             msgs.EventKind.RECORDED,
@@ -147,24 +150,50 @@ def run(d: Daemon, options: RecordOptions, *, standby: bool = False) -> None:
         )
 
 
-def _snapshot(d: Daemon, options: RecordOptions, ring: Held, request: bus.Request) -> None:
-    """Answer a `lab snapshot`: the newest samples it asks for (JSON ``{"seconds": S}``),
-    as held, in an MCAP file; a ``snapshot`` event says which."""
-    try:
-        seconds = float(json.loads(request.payload)["seconds"])
-        if not seconds > 0:
-            raise ValueError
-    except (ValueError, KeyError, TypeError):
-        request.fail('a snapshot request is JSON {"seconds": S}, S > 0')
-        return
-    span, messages = ring.last(round(seconds / d.run.plan.dt))
-    if not span:
-        request.fail(f"the recorder of rig {d.rig!r} holds no samples yet")
-        return
-    data = write_snapshot(
-        span, messages, run_metadata(d), d.run.plan.config_path, options.compression
-    )
-    request.reply(data)
-    d.emit(
-        msgs.EventKind.SNAPSHOT, span.stop - 1, first=span.start, samples=len(span), bytes=len(data)
-    )
+class _Snapshots:
+    """`lab snapshot` requests: each asks for the newest S seconds (JSON ``{"seconds": S}``)
+    up to the newest state when it came, answered once the loop's other topics have reached
+    that sample too (or ``SNAPSHOT_WAIT_S`` later), as an MCAP file; a ``snapshot`` event
+    says which samples."""
+
+    def __init__(self, d: Daemon, options: RecordOptions, ring: Held) -> None:
+        self.d, self.options, self.ring = d, options, ring
+        self.requests = bus.Requests(d.session, msgs.rig_key(d.rig, SNAPSHOT))
+        self.loop_keys = [msgs.key(c, d.rig) for c in LOSSLESS]
+        self.waiting: list[tuple[bus.Request, int, int, float]] = []  # request, n, top, until
+
+    def serve(self) -> None:
+        """Take new requests; answer those whose samples have all come."""
+        for request in self.requests.take():
+            try:
+                seconds = float(json.loads(request.payload)["seconds"])
+                if not seconds > 0:
+                    raise ValueError
+            except (ValueError, KeyError, TypeError):
+                request.fail('a snapshot request is JSON {"seconds": S}, S > 0')
+                continue
+            top = self.ring.newest.get(self.ring.clock)
+            if top is None:
+                request.fail(f"the recorder of rig {self.d.rig!r} holds no samples yet")
+                continue
+            n = round(seconds / self.d.run.plan.dt)
+            self.waiting.append((request, n, top, time.monotonic() + SNAPSHOT_WAIT_S))
+        now, newest = time.monotonic(), self.ring.newest
+        for item in list(self.waiting):
+            request, n, top, until = item
+            if now > until or all(newest.get(k, -1) >= top for k in self.loop_keys):
+                self.waiting.remove(item)
+                self._answer(request, n, top)
+
+    def _answer(self, request: bus.Request, n: int, top: int) -> None:
+        span, messages = self.ring.last(n, top)
+        plan = self.d.run.plan
+        meta = run_metadata(self.d)
+        data = write_snapshot(span, messages, meta, plan.config_path, self.options.compression)
+        request.reply(data)
+        self.d.emit(
+            msgs.EventKind.SNAPSHOT, top, first=span.start, samples=len(span), bytes=len(data)
+        )
+
+    def close(self) -> None:
+        self.requests.close()

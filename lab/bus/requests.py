@@ -2,11 +2,15 @@
 owner's thread (:class:`Requests`, no Python runs in zenoh's threads) and :func:`ask`.
 
 The recorder answers `lab snapshot` this way: the reply is a whole MCAP file, made by the
-recorder's own thread between two batches, so the ring it reads needs no lock.
+recorder's own thread between two batches, so the ring it reads needs no lock. A reply goes
+in pieces of ``PIECE`` bytes at most, each a reply of its own numbered in its attachment:
+zenoh's lowlatency links (``[bus] lowlatency``) do not fragment, so a message must fit one
+batch (64 KiB).
 """
 
 from __future__ import annotations
 
+import struct
 from typing import Any
 
 import zenoh
@@ -18,6 +22,8 @@ __all__ = ["Request", "Requests", "ask"]
 
 _QUEUED = 16  # requests waiting for their owner; more are refused by zenoh (the asker times out)
 _FAILED = b"\x00failed:"  # a reply that says why the request failed, not what was asked
+PIECE = 32 * 1024  # bytes of a reply in one zenoh message
+_NUMBER = struct.Struct("<II")  # a piece's attachment: its index, and how many there are
 
 
 class Request:
@@ -29,8 +35,11 @@ class Request:
         self.payload = b"" if query.payload is None else query.payload.to_bytes()
 
     def reply(self, payload: bytes) -> None:
+        count = max(1, -(-len(payload) // PIECE))
         with self._query:
-            self._query.reply(self._query.key_expr, payload)
+            for i in range(count):
+                piece = payload[i * PIECE : (i + 1) * PIECE]
+                self._query.reply(self._query.key_expr, piece, attachment=_NUMBER.pack(i, count))
 
     def fail(self, reason: str) -> None:
         """Answer that the request cannot be met, for ``reason`` (one line)."""
@@ -53,14 +62,30 @@ class Requests(Declared):
 
 
 def ask(session: Any, key: str, payload: bytes, timeout: float) -> bytes | None:
-    """The reply of the one process that answers ``key`` to ``payload`` within ``timeout`` s;
-    None if none answers; BusError with its reason if it says it cannot."""
-    for reply in session.get(key, payload=payload, timeout=timeout):
+    """The reply of the one process that answers ``key`` to ``payload`` within ``timeout`` s,
+    its pieces joined; None if none answers whole; BusError with its reason if it says it
+    cannot."""
+    pieces: dict[int, bytes] = {}
+    count = None
+    replies = session.get(
+        key,
+        payload=payload,
+        timeout=timeout,
+        consolidation=zenoh.QueryConsolidation(zenoh.ConsolidationMode.NONE),
+    )
+    for reply in replies:
         result = reply.result
         if isinstance(result, zenoh.ReplyError):
             raise BusError(f"{key}: {result.payload.to_bytes().decode(errors='replace')}")
-        body = result.payload.to_bytes()
-        if body.startswith(_FAILED):
-            raise BusError(body[len(_FAILED) :].decode(errors="replace"))
-        return body
-    return None
+        if result.attachment is None:
+            continue  # not a reply of ours
+        index, count = _NUMBER.unpack(result.attachment.to_bytes())
+        pieces[index] = result.payload.to_bytes()
+        if len(pieces) == count:
+            break
+    if count is None or len(pieces) < count:
+        return None
+    body = b"".join(pieces[i] for i in range(count))
+    if body.startswith(_FAILED):
+        raise BusError(body[len(_FAILED) :].decode(errors="replace"))
+    return body

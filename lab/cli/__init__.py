@@ -1,6 +1,7 @@
 """The `lab` command line (typer), one module per verb group.
 
-``run`` (sim, up, daemon, latency), ``view`` (echo, status, switch, stop, estop, view),
+``run`` (sim, up, daemon, latency), ``view`` (echo, status, switch, stop, estop, snapshot,
+view),
 ``recordings`` (info, report, compare, recover, replay), ``model`` (identify, tune),
 ``campaign`` (campaign),
 ``security`` (certificates); ``options`` holds the option types they share and ``tables``
@@ -90,6 +91,7 @@ for command in (
     view.switch,
     view.stop,
     view.estop,
+    view.snapshot,
     view.view,
     security.certificates,
     recordings.info,

@@ -1,5 +1,6 @@
 """Viewing a running rig from anywhere, with no credentials: `lab echo`, `lab status`, `lab view`;
-operating it, with the rig's: `lab switch`, `lab set`, `lab params`, `lab stop`, `lab estop`."""
+operating it, with the rig's: `lab switch`, `lab set`, `lab params`, `lab stop`, `lab estop`,
+`lab snapshot`."""
 
 from __future__ import annotations
 
@@ -143,6 +144,42 @@ def estop(rig: RigOpt = None, connect: ConnectOpt = None, config: ConfigOpt = No
     from lab.runtime import viewer
 
     typer.echo(viewer.estop(viewer.joining_bus(rig, connect or (), config)))
+
+
+def snapshot(
+    seconds: Annotated[
+        float, typer.Option("--seconds", help="How many of the newest seconds to write.")
+    ] = 5.0,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="MCAP file to write (default: a new file in recordings/, named by time and rig).",
+            show_default=False,
+        ),
+    ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace a file already at --out.")
+    ] = False,
+    rig: RigOpt = None,
+    connect: ConnectOpt = None,
+    config: ConfigOpt = None,
+) -> None:
+    """Write the running rig's newest seconds, as its recorder holds them ([record] ring_s), to
+    a file here: what a full recording has of those samples (exit 1 if no recorder answers)."""
+    import time
+
+    from lab.runtime import snapshot as snap
+    from lab.runtime import viewer
+
+    cfg = viewer.joining_bus(rig, connect or (), config)
+    path = out or Path("recordings") / f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.rig}-snapshot.mcap"
+    got = snap.snapshot(cfg, seconds, path, overwrite)
+    samples = got.last - got.first + 1
+    typer.echo(
+        f"wrote {got.path}: samples {got.first}..{got.last} ({samples} samples, "
+        f"{got.bytes / 1e6:.1f} MB)"
+    )
 
 
 def _value(text: str) -> bool | float | str:

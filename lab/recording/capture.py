@@ -96,9 +96,10 @@ class Held:
         while self._items and self._items[0][0] <= cutoff:
             self._items.popleft()
 
-    def last(self, n: int) -> tuple[range, list[Arrived]]:
-        """The newest ``n`` samples (as many as are held) and their messages, as they came."""
-        top = self.newest.get(self.clock, -1)
+    def last(self, n: int, top: int | None = None) -> tuple[range, list[Arrived]]:
+        """The ``n`` samples up to ``top`` (default: the newest state), as many as are held,
+        and their messages, as they came."""
+        top = self.newest.get(self.clock, -1) if top is None else top
         span = range(max(top - n + 1, 0, self._items[0][0] if self._items else 0), top + 1)
         return span, [r for s, r in self._items if s in span]
 

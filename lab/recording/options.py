@@ -3,6 +3,8 @@ command line (`lab up` passes them to `lab daemon recorder`)."""
 
 from __future__ import annotations
 
+import tempfile
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -15,6 +17,9 @@ from lab.recording.writer import RecordingWriter
 if TYPE_CHECKING:
     from lab.recording.capture import WindowedWriter
     from lab.runplan import RunPlan
+
+SNAPSHOT = "recorder/snapshot"
+"""The key (under ``lab/<rig>/``) the recorder answers `lab snapshot` on."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,3 +121,25 @@ class RecordOptions:
             split_bytes=round(self.split_mb * 1e6) or None,
             split_ns=round(self.split_s * 1e9) or None,
         )
+
+
+def claim(path: Path, option: str, overwrite: bool, also: Iterable[Path] = ()) -> None:
+    """Make ``path``'s folder and show it writable; refuse a file already at ``path`` (or at
+    ``also``: its segments) unless ``overwrite``, which removes them. ConfigError, one line
+    naming ``option``, for each: a user's recording is never replaced in silence."""
+    folder = path.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"{option}: cannot create {folder}: {exc.strerror}") from None
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".lab-write-check-"):
+            pass
+    except OSError as exc:
+        raise ConfigError(f"{option}: cannot write in {folder}: {exc.strerror}") from None
+    there = [p for p in (path, *also) if p.exists()]
+    if there and not overwrite:
+        more = f" and {len(there) - 1} more" if len(there) > 1 else ""
+        raise ConfigError(f"{option}: {there[0]}{more} exists (give --overwrite to replace it)")
+    for old in there:
+        old.unlink()

@@ -24,7 +24,6 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,7 +37,7 @@ from lab.core import messages as msgs
 from lab.core.metrics import tracking
 from lab.errors import ConfigError, LabError
 from lab.outcome import UpOutcome, degraded
-from lab.recording.options import RecordOptions
+from lab.recording.options import RecordOptions, claim
 from lab.recording.segments import segment_paths
 from lab.runplan import RunOptions, RunPlan, summary
 from lab.runtime import placement, supervise
@@ -135,27 +134,9 @@ def _daemons(
 
 
 def _prepare_record(record: RecordOptions | None, overwrite: bool) -> None:
-    """Before any process starts: the recording's folder made and shown writable, and a
-    recording already there (the file, or its segments) refused unless ``overwrite``, which
-    removes it. ConfigError, one line, for each."""
-    if record is None:
-        return
-    folder = record.path.parent
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"--record: cannot create {folder}: {exc.strerror}") from None
-    try:
-        with tempfile.NamedTemporaryFile(dir=folder, prefix=".lab-write-check-"):
-            pass
-    except OSError as exc:
-        raise ConfigError(f"--record: cannot write in {folder}: {exc.strerror}") from None
-    there = [p for p in (record.path, *segment_paths(record.path)) if p.exists()]
-    if there and not overwrite:
-        more = f" and {len(there) - 1} more" if len(there) > 1 else ""
-        raise ConfigError(f"--record: {there[0]}{more} exists (give --overwrite to replace it)")
-    for old in there:
-        old.unlink()
+    """Before any process starts: the recording's place claimed (lab.recording.options.claim)."""
+    if record is not None:
+        claim(record.path, "--record", overwrite, segment_paths(record.path))
 
 
 @dataclass
