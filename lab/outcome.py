@@ -82,6 +82,7 @@ class UpOutcome:
     estop: Mapping[str, Any] | None = None  # the device's e-stop: sample, by
     view: Mapping[str, Any] | None = None  # lab up --view: port, exit code
     degraded: list[str] = field(default_factory=list)  # why the run is not representative
+    windows: int | None = None  # trigger windows recorded (lab up --trigger); None: the run
 
     @property
     def exit_code(self) -> int:
@@ -101,6 +102,8 @@ class UpOutcome:
             "placement": dict(self.placement),
             "degraded": self.degraded,
         }
+        if self.windows is not None:
+            out["windows"] = self.windows
         if self.view is not None:
             out["view"] = dict(self.view)
         if self.faults:

@@ -57,7 +57,11 @@ def load_with_info(path: Sources) -> tuple[pd.DataFrame, dict[str, Any]]:
     return df, _describe(scan, rig_name, df)
 
 
-def _topic_info(data: TopicArrays, heads: np.ndarray, dt: float, joined: bool) -> dict[str, Any]:
+def _topic_info(
+    data: TopicArrays, heads: np.ndarray, dt: float, joined: bool, firsts: np.ndarray
+) -> dict[str, Any]:
+    """A topic's counts, rates and gaps; ``firsts``: the first sample of each trigger window,
+    in order (the samples between windows were left out, not lost)."""
     if joined and data.cls.ENCODING == "cdr":  # segments may overlap: each sample once, in order
         heads = heads[np.unique(heads[:, 3], return_index=True)[1]]
     n = len(heads)
@@ -70,6 +74,8 @@ def _topic_info(data: TopicArrays, heads: np.ndarray, dt: float, joined: bool) -
     if data.cls.ENCODING == "cdr" and n:
         s = heads[:, 3]
         d = np.diff(s)
+        if len(firsts):  # a gap from one window into the next is no gap
+            d = d[np.diff(np.searchsorted(firsts, s, side="right")) == 0]
         out |= {
             "first_sample": int(s[0]),
             "last_sample": int(s[-1]),
@@ -86,8 +92,12 @@ def _describe(scan: Scan, rig_name: str | None, df: pd.DataFrame) -> dict[str, A
     dt = sample_time(df)
     heads = {t: d.heads() for t, d in scan.topics.items()}
     joined = bool(scan.parts)
+    windows = sorted(
+        (w for w in map(_window, scan.windows) if w is not None), key=lambda w: w["first_sample"]
+    )
+    firsts = np.array([w["first_sample"] for w in windows], np.int64)
     topics: dict[str, Any] = {
-        t: _topic_info(d, heads[t], dt, joined) for t, d in scan.topics.items()
+        t: _topic_info(d, heads[t], dt, joined, firsts) for t, d in scan.topics.items()
     }
     topics |= {t: {"type": None, "count": c} for t, c in scan.foreign.items()}
     logs = [h[:, 1] for h in heads.values() if len(h)]
@@ -124,6 +134,7 @@ def _describe(scan: Scan, rig_name: str | None, df: pd.DataFrame) -> dict[str, A
         },
         "config": run_config(run),
         "attachments": scan.attachments,
+        "windows": windows,
         "recorder": None
         if recorder is None
         else {
@@ -145,6 +156,17 @@ def _describe(scan: Scan, rig_name: str | None, df: pd.DataFrame) -> dict[str, A
     if len(steps):
         result["steps"] = [{"joint": j, "step": k, **row} for (j, k), row in steps.iterrows()]
     return _clean(result)
+
+
+def _window(record: dict[str, str]) -> dict[str, Any] | None:
+    """A trigger window's record as numbers: samples, seconds, and the triggers' texts (None
+    if it is not one: a damaged record)."""
+    try:
+        samples = {k: int(record[k]) for k in ("first_sample", "last_sample", "trigger_sample")}
+        seconds = {k: float(record[k]) for k in ("pre_s", "post_s")}
+        return {**samples, **seconds, "triggers": list(json.loads(record["triggers"]))}
+    except (KeyError, ValueError, TypeError):
+        return None
 
 
 def _json_or_text(text: str) -> Any:

@@ -3,13 +3,15 @@ owner's thread (:class:`Requests`, no Python runs in zenoh's threads) and :func:
 
 The recorder answers `lab snapshot` this way: the reply is a whole MCAP file, made by the
 recorder's own thread between two batches, so the ring it reads needs no lock. A reply goes
-in pieces of ``PIECE`` bytes at most, each a reply of its own numbered in its attachment:
-zenoh's lowlatency links (``[bus] lowlatency``) do not fragment, so a message must fit one
-batch (64 KiB).
+in pieces of ``PIECE`` bytes at most, each a reply of its own whose attachment names the
+reply (a random id: two recorders of one run both answer) and numbers the piece: zenoh's
+lowlatency links (``[bus] lowlatency``) do not fragment, so a message must fit one batch
+(64 KiB). The asker takes the first reply whose pieces have all come.
 """
 
 from __future__ import annotations
 
+import os
 import struct
 from typing import Any
 
@@ -23,7 +25,7 @@ __all__ = ["Request", "Requests", "ask"]
 _QUEUED = 16  # requests waiting for their owner; more are refused by zenoh (the asker times out)
 _FAILED = b"\x00failed:"  # a reply that says why the request failed, not what was asked
 PIECE = 32 * 1024  # bytes of a reply in one zenoh message
-_NUMBER = struct.Struct("<II")  # a piece's attachment: its index, and how many there are
+_NUMBER = struct.Struct("<8sII")  # a piece's attachment: reply id, index, how many there are
 
 
 class Request:
@@ -35,11 +37,11 @@ class Request:
         self.payload = b"" if query.payload is None else query.payload.to_bytes()
 
     def reply(self, payload: bytes) -> None:
-        count = max(1, -(-len(payload) // PIECE))
+        count, reply = max(1, -(-len(payload) // PIECE)), os.urandom(8)
         with self._query:
             for i in range(count):
-                piece = payload[i * PIECE : (i + 1) * PIECE]
-                self._query.reply(self._query.key_expr, piece, attachment=_NUMBER.pack(i, count))
+                piece, number = payload[i * PIECE : (i + 1) * PIECE], _NUMBER.pack(reply, i, count)
+                self._query.reply(self._query.key_expr, piece, attachment=number)
 
     def fail(self, reason: str) -> None:
         """Answer that the request cannot be met, for ``reason`` (one line)."""
@@ -65,8 +67,8 @@ def ask(session: Any, key: str, payload: bytes, timeout: float) -> bytes | None:
     """The reply of the one process that answers ``key`` to ``payload`` within ``timeout`` s,
     its pieces joined; None if none answers whole; BusError with its reason if it says it
     cannot."""
-    pieces: dict[int, bytes] = {}
-    count = None
+    pieces: dict[bytes, dict[int, bytes]] = {}  # by reply
+    body = None
     replies = session.get(
         key,
         payload=payload,
@@ -79,13 +81,17 @@ def ask(session: Any, key: str, payload: bytes, timeout: float) -> bytes | None:
             raise BusError(f"{key}: {result.payload.to_bytes().decode(errors='replace')}")
         if result.attachment is None:
             continue  # not a reply of ours
-        index, count = _NUMBER.unpack(result.attachment.to_bytes())
-        pieces[index] = result.payload.to_bytes()
-        if len(pieces) == count:
+        try:
+            reply_id, index, count = _NUMBER.unpack(result.attachment.to_bytes())
+        except struct.error:
+            continue
+        got = pieces.setdefault(reply_id, {})
+        got[index] = result.payload.to_bytes()
+        if len(got) == count:
+            body = b"".join(got[i] for i in range(count))
             break
-    if count is None or len(pieces) < count:
+    if body is None:
         return None
-    body = b"".join(pieces[i] for i in range(count))
     if body.startswith(_FAILED):
         raise BusError(body[len(_FAILED) :].decode(errors="replace"))
     return body

@@ -74,6 +74,8 @@ def _print_info(out: dict[str, Any]) -> None:
             str(t.get("missing", "")),
         )
     print_whole(console, topics)
+    for line in _window_lines(out.get("windows", []), out["sample_time_s"]):
+        console.print(line, highlight=False, soft_wrap=True)
     for daemon, refused in out.get("malformed", {}).items():
         for key, publishers in refused.items():
             counts = ", ".join(f"{n} from {p}" for p, n in publishers.items())
@@ -84,6 +86,22 @@ def _print_info(out: dict[str, Any]) -> None:
         console.print(line, highlight=False, soft_wrap=True)
     if out.get("metrics"):
         console.print(metrics_table(out["metrics"]))
+
+
+def _window_lines(windows: list[dict[str, Any]], dt: float) -> list[str]:
+    """The trigger windows of a recording made with lab up --trigger, a line each."""
+    if not windows:
+        return []
+    w0 = windows[0]
+    lines = [f"  {len(windows)} trigger windows, {w0['pre_s']:g} s before to {w0['post_s']:g} s "
+             "after (the samples between them were left out):"]  # fmt: skip
+    for w in windows:
+        lines.append(
+            f"    samples {w['first_sample']}..{w['last_sample']} "
+            f"({w['first_sample'] * dt:.3f}-{w['last_sample'] * dt:.3f} s): "
+            f"{' and '.join(w['triggers'])} from {w['trigger_sample'] * dt:.3f} s"
+        )
+    return lines
 
 
 def _operator_lines(events: list[dict[str, Any]]) -> list[str]:

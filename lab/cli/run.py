@@ -209,7 +209,7 @@ def up(
     for line in loop_lines(out.loop):
         typer.echo(line)
     if out.record:
-        typer.echo(recorded_line(out.record, out.segments, sum(out.drops.values())))
+        typer.echo(recorded_line(out.record, out.segments, sum(out.drops.values()), out.windows))
     for fault in out.faults:
         typer.echo(f"lab: {fault}", err=True)
     if out.degraded:

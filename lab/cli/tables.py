@@ -111,9 +111,14 @@ def loop_lines(loop: Mapping[str, Any]) -> list[str]:
     return lines
 
 
-def recorded_line(record: str, segments: list[str], drops: int) -> str:
-    """`lab up`'s line on its recording: the file (or its segments) and the samples missing."""
+def recorded_line(record: str, segments: list[str], drops: int, windows: int | None) -> str:
+    """`lab up`'s line on its recording: the file (or its segments, or trigger windows) and
+    the samples missing."""
+    if windows == 0:
+        return f"recorded nothing: no trigger held ({record} not written)"
     where = segments[0] if len(segments) == 1 else f"{record} in {len(segments)} segments"
+    if windows is not None:
+        where = f"{windows} trigger window{'s' * (windows != 1)}: {where}"
     return f"recorded {where} ({drops} samples missing across topics)"
 
 

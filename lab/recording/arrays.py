@@ -191,6 +191,7 @@ class Scan:
     topics: dict[str, TopicArrays] = dataclasses.field(default_factory=dict)
     foreign: dict[str, int] = dataclasses.field(default_factory=dict)  # other topics: counts
     parts: tuple[Path, ...] = ()  # the segments joined into this scan (empty: one file)
+    windows: tuple[dict[str, str], ...] = ()  # each segment's ``window`` record (triggers)
 
     @property
     def message_count(self) -> int:
@@ -219,6 +220,7 @@ def scan_file(path: str | Path) -> Scan:
             records += inner
     out = Scan(framing.path, framing.size, framing.complete, framing.problems)
     _assemble(out, records, blocks)
+    out.windows = (out.metadata["window"],) if "window" in out.metadata else ()
     return out
 
 
@@ -229,6 +231,7 @@ def join_scans(scans: list[Scan]) -> Scan:
     if len(scans) == 1:
         return scans[0]
     out = Scan(scans[0].path, parts=tuple(s.path for s in scans))
+    out.windows = tuple(w for s in scans for w in s.windows)
     out.size = sum(s.size for s in scans)
     out.complete = all(s.complete for s in scans)
     out.problems = [f"{s.path.name}: {p}" for s in scans for p in s.problems]

@@ -19,7 +19,7 @@ from mcap.writer import Writer
 import lab
 from lab.recording.reader import RawMessage, Record, Recording, walk
 from lab.recording.scan import Framing, RecordingError, TruncatedRecordingWarning, is_unfinished
-from lab.recording.writer import Summary, TopicStats, sequenced
+from lab.recording.writer import Summary, TopicStats, in_use, sequenced
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,10 +132,11 @@ def _ours(path: Path) -> bool:
 
 def recover_unfinished(folder: Path) -> list[Path]:
     """Recover every unfinished lab recording in ``folder`` in place, keeping the original
-    beside it as ``.mcap.truncated``; other MCAP files are left alone."""
+    beside it as ``.mcap.truncated``; other MCAP files, and those a live recorder is writing
+    (a second recorder of the run, another rig's), are left alone."""
     recovered = []
     for path in sorted(folder.glob("*.mcap")):
-        if is_unfinished(path) and _ours(path):
+        if is_unfinished(path) and _ours(path) and not in_use(path):
             fixed = path.with_suffix(".recovering")
             recover(path, fixed)
             path.rename(path.with_suffix(".mcap.truncated"))

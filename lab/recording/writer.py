@@ -12,12 +12,14 @@ before it, which the readers and ``lab recover`` read.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager, suppress
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import IO
 
 import mcap
 from mcap.writer import CompressionType, Writer
@@ -106,6 +108,24 @@ class Summary:
         return cls(topics, rejected)
 
 
+def lock(file: IO[bytes]) -> None:
+    """Hold ``file`` as being written (an advisory lock, released when it closes)."""
+    with suppress(OSError):  # a filesystem without locks: nothing to hold
+        fcntl.flock(file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+
+
+def in_use(path: Path) -> bool:
+    """Whether a writer (of this or another process) holds ``path`` (see :func:`lock`)."""
+    try:
+        with open(path, "rb") as file:
+            fcntl.flock(file, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:
+        return False
+    return False
+
+
 def mount_point(path: Path) -> Path:
     """The mount point of the filesystem that holds ``path`` (its nearest existing folder)."""
     here = path.resolve().parent
@@ -155,6 +175,7 @@ class RecordingWriter:
             self._file = open(self.path, "wb")  # noqa: SIM115 (closed by close())
         except OSError as exc:
             raise RecordingError(f"cannot write {self.path}: {exc.strerror}") from None
+        lock(self._file)  # while open, no recorder beside it takes the file for unfinished
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=kind)
         self.failed: RecordingError | None = None  # the write that failed (a full disk)
         self._profile = profile

@@ -258,7 +258,9 @@ def _summarise(
     return UpOutcome(
         run=run,
         record=None if record is None else str(record.path),
-        segments=[] if record is None else recorded.get("segments") or [str(record.path)],
+        segments=[]
+        if record is None
+        else recorded.get("segments") or ([] if record.triggers else [str(record.path)]),
         drops=recorded.get("drops", {}),
         loop=loop,
         daemons=driven.codes,
@@ -268,6 +270,7 @@ def _summarise(
         estop=outcome.estop,
         view=view,
         degraded=degraded(mode, loop, outcome.watchdogs, plan.config.run),
+        windows=recorded.get("windows") if record is not None and record.triggers else None,
     )
 
 

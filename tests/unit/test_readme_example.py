@@ -48,7 +48,7 @@ def printed(capsys: pytest.CaptureFixture[str]) -> list[str]:
     }
     lines = capsys.readouterr().out.splitlines() + loop_lines(loop)
     path = "recordings/20261222-121651-fpid-circle.mcap"  # the default name: stamp, run
-    lines.append(recorded_line(path, [path], 24))
+    lines.append(recorded_line(path, [path], 24, None))
     return [line for line in lines if line.strip()]
 
 

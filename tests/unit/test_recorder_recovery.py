@@ -33,3 +33,14 @@ def test_recovers_lab_recordings_in_place(tmp_path: Path) -> None:
     assert not is_unfinished(ours) and is_unfinished(foreign)
     assert (tmp_path / "run.mcap.truncated").exists()
     assert Recording(ours).channels[msgs.key(msgs.RigState, "excavator")].count == 3000
+
+
+def test_leaves_a_recording_a_live_recorder_is_writing(tmp_path: Path) -> None:
+    live = RecordingWriter(tmp_path / "live.mcap")  # a second recorder beside this one
+    live.start({"controller": "pid"}, time_ns=1)
+    live.flush(2)
+    assert is_unfinished(tmp_path / "live.mcap")
+    assert recover_unfinished(tmp_path) == []
+    live.close()
+    assert not is_unfinished(tmp_path / "live.mcap")
+    assert not (tmp_path / "live.mcap.truncated").exists()
