@@ -28,6 +28,7 @@ from lab.errors import ConfigError
 from lab.recording.segments import SEGMENT, Sources, sources
 
 JOINT_TITLES = dict(zip(JOINTS, JOINT_NAMES))  # boom: "joint 1 (boom)", ...
+GAP_SAMPLES = 50  # a line breaks where this many samples or more are left out
 MAX_POINTS = 4000  # per line: longer series are drawn as their min/max envelope
 REFERENCE = {"color": "black", "linestyle": "--", "linewidth": 1.0, "label": "reference"}
 STEP_HEADS = dict(
@@ -57,12 +58,27 @@ Frames = Mapping[str, pd.DataFrame]
 
 
 def _envelope(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """At most ~MAX_POINTS points keeping each bucket's min and max, so peaks stay visible."""
+    """At most ~MAX_POINTS points keeping each bucket's min and max, so peaks stay visible;
+    a line breaks (NaN) where samples are left out for more than GAP_SAMPLES (trigger
+    windows), not where a lossy topic lost one."""
     keep = np.isfinite(y)
     t, y = t[keep], y[keep]
-    if len(y) <= MAX_POINTS:
+    if len(t) < 2:
         return t, y
-    size = -(-len(y) // (MAX_POINTS // 2))
+    step = float(np.median(np.diff(t)))
+    breaks = np.flatnonzero(np.diff(t) > GAP_SAMPLES * step) + 1
+    ts, ys = [], []
+    for tp, yp in zip(np.split(t, breaks), np.split(y, breaks)):
+        tb, yb = _buckets(tp, yp, max(4, MAX_POINTS * len(tp) // len(t)))
+        ts += [tb, np.array([np.nan])]
+        ys += [yb, np.array([np.nan])]
+    return np.concatenate(ts[:-1]), np.concatenate(ys[:-1])
+
+
+def _buckets(t: np.ndarray, y: np.ndarray, points: int) -> tuple[np.ndarray, np.ndarray]:
+    if len(y) <= points:
+        return t, y
+    size = -(-len(y) // (points // 2))
     cut = len(y) // size * size
     tb, yb = t[:cut].reshape(-1, size), y[:cut].reshape(-1, size)
     lo, hi = yb.argmin(axis=1), yb.argmax(axis=1)

@@ -225,3 +225,14 @@ def test_the_duty_of_several_runs_is_drawn_a_run_a_row_on_shared_axes(
     assert titles == ["pid: joint 1 (boom)", "pid: joint 2 (arm)", "fn: joint 1 (boom)",
                       "fn: joint 2 (arm)"]  # fmt: skip
     assert all(ax.get_ylim() == (-1.05, 1.05) and len(ax.lines) == 1 for ax in fig.axes)
+
+
+def test_a_line_breaks_between_trigger_windows_not_at_a_lost_sample() -> None:
+    t = np.arange(20_000) * 1e-3
+    y = np.sin(t)
+    kept = (t < 5) | (t >= 8)  # two windows, 3 s left out between them
+    y[123] = np.nan  # a lossy topic lost one sample
+    tt, yy = report._envelope(t[kept], y[kept])
+    gaps = np.flatnonzero(np.isnan(yy))
+    assert len(gaps) == 1 and tt[gaps[0] - 1] < 5 <= 8 <= tt[gaps[0] + 1]
+    assert len(yy) <= report.MAX_POINTS + 8  # still an envelope: its points' budget kept
