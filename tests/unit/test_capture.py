@@ -117,3 +117,31 @@ def test_a_snapshot_holds_the_newest_samples(run: lab.Simulation, tmp_path: Path
     }
     span, _ = ring.last(10_000)  # more than it holds: what it holds
     assert len(span) <= 1501
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--trigger", "abs(arm_eror_deg) > 1"], "did you mean arm_err_deg"),
+        (["--trigger", "abs(arm_err_deg > 1"], "bad syntax"),
+        (["--trigger", "limit", "--split-size", "3"], "take no --split-size"),
+        (["--trigger", "limit", "--no-record"], "not with --no-record"),
+        (["--trigger", "limit", "--pre", "-1"], "--pre and --post must be >= 0"),
+        (["--config", "CONFIG"], "unknown signal 'arm_tork'"),
+    ],
+)
+def test_a_bad_trigger_stops_lab_up_before_anything_runs(
+    args: list[str], says: str, tmp_path: Path
+) -> None:
+    from typer.testing import CliRunner
+
+    from lab.cli import app
+
+    config = tmp_path / "triggers.toml"
+    config.write_text('[record.triggers]\nwhen = ["arm_tork > 3"]\n')
+    record = [] if "--no-record" in args else ["--record", str(tmp_path / "r.mcap")]
+    argv = ["up", *record, *(str(config) if a == "CONFIG" else a for a in args)]
+    result = CliRunner().invoke(app, argv)
+    assert result.exit_code == 2, result.output
+    assert says in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not list(tmp_path.glob("r*.mcap"))
