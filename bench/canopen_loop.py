@@ -11,7 +11,6 @@ targets are max |e| within 10 % on both joints and late commands at most 2x.
 
 from __future__ import annotations
 
-import argparse
 import json
 import random
 import statistics
@@ -20,7 +19,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from harness import emit, lab_env, row
+from harness import ab_arguments, emit, lab_env, row
 
 EMULATOR_S = 60.0
 
@@ -41,11 +40,7 @@ def _figures(out: dict) -> tuple[float, float, float]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=40.0, help="s of each run")
-    ap.add_argument("--pairs", type=int, default=2, help="A B pairs")
-    ap.add_argument("--json", action="store_true")
-    a = ap.parse_args()
+    a = ab_arguments(__doc__, 40.0, 2)
     env = lab_env()
     group = f"239.{random.randrange(1, 255)}.{random.randrange(255)}.{random.randrange(1, 255)}"
     config = Path(tempfile.mkdtemp(prefix="lab-canopen-")) / "canopen.toml"

@@ -8,6 +8,7 @@ the same run, and their ratio (all strings, formatted by the script that measure
 
 from __future__ import annotations
 
+import argparse
 import atexit
 import json
 import os
@@ -18,6 +19,16 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def ab_arguments(doc: str, duration_s: float, pairs: int) -> argparse.Namespace:
+    """The options of an A B A B script of realtime runs: ``--duration`` (s of each run),
+    ``--pairs`` and ``--json``, with these defaults; ``doc``'s first line describes it."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=duration_s, help="s of each run")
+    ap.add_argument("--pairs", type=int, default=pairs, help="A B pairs")
+    ap.add_argument("--json", action="store_true")
+    return ap.parse_args()
 
 
 def row(what: str, lab: str, baseline: str, ratio: str) -> dict[str, str]:

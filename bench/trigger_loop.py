@@ -11,7 +11,6 @@ whole): the issue's target is late commands within 10 %, the loop untouched.
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import subprocess
@@ -19,7 +18,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from harness import emit, lab_env, row
+from harness import ab_arguments, emit, lab_env, row
 
 TRIGGERS = ("--trigger", "abs(arm_err_deg) > 0.5", "--trigger", "limit")
 
@@ -37,11 +36,7 @@ def _up(args: list[str], env: dict[str, str], port: int, folder: Path) -> tuple[
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=20.0, help="s of each run")
-    ap.add_argument("--pairs", type=int, default=3, help="A B pairs")
-    ap.add_argument("--json", action="store_true")
-    a = ap.parse_args()
+    a = ab_arguments(__doc__, 20.0, 3)
     env = lab_env()
     common = ["--duration", repr(a.duration)]
     whole, triggered = [], []
