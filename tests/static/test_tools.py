@@ -43,3 +43,13 @@ def test_import_contracts_are_kept() -> None:
     result = run_tool("lint-imports", "--no-cache")
     assert result.returncode == 0, result.stdout + result.stderr
     assert "0 broken" in result.stdout
+
+
+def test_test_modules_have_names_of_their_own() -> None:
+    """pytest imports each test folder's modules by their bare name (no packages): two of one
+    name stop the whole suite at collection, which a run of one folder does not show."""
+    names: dict[str, list[str]] = {}
+    for path in sorted((ROOT / "tests").rglob("test_*.py")):
+        names.setdefault(path.name, []).append(str(path.relative_to(ROOT)))
+    twice = {n: p for n, p in names.items() if len(p) > 1}
+    assert not twice, twice
