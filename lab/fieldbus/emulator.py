@@ -5,10 +5,13 @@ Each drive is a ``canopen.LocalNode`` made from the same EDS as the plant's
 (``lab.fieldbus.drives``), on the same bus. A drive boots into pre-operational (its boot-up
 message, then a heartbeat every ``Producer heartbeat time``); a reset of its communication
 (what the plant sends when it configures) puts the simulated rig back at rest at the start of
-the trajectory and boots the drive again. While both drives are operational, each SYNC first
-advances the rig by T holding the duties of the last RPDOs (none before the first SYNC), then
-sends each drive's TPDO with its encoder count: CiA 402's cyclic synchronous order. A drive
-that leaves the operational state holds a zero duty.
+the trajectory and boots the drive again. While both drives are operational, the rig advances
+by T once per SYNC period holding the duties of the last RPDOs (none before the first SYNC),
+and each SYNC sends each drive's TPDO with its encoder count: CiA 402's cyclic synchronous
+order. The step runs as soon as both drives' RPDOs of the period have come, so that a SYNC
+only sends what is ready, as a drive's hardware latches its encoder; a SYNC that finds the
+period's RPDOs missing steps first, with the duties held. A drive that leaves the
+operational state holds a zero duty.
 """
 
 from __future__ import annotations
@@ -49,6 +52,8 @@ class Emulator:
         self._sim = rig.Rig(params, q0)
         self._sim.counts()
         self._first = True
+        self._stepped = False  # the rig has advanced this SYNC period
+        self._fresh = [False, False]  # each drive's RPDO came this SYNC period
         self.syncs = 0  # SYNCs answered, for the log
         self.nodes, self._tpdo, self._rpdo = [], [], []
         for j, node_id in enumerate(nodes):
@@ -56,6 +61,7 @@ class Emulator:
             network.add_node(node)
             tpdo, rpdo = drives.process_data(node)
             node.add_read_callback(functools.partial(self._on_read, j))
+            rpdo.add_callback(functools.partial(self._on_duty, j))
             self.nodes.append(node)
             self._tpdo.append(tpdo)
             self._rpdo.append(rpdo)
@@ -82,7 +88,7 @@ class Emulator:
                 self._boot(node)
             elif command == drives.NMT_START:
                 with self._lock:
-                    self._first = True
+                    self._first, self._stepped = True, False
             elif node.nmt.state != OPERATIONAL:
                 with self._lock:
                     self._sim.output_off()
@@ -94,14 +100,26 @@ class Emulator:
         with self._lock:
             return int(self._sim.counts()[j])
 
+    def _on_duty(self, j: int, pdo: Any) -> None:
+        """Joint ``j``'s RPDO came: with both of the period's, advance the rig now."""
+        with self._lock:
+            self._fresh[j] = True
+            if all(self._fresh) and not (self._first or self._stepped):
+                self._step()
+
+    def _step(self) -> None:
+        """Advance the rig by T on the duties the RPDOs hold (the lock held)."""
+        duty = np.array([r[drives.DUTY].raw / drives.DUTY_FULL for r in self._rpdo])
+        self._sim.step(duty, self._dt)
+        self._stepped = True
+
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
         if not all(node.nmt.state == OPERATIONAL for node in self.nodes):
             return
-        duty = np.array([r[drives.DUTY].raw / drives.DUTY_FULL for r in self._rpdo])
         with self._lock:
-            if not self._first:
-                self._sim.step(duty, self._dt)
-            self._first = False
+            if not (self._first or self._stepped):
+                self._step()  # the period's RPDOs did not all come: the duties held
+            self._first, self._stepped, self._fresh = False, False, [False, False]
             counts = self._sim.counts()
             self.syncs += 1
         for tpdo, c in zip(self._tpdo, counts):
