@@ -48,7 +48,7 @@ def test_windows_and_a_snapshot_hold_what_a_full_recording_has(
     args = ("--mode", "realtime", *PLAN, "--record", str(windows), "--json")
     triggers = ("--trigger", CONDITION, "--trigger", "watchdog", "--pre", "1", "--post", "1")
     up = children.run(up_argv(hub.rig, hub.listen[0], *args, *triggers))
-    wait_running(sessions, hub, msgs.DAEMONS, sample=8000)
+    wait_running(sessions, hub, msgs.DAEMONS, sample=8000, up=up)
     asked = operator(hub, "snapshot", "--seconds", "5", "--out", str(snap))
     assert asked.exit_code == 0, asked.output
     assert up.proc.wait(timeout=RUN_TIMEOUT_S) == 0, up.stderr_tail()

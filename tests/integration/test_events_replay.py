@@ -34,7 +34,7 @@ def test_lab_sim_events_reproduces_a_lockstep_session_bit_for_bit(
     path = tmp_path / "session.mcap"
     args = ("--controller", "pid", "--duration", "120", "--mode", "lockstep")
     up = children.run(up_argv(hub.rig, hub.listen[0], *args, "--record", str(path)))
-    wait_running(sessions, hub, msgs.DAEMONS, sample=AFTER)
+    wait_running(sessions, hub, msgs.DAEMONS, sample=AFTER, up=up)
     loaded = tmp_path / "fpid.toml"
     loaded.write_text("[controllers.fpid]\nbeta = 4.0\nalpha = 5.0\n")
     taken = []
@@ -47,7 +47,7 @@ def test_lab_sim_events_reproduces_a_lockstep_session_bit_for_bit(
         done = operator(hub, *command)
         assert done.exit_code == 0, done.output
         taken.append(_taken_at(done.stdout) if "at sample " in done.stdout else None)
-        wait_running(sessions, hub, msgs.DAEMONS, sample=(taken[-1] or 0) + AFTER)
+        wait_running(sessions, hub, msgs.DAEMONS, sample=(taken[-1] or 0) + AFTER, up=up)
     assert operator(hub, "stop").exit_code == 0
     assert up.proc.wait(timeout=RUN_TIMEOUT_S) == 0
 

@@ -30,7 +30,7 @@ def test_set_during_a_realtime_run_takes_effect_at_a_recorded_sample(
     path = tmp_path / "run.mcap"
     args = ("--controller", "pid", "--duration", "120", "--mode", "realtime", "--json")
     up = children.run(up_argv(hub.rig, hub.listen[0], *args, "--record", str(path)))
-    wait_running(sessions, hub, msgs.DAEMONS, sample=500)
+    wait_running(sessions, hub, msgs.DAEMONS, sample=500, up=up)
 
     refused = operator(hub, "set", "kp_v_per_deg=5000")
     assert refused.exit_code == 2, refused.output
@@ -60,7 +60,7 @@ def test_set_during_a_realtime_run_takes_effect_at_a_recorded_sample(
     loaded = operator(hub, "params", "load", str(back))
     assert loaded.exit_code == 0 and "2 values changed" in loaded.stdout, loaded.output
     back_at = int(loaded.stdout.split("at sample ")[1].split(":")[0])
-    wait_running(sessions, hub, msgs.DAEMONS, sample=back_at + 1000)
+    wait_running(sessions, hub, msgs.DAEMONS, sample=back_at + 1000, up=up)
     assert operator(hub, "stop").exit_code == 0  # the run ends here, recorded
     assert up.proc.wait(timeout=RUN_TIMEOUT_S) == 0, up.stderr_tail()
 

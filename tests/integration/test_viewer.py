@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import re
 import signal
+import subprocess
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -69,17 +70,37 @@ def lab(children: Children, hub: BusConfig, command: str, *args: str) -> Child:
 
 
 def wait_running(
-    sessions: OpenBus, hub: BusConfig, names: tuple[str, ...], sample: int = 0
+    sessions: OpenBus,
+    hub: BusConfig,
+    names: tuple[str, ...],
+    sample: int = 0,
+    up: Child | None = None,
 ) -> None:
-    """Wait until ``names`` are alive and the rig has published state ``sample``."""
+    """Wait until ``names`` are alive and the rig has published state ``sample``; if not,
+    fail saying which were missing and, given the run's ``up``, how it stands and its stderr."""
     session = sessions(watcher(hub), read_only=True, wait_s=STARTUP_S)
+
+    def why() -> str:
+        if up is None:
+            return ""
+        ran = up.proc.poll() is None
+        if ran:  # SIGTERM: it stops its daemons and says why it waited, if it knows
+            up.proc.terminate()
+            try:
+                up.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                up.kill()
+        state = "was running" if ran else f"had exited {up.proc.returncode}"
+        return f"; lab up {state}, its stderr: {up.stderr_tail()}"
+
     with Presence(session, hub.rig) as presence:
-        assert not presence.wait_alive(names, STARTUP_S), "daemons not alive"
+        missing = presence.wait_alive(names, STARTUP_S)
+        assert not missing, f"daemons not alive: {', '.join(sorted(missing))}{why()}"
     with Fifo(session, msgs.key(msgs.RigState, hub.rig)) as states:
         while (received := states.get(STARTUP_S)) is not None:
             if msgs.decode(msgs.RigState, received.payload).sample >= sample:
                 return
-    raise AssertionError(f"no state {sample} within {STARTUP_S} s")
+    raise AssertionError(f"no state {sample} within {STARTUP_S} s{why()}")
 
 
 def one_line_error(child: Child, code: int) -> str:
@@ -134,7 +155,7 @@ def test_viewers_given_the_hubs_port_say_it_is_the_hub_in_one_line(
     children: Children, hub: BusConfig, sessions: OpenBus, free_port: Callable[[str], int]
 ) -> None:
     up = lab_up(children, hub, "--duration", "600", "--no-record")
-    wait_running(sessions, hub, ("device", "controller", "trajectory"))
+    wait_running(sessions, hub, ("device", "controller", "trajectory"), up=up)
     viewers = viewer_endpoints(hub)[0]
     at_hub = ["--rig", hub.rig, "--connect", hub.listen[0]]
     port = str(free_port("127.0.0.1"))
@@ -196,7 +217,7 @@ def test_status_lists_the_live_daemons_and_the_state_rate(
     up = lab_up(
         children, hub, "--duration", "60", "--record", str(tmp_path / "run.mcap")
     )  # killed at teardown
-    wait_running(sessions, hub, msgs.DAEMONS)
+    wait_running(sessions, hub, msgs.DAEMONS, up=up)
     as_json, as_table = lab(children, hub, "status", "--json"), lab(children, hub, "status")
     report = json.loads(as_json.expect('"alive"', EXIT_S))
     assert as_json.proc.wait(timeout=EXIT_S) == 0
@@ -222,7 +243,7 @@ def test_switch_during_a_run_is_bumpless_and_the_run_completes(
 ) -> None:
     record = tmp_path / "run.mcap"
     up = lab_up(children, hub, "--controller", "fpid", "--duration", "5", "--record", str(record))
-    wait_running(sessions, hub, msgs.DAEMONS, sample=300)
+    wait_running(sessions, hub, msgs.DAEMONS, sample=300, up=up)
     # In process: a fresh `lab` process can take seconds to start on a loaded 2-core box.
     argv = ["switch", "fn", "--rig", hub.rig, "--connect", hub.listen[0]]
     switch = CliRunner().invoke(app, argv)
@@ -264,7 +285,7 @@ def test_a_running_lab_answers_schema_queries(
     from lab.bus import fetch_schemas
 
     run = lab_up(children, hub, "--duration", "5", "--no-record")
-    wait_running(sessions, hub, ("device", "controller", "trajectory"))
+    wait_running(sessions, hub, ("device", "controller", "trajectory"), up=run)
     viewer = sessions(watcher(hub), read_only=True)
     with Presence(viewer, hub.rig) as presence:  # a query reaches only the peers linked already
         assert not presence.wait_alive(("device", "controller", "trajectory"), STARTUP_S)
@@ -294,7 +315,7 @@ def test_stop_ends_a_realtime_run_early(
     children: Children, hub: BusConfig, sessions: OpenBus
 ) -> None:
     up = lab_up(children, hub, "--duration", "60", "--no-record")
-    wait_running(sessions, hub, ("device", "controller", "trajectory"), sample=100)
+    wait_running(sessions, hub, ("device", "controller", "trajectory"), sample=100, up=up)
     stop = lab(children, hub, "stop")
     confirmed = stop.expect("the device stopped at sample", STARTUP_S)
     assert stop.proc.wait(timeout=EXIT_S) == 0

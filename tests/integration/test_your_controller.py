@@ -95,12 +95,14 @@ def test_a_realtime_run_switches_away_from_it_and_back(
     path = tmp_path / "switched.mcap"
     args = ("--controller", spec, "--duration", "12", "--mode", "realtime", "--json")
     up = children.run(up_argv(hub.rig, hub.listen[0], *args, "--record", str(path)))
-    wait_running(sessions, hub, msgs.DAEMONS, sample=500)
+    wait_running(sessions, hub, msgs.DAEMONS, sample=500, up=up)
     for name in ("fpid", "my_pi"):
         argv = ["switch", name, "--rig", hub.rig, "--connect", hub.listen[0]]
         switched = CliRunner().invoke(app, argv)
         assert switched.exit_code == 0 and f"switched to {name} at sample" in switched.stdout
-        wait_running(sessions, hub, msgs.DAEMONS, sample=int(switched.stdout.split()[-1]) + 500)
+        wait_running(
+            sessions, hub, msgs.DAEMONS, sample=int(switched.stdout.split()[-1]) + 500, up=up
+        )
     assert up.proc.wait(timeout=RUN_S) == 0, up.stderr_tail()
     df = analysis.load(path)
     runs = df["controller"].dropna().astype(str)  # realtime: a telemetry may be dropped
