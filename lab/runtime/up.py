@@ -77,7 +77,8 @@ class _Outcome:
     placement: dict[str, Any] = field(default_factory=dict)  # by process: what it applied
     finished: dict[str, Any] | None = None
     controller: dict[str, Any] = field(default_factory=dict)  # the controller's finished event
-    recorded: dict[str, Any] | None = None
+    recorded: dict[str, dict[str, Any]] = field(default_factory=dict)  # by path: each
+    # recorder's ``recorded`` (a second recorder of the run, started elsewhere, has its own)
     estop: dict[str, Any] | None = None  # the device's first estopped event: sample, by
     faults: list[str] = field(default_factory=list)
     fallbacks: list[str] = field(default_factory=list)  # controllers that failed; the run went on
@@ -247,7 +248,7 @@ def _summarise(
     loop = durations.loop(outcome.finished or {}, outcome.controller)
     if loop["samples"] is None:
         loop["samples"] = int(done.sum())
-    recorded = outcome.recorded or {}
+    recorded = {} if record is None else outcome.recorded.get(str(record.path), {})
     failed = outcome.faults or [
         f"{name} exited with {code}" for name, code in driven.codes.items() if code != 0
     ]
@@ -341,7 +342,7 @@ def _take_events(events: bus.Fifo, outcome: _Outcome, timeout: float = 0) -> Non
         elif event.kind == msgs.EventKind.FINISHED and event.daemon == "controller":
             outcome.controller = event.detail
         elif event.kind == msgs.EventKind.RECORDED:
-            outcome.recorded = event.detail
+            outcome.recorded[str(event.detail.get("path"))] = event.detail
         elif event.kind == msgs.EventKind.WATCHDOG:
             outcome.watchdogs += 1
         elif event.kind == msgs.EventKind.ESTOPPED and outcome.estop is None:
@@ -385,7 +386,9 @@ def _done(
 ) -> bool:
     if outcome.faults:
         return True
-    finished = outcome.finished is not None and (record is None or outcome.recorded is not None)
+    finished = outcome.finished is not None and (
+        record is None or str(record.path) in outcome.recorded
+    )
     return finished or (
         bool(children) and all(child.poll() is not None for child in children.values())
     )

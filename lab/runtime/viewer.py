@@ -39,6 +39,7 @@ SETTLE_S = 0.5  # status: at most this long for the daemons' links before the ra
 WINDOW_S = 1.0  # status: how long the topics' rates are measured over
 ALIVE_TIMEOUT_S = 0.5  # status: the liveliness query's timeout
 FIND_S = 3.0  # switch, stop, estop: how long to look for the daemon asked (its links form in ms)
+RECORDER_S = 1.0  # how long an operator's command waits for the run's recorder to link
 CONFIRM_S = 5.0  # switch, stop, estop: how long the daemon asked has to confirm
 ACTIVE_WAIT_S = 0.2  # switch: how long to wait for a command showing the active controller
 
@@ -303,6 +304,9 @@ def _reaching(cfg: bus.BusConfig, daemon: str) -> Iterator[tuple[Any, bus.Fifo, 
                 f"no {daemon} of rig {cfg.rig!r} is alive (is a run going? see --rig, "
                 "--connect; another host needs the rig's credentials: [bus] credentials)"
             )
+        # the recorder's token too, if the run has one: seen, it is linked to this session
+        # and has its events subscriber, so the operator's event is recorded
+        presence.wait_alive(["recorder"], RECORDER_S)
         publisher.wait_matched(FIND_S)
         yield session, events, publisher
 
