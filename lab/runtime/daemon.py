@@ -20,6 +20,7 @@ and its ``finished`` event carries them (so the recording does).
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
@@ -204,7 +205,7 @@ class Daemon:
                     f"{self.name}: no sign of {missing} after {READY_TIMEOUT_S:.0f} s "
                     "(on another host? it needs the rig's credentials: [bus] credentials)"
                 )
-        self.emit(msgs.EventKind.READY, **self.placed)
+        self.emit(msgs.EventKind.READY, pid=os.getpid(), **self.placed)
 
     @property
     def compiled_after_ready(self) -> int | None:

@@ -73,7 +73,7 @@ def _on_sigterm(signum: int, frame: object) -> None:
 
 @dataclass
 class _Outcome:
-    ready: set[str] = field(default_factory=set)
+    ready: dict[str, set[int]] = field(default_factory=dict)  # daemon: the pids that said so
     placement: dict[str, Any] = field(default_factory=dict)  # by process: what it applied
     finished: dict[str, Any] | None = None
     controller: dict[str, Any] = field(default_factory=dict)  # the controller's finished event
@@ -299,10 +299,10 @@ def _wait_ready(
     begun = time.monotonic()
     deadline, told = begun + READY_TIMEOUT_S, not progress
     all_alive = None  # since when the hub has seen every daemon's token
-    while not set(expect) <= outcome.ready:  # each daemon: warm, alive, linked to its peers
+    while not set(expect) <= (ready := _ready(outcome, children)):  # each: warm, alive, linked
         if not told and time.monotonic() - begun > COMPILING_HINT_S:
             told = True
-            waiting = ", ".join(sorted(set(expect) - outcome.ready))
+            waiting = ", ".join(sorted(set(expect) - ready))
             print(
                 f"lab: compiling kernels, first run only (waiting for {waiting})", file=sys.stderr
             )
@@ -316,12 +316,22 @@ def _wait_ready(
         all_alive = (all_alive or now) if alive else None
         linkless = all_alive is not None and now - all_alive > LINK_GRACE_S
         if now > deadline or linkless:
-            missing = ", ".join(sorted(set(expect) - outcome.ready))
+            missing = ", ".join(sorted(set(expect) - ready))
             seen = ", ".join(sorted(presence.alive)) or "none"
             raise NotReady(
                 f"not ready after {now - begun:.0f} s: {missing} (alive at the hub: {seen};"
                 " an alive daemon waits for a link to each of its peers)"
             )
+
+
+def _ready(outcome: _Outcome, children: dict[str, subprocess.Popen[bytes]]) -> set[str]:
+    """The daemons of the run that are ready: one started here only once that process says
+    so (another of its name elsewhere, a second recorder, does not stand in for it)."""
+    return {
+        name
+        for name, pids in outcome.ready.items()
+        if name not in children or children[name].pid in pids
+    }
 
 
 def _take_events(events: bus.Fifo, outcome: _Outcome, timeout: float = 0) -> None:
@@ -334,7 +344,7 @@ def _take_events(events: bus.Fifo, outcome: _Outcome, timeout: float = 0) -> Non
         if event.kind in (msgs.EventKind.STOPPED, msgs.EventKind.EXITED, msgs.EventKind.FAULT):
             outcome.said.add(event.daemon)
         if event.kind == msgs.EventKind.READY:
-            outcome.ready.add(event.daemon)
+            outcome.ready.setdefault(event.daemon, set()).add(event.detail.get("pid", -1))
             if "cpus" in event.detail:
                 outcome.placement[event.daemon] = event.detail
         elif event.kind == msgs.EventKind.FINISHED and event.daemon == "device":
