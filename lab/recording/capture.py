@@ -187,7 +187,8 @@ class WindowedWriter:
                 suffix = self._suffix[key] = msgs.parse_key(key)[1].SUFFIX
             except MessageError:
                 suffix = self._suffix[key] = None
-        sample = sample_of(key, payload, sequence)
+        event = _event(key, payload) if sequence is None else None  # decoded once
+        sample = sequence if sequence is not None else None if event is None else event.sample
         if sample is None or suffix is None:
             return False
         item = (key, suffix, payload, log_time_ns, publish_time_ns, sequence)
@@ -197,7 +198,7 @@ class WindowedWriter:
             self._pending.setdefault(sample, []).append(item)
         if sample > self._newest.get(suffix, -1):
             self._newest[suffix] = sample
-        if self.kinds and (event := _event(key, payload)) is not None:
+        if self.kinds and event is not None:
             for text in self.kinds.get(event.kind, ()):
                 self.windows.add(np.array([sample]), text)
         return True
