@@ -107,9 +107,10 @@ def run(d: Daemon, options: RecordOptions, *, standby: bool = False) -> None:
     plan = d.run.plan
     writer = options.writer(plan)
     events_key = msgs.key(msgs.Event, d.rig)
-    drain = Drain(DRAIN_S, [msgs.key(c, d.rig) for c in LOSSLESS])
+    loop_keys = [msgs.key(c, d.rig) for c in LOSSLESS]
+    drain = Drain(DRAIN_S, loop_keys)
     ring = Held(round(plan.config.record.ring_s / plan.dt), msgs.key(msgs.RigState, d.rig))
-    snapshots = _Snapshots(d, options, ring)
+    snapshots = _Snapshots(d, options, ring, loop_keys)
 
     def on_finished(event: msgs.Event) -> None:
         if event.daemon == "device":
@@ -156,10 +157,9 @@ class _Snapshots:
     that sample too (or ``SNAPSHOT_WAIT_S`` later), as an MCAP file; a ``snapshot`` event
     says which samples."""
 
-    def __init__(self, d: Daemon, options: RecordOptions, ring: Held) -> None:
-        self.d, self.options, self.ring = d, options, ring
+    def __init__(self, d: Daemon, options: RecordOptions, ring: Held, loop_keys: list[str]) -> None:
+        self.d, self.options, self.ring, self.loop_keys = d, options, ring, loop_keys
         self.requests = bus.Requests(d.session, msgs.rig_key(d.rig, SNAPSHOT))
-        self.loop_keys = [msgs.key(c, d.rig) for c in LOSSLESS]
         self.waiting: list[tuple[bus.Request, int, int, float]] = []  # request, n, top, until
 
     def serve(self) -> None:
