@@ -21,8 +21,8 @@ from lab.analysis.compare import CONTROLLERS, comparison_table, simulated
 from lab.core import rig
 from lab.core.control import Controller, Value
 from lab.core.loop import SimResult
-from lab.errors import ConfigError
-from lab.plugins import Found, PluginError, of_class, resolve
+from lab.errors import ConfigError, PluginError
+from lab.plugins import Found, of_class, resolve
 from lab.recording.operations import recorded_operations
 
 ControllerLike = str | type[Controller] | Controller

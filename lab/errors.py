@@ -15,6 +15,10 @@ class MessageError(LabError, ValueError):
     """A bus message or key is malformed: wrong size, bad header, bad JSON, unknown topic."""
 
 
+class PluginError(LabError):
+    """A controller or plant that cannot be found, imported or used as it is declared."""
+
+
 class BusError(LabError):
     """The message bus cannot be opened or used as asked (endpoint, port, peer reply)."""
 

@@ -20,11 +20,7 @@ from typing import Any
 
 from lab.core import control, plant
 from lab.core.control import Value, configure
-from lab.errors import ConfigError, LabError, one_line
-
-
-class PluginError(LabError):
-    """A controller or plant that cannot be found, imported or used as it is declared."""
+from lab.errors import ConfigError, PluginError, one_line
 
 
 @dataclass(frozen=True, slots=True)

@@ -187,6 +187,8 @@ def zenoh_config(
         "scouting": {"multicast": {"enabled": False}, "gossip": {"autoconnect_strategy": GOSSIP}},
         "timestamping": {"enabled": True},
     }
+    if router or public:  # a router waits scouting's delay (500 ms) at open, for no one here
+        conf["scouting"]["delay"] = 0
     if cfg.tls.enabled:
         conf["transport"] = {"link": {"tls": _tls(cfg.tls, read_only=read_only, public=public)}}
     if read_only or public:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import re
+import weakref
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -28,6 +29,8 @@ from typing import Any, ClassVar
 import numba
 import numpy as np
 from numba import types
+
+from lab.errors import PluginError, one_line
 
 NAME = re.compile(r"[a-z][a-z0-9_]*\Z")
 """What a controller's, a parameter's and a term's name may be: lowercase, digits, _."""
@@ -202,9 +205,32 @@ KERNEL = types.void(
 """The signature of a controller kernel: one sample of both joints."""
 
 
+_KERNELS: weakref.WeakSet[Any] = weakref.WeakSet()  # the dispatchers @kernel made
+
+
 def kernel(func: Callable[..., None]) -> Any:
-    """Compile ``func`` as a controller kernel of signature :data:`KERNEL`, cached on disk."""
-    return numba.njit(KERNEL, cache=True)(func)
+    """Make ``func`` a controller kernel of signature :data:`KERNEL`, cached on disk. It is
+    compiled (or loaded from the cache) when the first controller of it is made
+    (:func:`compiled`), not on import: a process that only lists or plans controllers (the
+    trajectory, ``lab up``, ``lab controllers``) never starts numba's compiler."""
+    dispatcher = numba.njit(cache=True)(func)
+    _KERNELS.add(dispatcher)
+    return dispatcher
+
+
+def compiled(step: Any, owner: str = "") -> Any:
+    """The kernel ``step`` compiled for :data:`KERNEL` alone (another signature is then a
+    TypeError, as for an eagerly compiled one); PluginError naming ``owner`` (its class) if
+    it does not compile. Without the JIT, ``step`` itself."""
+    if numba.config.DISABLE_JIT or KERNEL.args in (tuple(s) for s in step.signatures):  # type: ignore[attr-defined]
+        return step
+    try:
+        step.compile(KERNEL.args)
+    except numba.core.errors.NumbaError as exc:
+        name = f"{owner}.kernel" if owner else step.__name__
+        raise PluginError(f"{name} does not compile: {one_line(exc)}") from None
+    step.disable_compile()
+    return step
 
 
 class KernelController(Controller):
@@ -216,6 +242,10 @@ class KernelController(Controller):
 
     kernel: ClassVar[Any]
     state_size: ClassVar[int] = 0
+
+    def __init__(self, params: Mapping[str, Value] | None = None) -> None:
+        compiled(type(self).kernel, type(self).__name__)
+        super().__init__(params)
 
     def prepare(self) -> None:
         self.p = self.vector(self.params)
@@ -265,10 +295,10 @@ def declared(cls: Any) -> None:
             raise ValueError(f"{cls.__name__}: telemetry term {t!r} is not a Term with a free name")
     if issubclass(cls, KernelController):
         step = getattr(cls, "kernel", None)
-        compiled = isinstance(step, numba.core.registry.CPUDispatcher) and KERNEL.args in (
-            tuple(s) for s in step.signatures
+        usable = isinstance(step, numba.core.registry.CPUDispatcher) and (
+            step in _KERNELS or KERNEL.args in (tuple(s) for s in step.signatures)
         )
-        if not (compiled or (numba.config.DISABLE_JIT and callable(step))):  # type: ignore[attr-defined]
+        if not (usable or (numba.config.DISABLE_JIT and callable(step))):  # type: ignore[attr-defined]
             raise ValueError(f"{cls.__name__}.kernel is not compiled with @lab.kernel")
 
 

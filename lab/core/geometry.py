@@ -50,8 +50,9 @@ class CylinderMount:
             )
 
     def angle_at_stroke(self, stroke_m: float) -> float:
-        """Joint angle (rad) at piston stroke ``stroke_m`` (m from fully retracted)."""
-        return float(angle_at_stroke(pack_mount(self), 0, stroke_m))
+        """Joint angle (rad) at piston stroke ``stroke_m`` (m from fully retracted); the kernel's
+        own source, interpreted, so that building a config starts no compiler."""
+        return float(angle_at_stroke.py_func(pack_mount(self), 0, stroke_m))
 
 
 def pack_mount(m: CylinderMount) -> np.ndarray:

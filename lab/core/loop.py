@@ -27,7 +27,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from lab.core import rig
-from lab.core.control import KERNEL, Controller, KernelController, Term, checked_duty
+from lab.core.control import KERNEL, Controller, KernelController, Term, checked_duty, compiled
 from lab.core.excavator import Excavator
 from lab.core.limits import hold
 from lab.core.plant import Plant, failing
@@ -170,8 +170,8 @@ def _address(kernel: Any) -> int:
     the kernel itself would cost numba's slow argument typing, ~0.1 ms a call)."""
     if numba.config.DISABLE_JIT:
         return kernel  # what the interpreted _call_kernel takes
-    compiled = kernel.get_compile_result(KERNEL)
-    return int(compiled.library.get_pointer_to_function(compiled.fndesc.llvm_func_name))
+    result = compiled(kernel).get_compile_result(KERNEL)
+    return int(result.library.get_pointer_to_function(result.fndesc.llvm_func_name))
 
 
 class Run:

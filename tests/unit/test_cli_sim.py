@@ -49,6 +49,22 @@ def test_bad_controller() -> None:
     _one_line_error(["sim", "--controller", "lqr"], "lqr")
 
 
+def test_a_kernel_that_does_not_compile(tmp_path: Path) -> None:
+    plugin = tmp_path / "broken.py"
+    plugin.write_text(
+        "import lab\n\n"
+        "@lab.kernel\n"
+        "def _step(p, s, measured_deg, reference_deg, dt, duty, terms):\n"
+        "    duty[0] = 'one' + p[0]\n\n"
+        "class Broken(lab.KernelController):\n"
+        "    name = 'broken'\n\n"
+        "    kernel = _step\n\n"
+        "    def reset(self, duty0):\n"
+        "        self.state[:] = 0.0\n"
+    )
+    _one_line_error(["sim", "-c", f"{plugin}:Broken"], "Broken.kernel does not compile")
+
+
 def test_bad_model() -> None:
     _one_line_error(["sim", "--model", "tiny"], "tiny")
 

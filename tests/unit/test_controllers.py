@@ -6,8 +6,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lab.core.control import Controller, KernelController, Parameter, Term, configure, declared
+from lab.core.control import (
+    KERNEL,
+    Controller,
+    KernelController,
+    Parameter,
+    Term,
+    configure,
+    declared,
+    kernel,
+)
 from lab.core.fuzzy_neural import FuzzyNeural
+from lab.errors import PluginError
 from lab.plugins import available
 
 DT = 1e-3
@@ -173,3 +183,39 @@ def test_a_declaration_that_cannot_hold_is_refused(cls: type, message: str) -> N
     with pytest.raises(ValueError, match=message):
         declared(cls)
     declared(_Good)
+
+
+def _kernel_class(step: object) -> type[KernelController]:
+    def reset(self: KernelController, duty0: np.ndarray) -> None:
+        self.state[:] = 0.0
+
+    return type("Lazy", (KernelController,), {"name": "lazy", "kernel": step, "reset": reset})
+
+
+@kernel
+def _difference(p, s, measured_deg, reference_deg, dt, duty, terms):
+    for j in range(2):
+        duty[j] = 0.1 * (reference_deg[j] - measured_deg[j])
+
+
+@kernel
+def _untypable(p, s, measured_deg, reference_deg, dt, duty, terms):
+    duty[0] = "one" + p[0]
+
+
+def test_a_kernel_compiles_for_its_one_signature_when_its_first_controller_is_made() -> None:
+    cls = _kernel_class(_difference)
+    declared(cls)  # usable as declared, before anything compiles
+    assert _difference.signatures == []
+    c = cls()
+    assert [tuple(s) for s in _difference.signatures] == [KERNEL.args]
+    np.testing.assert_array_equal(c.step(np.zeros(2), np.array([1.0, -2.0]), DT), [0.1, -0.2])
+    with pytest.raises(TypeError):  # another signature is refused, not compiled
+        _difference(c.p, c.state, np.zeros(2, np.int64), np.zeros(2), DT, c.duty, c.terms)
+
+
+def test_a_kernel_that_does_not_compile_is_one_plugin_error_naming_its_class() -> None:
+    cls = _kernel_class(_untypable)
+    declared(cls)
+    with pytest.raises(PluginError, match=r"^Lazy\.kernel does not compile: TypingError: "):
+        cls()
