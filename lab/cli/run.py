@@ -260,10 +260,10 @@ def daemon(
             show_default=False,
         ),
     ] = ",".join(DAEMONS),
-) -> int:
+) -> None:
     """Run one daemon alone (lab up starts these); it joins the configured hub or --connect."""
     from lab.bus.config import joiner
-    from lab.runtime.daemon import Run, serve
+    from lab.runtime.daemon import Run, leave, serve
 
     opts = run_options(
         controller,
@@ -297,9 +297,9 @@ def daemon(
             post_s=post,
         )
         options.check(plan)
-        return serve(name.value, run, lambda d: recorder.run(d, options, standby=standby))
+        leave(serve(name.value, run, lambda d: recorder.run(d, options, standby=standby)))
     module = importlib.import_module(f"lab.{name.value}_daemon")
-    return serve(name.value, run, module.run)
+    leave(serve(name.value, run, module.run))
 
 
 def _tried(placed: dict) -> str:

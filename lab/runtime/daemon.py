@@ -28,7 +28,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import FrameType, TracebackType
-from typing import Any, Self
+from typing import Any, NoReturn, Self
 
 import numba.core.event
 
@@ -224,6 +224,15 @@ class Daemon:
         self.poll_events()
         if self.stop.is_set():
             raise Stopped(f"{self.name}: stopped")
+
+
+def leave(code: int) -> NoReturn:
+    """End this daemon's process with ``code`` once ``serve`` returned: its session and files
+    are closed, so stdout and stderr are flushed and the interpreter's teardown (numba's
+    LLVM finalizers, about 0.4 s) skipped, and ``lab up`` reaps it at once."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def serve(name: str, run: Run, body: Callable[[Daemon], None]) -> int:
