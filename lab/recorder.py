@@ -6,8 +6,9 @@ within ``BATCH_S`` of their arrival; ``publish_time`` = the publisher's HLC stam
 ``sequence`` = the sample index), flushing a chunk at least every second, so a kill loses at
 most a second. Taking samples in batches rather than one callback each cut its CPU at 1 kHz
 by half (BENCHMARKS.md). After the device's ``finished`` event it records until the loop
-topics reach the last sample (the lossy ones get ``DRAIN_S`` more), then closes the file and
-emits ``recorded`` with the gaps per topic.
+topics reach the last sample (the lossy ones get ``DRAIN_S`` more, or ``SETTLE_S`` once every
+other daemon's last event is recorded), then closes the file and emits ``recorded`` with the
+gaps per topic.
 Unfinished recordings it finds beside its output (a killed recorder's) are recovered first.
 When to close is :class:`lab.core.drain.Drain`'s; this module is its bus, clock and file.
 
@@ -44,6 +45,8 @@ from lab.recording.options import SNAPSHOT, RecordOptions
 from lab.runtime.daemon import COMMAND_LINE_ENV, GO, RUN_ID_ENV, Daemon, Stopped
 
 DRAIN_S = 1.0  # after the last loop sample or a stop, how long samples may still trickle in
+SETTLE_S = 0.1  # after every other daemon's last event: a lossy block may come a little later
+ENDS = frozenset({msgs.EventKind.EXITED, msgs.EventKind.STOPPED, msgs.EventKind.FAULT})
 BATCH_S = 0.01  # the recorder wakes this often and writes what came, not once per message
 LOSSLESS = (msgs.RigState, msgs.Command, msgs.Reference)
 STANDBY_SAMPLES = 1 << 16  # a standby's ring: the newest samples of the bus, ~10 s of a run
@@ -97,6 +100,16 @@ def _unseen(batch: list[bus.Received], seen: set[tuple[str, bytes]]) -> list[bus
     return []
 
 
+def _note_end(drain: Drain, r: bus.Received, now_ns: int) -> None:
+    """Tell ``drain`` of a daemon's last event, if ``r`` (recorded) is one."""
+    try:
+        event = msgs.decode(msgs.Event, r.payload)
+    except msgs.MessageError:
+        return  # recorded as it came; the daemon's own poll counts it as malformed
+    if event.kind in ENDS:
+        drain.ended(event.daemon, now_ns)
+
+
 def run(d: Daemon, options: RecordOptions, *, standby: bool = False) -> None:
     path = options.path
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -108,7 +121,8 @@ def run(d: Daemon, options: RecordOptions, *, standby: bool = False) -> None:
     writer = options.writer(plan)
     events_key = msgs.key(msgs.Event, d.rig)
     loop_keys = [msgs.key(c, d.rig) for c in LOSSLESS]
-    drain = Drain(DRAIN_S, loop_keys)
+    others = set(d.run.expect) - {d.name}
+    drain = Drain(DRAIN_S, loop_keys, others, SETTLE_S)
     ring = Held(round(plan.config.record.ring_s / plan.dt), msgs.key(msgs.RigState, d.rig))
     snapshots = _Snapshots(d, options, ring, loop_keys)
 
@@ -126,9 +140,12 @@ def run(d: Daemon, options: RecordOptions, *, standby: bool = False) -> None:
             else:
                 time.sleep(BATCH_S)
                 batch = _unseen(tap.take(), seen) if seen else tap.take()
+            now = time.monotonic_ns()
             for r in batch:
                 writer.write(r.key, r.payload, r.received_ns, r.sent_ns, r.seq)
                 ring.add(r, sample_of(r.key, r.payload, r.seq))
+                if r.key == events_key:
+                    _note_end(drain, r, now)
             ring.trim()
             writer.maybe_flush(time.time_ns())
             snapshots.serve()

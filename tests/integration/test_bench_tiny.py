@@ -96,8 +96,16 @@ def test_run_all_writes_every_table_between_its_markers(children: Children, tmp_
             ["identify_tune.py", "--seconds", "6", "--evaluations", "6", "--duration", "1"],
         ),
         ("ns cpu/message", ["record_compression.py", "--minutes", "0.05", "--repeats", "1"]),
+        ("launch to exit, recording", ["startup.py", "--pairs", "1", "--duration", "0.1"]),
     ],
-    ids=["codec_speed", "rig_substep", "realtime_fidelity", "identify_tune", "record_compression"],
+    ids=[
+        "codec_speed",
+        "rig_substep",
+        "realtime_fidelity",
+        "identify_tune",
+        "record_compression",
+        "startup",
+    ],
 )
 def test_the_other_scripts_run_on_a_tiny_size(
     children: Children, figure: str, argv: list[str]
