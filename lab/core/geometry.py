@@ -52,7 +52,7 @@ class CylinderMount:
     def angle_at_stroke(self, stroke_m: float) -> float:
         """Joint angle (rad) at piston stroke ``stroke_m`` (m from fully retracted); the kernel's
         own source, interpreted, so that building a config starts no compiler."""
-        return float(angle_at_stroke.py_func(pack_mount(self), 0, stroke_m))
+        return float(_angle_at_stroke_interpreted(pack_mount(self), 0, stroke_m))
 
 
 def pack_mount(m: CylinderMount) -> np.ndarray:
@@ -76,3 +76,7 @@ def angle_at_stroke(p: np.ndarray, base: int, stroke: float) -> float:
     length = p[base + G_LMIN] + stroke
     c = (p[base + G_A2B2] - length * length) / (2.0 * p[base + G_AB])
     return math.acos(min(1.0, max(-1.0, c))) - p[base + G_OFFSET]
+
+
+# its source, interpreted (without the JIT, njit gives the function itself)
+_angle_at_stroke_interpreted = getattr(angle_at_stroke, "py_func", angle_at_stroke)
