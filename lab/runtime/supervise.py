@@ -23,7 +23,7 @@ from lab.recording.options import RecordOptions
 from lab.runplan import RunOptions
 from lab.runtime.daemon import COMMAND_LINE_ENV, GO, RUN_ID_ENV
 
-GONE_GRACE_S = 0.5  # s a daemon elsewhere may be gone before its last event arrives
+GONE_GRACE_S = 0.5  # s a daemon may be gone (exited, or elsewhere unseen) before its last event
 Children = dict[str, subprocess.Popen[bytes]]
 
 
@@ -75,14 +75,18 @@ def release(spare: subprocess.Popen[bytes]) -> None:
             spare.stdin.close()
 
 
-def check(children: Children, faults: list[str]) -> None:
-    """Note each child that exited non-zero in ``faults`` (once)."""
+def check(children: Children, faults: list[str], said: set[str], exits: dict[str, float]) -> None:
+    """Note in ``faults`` (once) each child that exited non-zero without its last event
+    (``said``: the daemons that sent one) GONE_GRACE_S after it was first seen exited
+    (``exits``: since when, monotonic s): its own fault event, if it comes, says why."""
+    now = time.monotonic()
     for name, child in children.items():
         code = child.poll()
-        if code not in (None, 0):
-            fault = f"{name} exited with {code}"
-            if fault not in faults:
-                faults.append(fault)
+        if code in (None, 0) or name in said or now - exits.setdefault(name, now) < GONE_GRACE_S:
+            continue
+        fault = f"{name} exited with {code}"
+        if fault not in faults:
+            faults.append(fault)
 
 
 def reap(children: Children, timeout: float) -> dict[str, int]:

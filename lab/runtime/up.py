@@ -83,6 +83,7 @@ class _Outcome:
     faults: list[str] = field(default_factory=list)
     fallbacks: list[str] = field(default_factory=list)  # controllers that failed; the run went on
     said: set[str] = field(default_factory=set)  # daemons that sent their last event
+    exits: dict[str, float] = field(default_factory=dict)  # daemon: first seen exited (monotonic)
     restarts: list[dict[str, Any]] = field(default_factory=list)  # daemons replaced, and why
     watchdogs: int = 0  # the device's watchdog events: PWM zeroed after silence
 
@@ -212,7 +213,7 @@ def _drive(
                     _take_states(states, angles, bar)
                     _take_events(events, outcome)
                     supervise.restart(children, spares, outcome.restarts, opts, expect, record)
-                    supervise.check(children, outcome.faults)
+                    supervise.check(children, outcome.faults, outcome.said, outcome.exits)
                     elsewhere.check(outcome.said, outcome.faults)
                     if outcome.estop is not None and not stopping:  # end the run, record it all
                         start_pub.put(msgs.encode(_event(msgs.EventKind.STOP)))
@@ -225,6 +226,7 @@ def _drive(
                 supervise.release(spare)
             codes = supervise.reap(children, EXIT_WAIT_S)
             supervise.reap(spares, EXIT_WAIT_S)
+            _take_events(events, outcome)  # the last words of daemons that ended meanwhile
             if view is not None:
                 view.terminate()  # its cue to stop serving
                 view_code = supervise.reap({"view": view}, EXIT_WAIT_S)["view"]
@@ -307,7 +309,7 @@ def _wait_ready(
                 f"lab: compiling kernels, first run only (waiting for {waiting})", file=sys.stderr
             )
         _take_events(events, outcome, 0.1)
-        supervise.check(children, outcome.faults)
+        supervise.check(children, outcome.faults, outcome.said, outcome.exits)
         elsewhere.check(outcome.said, outcome.faults)
         if outcome.faults:
             raise RunFailed("; ".join(outcome.faults))
