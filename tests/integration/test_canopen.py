@@ -39,6 +39,7 @@ ROOT = Path(__file__).resolve().parents[2]
 EMULATOR_S = 60.0  # a bound on the emulator's start, on a loaded machine
 SILENT_SYNCS = 200  # a loaded 2-core machine may hold the emulator back for tens of ms
 NODES = (1, 2)
+SETTLE_S = 10.0  # a bound on the last frames' way from the master to the sniffer
 
 
 @dataclass
@@ -47,15 +48,24 @@ class Sniffer:
 
     bus: can.BusABC
     frames: list[can.Message] = field(default_factory=list)
-    lock: threading.Lock = field(default_factory=threading.Lock)
+    came: threading.Condition = field(default_factory=threading.Condition)
 
     def on_message(self, msg: can.Message) -> None:
-        with self.lock:
+        with self.came:
             self.frames.append(msg)
+            self.came.notify_all()
 
     def of(self, can_id: int) -> list[bytes]:
-        with self.lock:
+        """The data of every frame of ``can_id`` so far, once the master's last frames came
+        (each node's NMT stop, which it sends when the device cleans up) or SETTLE_S passed:
+        the frames of a run that just ended may still be on their way to this sniffer."""
+        with self.came:
+            self.came.wait_for(self._stopped, SETTLE_S)
             return [bytes(m.data) for m in self.frames if m.arbitration_id == can_id]
+
+    def _stopped(self) -> bool:
+        nmt = (m.data for m in self.frames if m.arbitration_id == 0)  # master -> node
+        return set(NODES) <= {d[1] for d in nmt if d[0] == drives.NMT_STOP}
 
 
 @dataclass(frozen=True)
