@@ -47,9 +47,8 @@ def test_loop_realtime_measures_lab_and_its_baselines(
     children: Children, viewer: list[str]
 ) -> None:
     script = str(ROOT / "bench" / "loop_realtime.py")
-    child = children.run(
-        [sys.executable, script, "--duration", "1", "--baseline-s", "0.5", "--json", *viewer]
-    )
+    sizes = ["--duration", "1", "--baseline-s", "0.5", "--sample-s", "0.05"]  # /proc: 20 Hz
+    child = children.run([sys.executable, script, *sizes, "--json", *viewer])
     assert child.proc.wait(timeout=140) == 0, child.stderr_tail()
     summary = json.loads(child.expect("{", 10.0))["summary"]
     assert summary["lab.loop.samples"] == 1001
