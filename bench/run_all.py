@@ -29,7 +29,7 @@ BENCH = Path(__file__).resolve().parent
 BEGIN, END = "<!-- run_all:begin -->", "<!-- run_all:end -->"
 PACKAGES = ("lab", "eclipse-zenoh", "numpy", "numba", "mcap", "scikit-fuzzy")
 SCRIPTS = {  # name: (full-size arguments, tiny arguments)
-    "loop_realtime": ([], ["--duration", "1", "--baseline-s", "0.5"]),
+    "loop_realtime": ([], ["--duration", "1", "--baseline-s", "0.5", "--sample-s", "0.05"]),
     "loop_lockstep": ([], ["--duration", "1", "--baseline-s", "0.5"]),
     "recorder_rate": ([], ["--rates", "500", "--seconds", "0.5"]),
     "fuzzy_speed": ([], ["--points", "5", "--repeats", "1"]),
