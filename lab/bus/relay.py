@@ -50,6 +50,10 @@ class Hub(Closing):
             self.session.close()
             raise
 
+    def viewed(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s until a viewer subscribes and the relay forwards to it."""
+        return self._relay.forwarding.wait(timeout)
+
     def close(self) -> None:
         self._relay.close()
         self._public.close()
@@ -74,6 +78,7 @@ class Relay(Closing):
         self._tokens: dict[str, zenoh.LivelinessToken] = {}
         self._served: dict[str, zenoh.Queryable] = {}  # by rig
         self._closed = False
+        self.forwarding = threading.Event()  # set once a viewer first subscribed
         self._alive = bus.liveliness().declare_subscriber(
             f"{NAMESPACE}/*/{ALIVE_PREFIX}*", self._on_token, history=True
         )
@@ -95,6 +100,7 @@ class Relay(Closing):
                     target=self._forward, args=(self._samples,), name="relay", daemon=True
                 )
                 self._thread.start()
+                self.forwarding.set()
             elif not status.matching and self._samples is not None:
                 self._stop_forwarding()
 

@@ -47,6 +47,7 @@ POLL_S = 0.05  # how often lab up takes the states that came, while the run goes
 COMPILING_HINT_S = 3.0  # waiting this long for ready means kernels compile: say so
 EXIT_WAIT_S = 10.0  # how long children get to exit after the run, before SIGTERM
 LINK_GRACE_S = 30.0  # every daemon alive at the hub this long, yet one not ready: no mesh
+VIEW_READY_S = 30.0  # at most this long the run waits for its `lab view` to subscribe
 READY_ATTEMPTS = 2  # a run whose daemons did not all become ready starts them once more
 
 
@@ -173,8 +174,9 @@ def _drive(
     cpus = placement.allowed()  # before lab up places itself: its children place within these
     outcome.placement["up"] = placement.place("up", plan.config.run, cpus)
     wall, view_code = 0.0, None
+    router = bus.Hub(hub, schemas())
     with (
-        bus.Hub(hub, schemas()) as session,
+        router as session,
         supervise.Elsewhere(session, hub.rig, set(expect) - set(local)) as elsewhere,
     ):
         events = bus.Fifo(session, msgs.key(msgs.Event, hub.rig))
@@ -205,6 +207,8 @@ def _drive(
                     children.clear()
                     spares.clear()
                     outcome.ready.clear()
+            if view is not None:  # its bridge subscribed: it shows the run from sample 0
+                router.viewed(VIEW_READY_S)
             t0 = time.perf_counter()
             start_pub.put(msgs.encode(_event(msgs.EventKind.START)))
             stopping = False
