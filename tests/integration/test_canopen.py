@@ -40,6 +40,7 @@ EMULATOR_S = 60.0  # a bound on the emulator's start, on a loaded machine
 SILENT_SYNCS = 200  # a loaded 2-core machine may hold the emulator back for tens of ms
 NODES = (1, 2)
 SETTLE_S = 10.0  # a bound on the last frames' way from the master to the sniffer
+SNIFFER_BUFFER = 4 << 20  # bytes of the sniffer socket's receive buffer (capped by rmem_max)
 
 
 @dataclass
@@ -88,6 +89,9 @@ def emulated(children: Children, config: Path, *args: str) -> Iterator[Bench]:
     bus = can.Bus(interface=drives.UDP_MULTICAST, channel=group, hop_limit=0)
     ttl = bus._multicast._socket.getsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL)
     assert ttl == 0  # how nothing leaves this host: no router forwards a datagram of TTL 0
+    # room for the frames of a second or so while this process's sniffer thread waits for
+    # the GIL or a CPU (the default 208 KiB holds some 50 ms of the bus): fewer drops
+    bus._multicast._socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, SNIFFER_BUFFER)
     sniffer = Sniffer(bus)
     notifier = can.Notifier(bus, [sniffer.on_message])
     emulator = children.run(
