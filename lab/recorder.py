@@ -46,7 +46,6 @@ from lab.runtime.daemon import COMMAND_LINE_ENV, GO, RUN_ID_ENV, Daemon, Stopped
 
 DRAIN_S = 1.0  # after the last loop sample or a stop, how long samples may still trickle in
 SETTLE_S = 0.1  # after every other daemon's last event: a lossy block may come a little later
-ENDS = frozenset({msgs.EventKind.EXITED, msgs.EventKind.STOPPED, msgs.EventKind.FAULT})
 BATCH_S = 0.01  # the recorder wakes this often and writes what came, not once per message
 LOSSLESS = (msgs.RigState, msgs.Command, msgs.Reference)
 STANDBY_SAMPLES = 1 << 16  # a standby's ring: the newest samples of the bus, ~10 s of a run
@@ -106,7 +105,7 @@ def _note_end(drain: Drain, r: bus.Received, now_ns: int) -> None:
         event = msgs.decode(msgs.Event, r.payload)
     except msgs.MessageError:
         return  # recorded as it came; the daemon's own poll counts it as malformed
-    if event.kind in ENDS:
+    if event.kind in msgs.LAST_EVENTS:
         drain.ended(event.daemon, now_ns)
 
 

@@ -222,7 +222,7 @@ def compiled(step: Any, owner: str = "") -> Any:
     """The kernel ``step`` compiled for :data:`KERNEL` alone (another signature is then a
     TypeError, as for an eagerly compiled one); PluginError naming ``owner`` (its class) if
     it does not compile. Without the JIT, ``step`` itself."""
-    if numba.config.DISABLE_JIT or KERNEL.args in (tuple(s) for s in step.signatures):  # type: ignore[attr-defined]
+    if numba.config.DISABLE_JIT or _typed(step):  # type: ignore[attr-defined]
         return step
     try:
         step.compile(KERNEL.args)
@@ -231,6 +231,11 @@ def compiled(step: Any, owner: str = "") -> Any:
         raise PluginError(f"{name} does not compile: {one_line(exc)}") from None
     step.disable_compile()
     return step
+
+
+def _typed(step: Any) -> bool:
+    """Whether the dispatcher ``step`` is compiled for :data:`KERNEL`."""
+    return KERNEL.args in (tuple(s) for s in step.signatures)
 
 
 class KernelController(Controller):
@@ -296,7 +301,7 @@ def declared(cls: Any) -> None:
     if issubclass(cls, KernelController):
         step = getattr(cls, "kernel", None)
         usable = isinstance(step, numba.core.registry.CPUDispatcher) and (
-            step in _KERNELS or KERNEL.args in (tuple(s) for s in step.signatures)
+            step in _KERNELS or _typed(step)
         )
         if not (usable or (numba.config.DISABLE_JIT and callable(step))):  # type: ignore[attr-defined]
             raise ValueError(f"{cls.__name__}.kernel is not compiled with @lab.kernel")

@@ -211,6 +211,10 @@ class EventKind(enum.StrEnum):
     # late_commands, latency_p99_us (state->command, rounded up to 10 us; None before any)
 
 
+LAST_EVENTS = frozenset({EventKind.EXITED, EventKind.STOPPED, EventKind.FAULT})
+"""The kinds of a daemon's last event: after it, that daemon publishes nothing more."""
+
+
 @dataclass(frozen=True, slots=True)
 class Event(Message):
     """Something happened in a daemon: ready, finished, switched, watchdog, fault..."""

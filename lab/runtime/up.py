@@ -347,7 +347,7 @@ def _take_events(events: bus.Fifo, outcome: _Outcome, timeout: float = 0) -> Non
             event = msgs.decode(msgs.Event, received.payload)
         except msgs.MessageError:
             continue
-        if event.kind in (msgs.EventKind.STOPPED, msgs.EventKind.EXITED, msgs.EventKind.FAULT):
+        if event.kind in msgs.LAST_EVENTS:
             outcome.said.add(event.daemon)
         if event.kind == msgs.EventKind.READY:
             outcome.ready.setdefault(event.daemon, set()).add(event.detail.get("pid", -1))
