@@ -20,12 +20,13 @@ and its ``finished`` event carries them (so the recording does).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from types import FrameType, TracebackType
 from typing import Any, NoReturn, Self
@@ -44,6 +45,8 @@ RUN_ID_ENV = "LAB_RUN_ID"  # the run's id, one for every daemon (and segment) of
 READY_TIMEOUT_S = 120.0  # a cold numba cache takes tens of seconds to compile on 2 cores
 MALFORMED_EVERY_S = 0.5  # how often a daemon that refused payloads says how many
 WAITED_LONG_S = 10.0  # stopped after waiting this long for its peers, a daemon says for whom
+JOIN_S = 20.0  # a zenoh call that joins the run (open, declare) and has not returned: it hung
+REJOIN_EXIT = 75  # the exit code of a daemon whose zenoh hung as it joined (EX_TEMPFAIL)
 
 
 def schemas() -> dict[str, Any]:
@@ -91,15 +94,16 @@ class Daemon:
         self.placed = placed or {}  # where it runs (lab.runtime.placement), told in ``ready``
         self.run = run
         self.rig = run.bus.rig
-        self.session = bus.open_session(run.bus)
         self.stop = threading.Event()
         self.handlers: dict[str, Callable[[msgs.Event], None]] = {}
-        self._events = bus.Fifo(self.session, msgs.key(msgs.Event, self.rig))
-        self._event_pub = bus.Publisher(
-            self.session, msgs.key(msgs.Event, self.rig), bus.Flow.EVENT, "application/json"
-        )
-        self._presence = bus.Presence(self.session, self.rig)
-        self._schemas = bus.serve_schemas(self.session, self.rig, schemas())
+        with joining(f"lab {name}: its zenoh session did not open"):
+            self.session = bus.open_session(run.bus)
+            self._events = bus.Fifo(self.session, msgs.key(msgs.Event, self.rig))
+            self._event_pub = bus.Publisher(
+                self.session, msgs.key(msgs.Event, self.rig), bus.Flow.EVENT, "application/json"
+            )
+            self._presence = bus.Presence(self.session, self.rig)
+            self._schemas = bus.serve_schemas(self.session, self.rig, schemas())
         self._started = threading.Event()
         self._token: Any = None
         self._previous: dict[int, Any] = {}
@@ -185,7 +189,8 @@ class Daemon:
     def ready(self) -> None:
         """Announce this daemon, wait for its peers, emit ``ready``; raise Stopped or BusError."""
         self._compiled_at_ready = self._compiles.count
-        self._token = bus.declare_alive(self.session, self.rig, self.name)
+        with joining(f"lab {self.name}: its liveliness token was not declared"):
+            self._token = bus.declare_alive(self.session, self.rig, self.name)
         begun = time.monotonic()
         deadline = begun + READY_TIMEOUT_S
         while missing := self._presence.wait_alive(self.run.expect, 0.1):
@@ -224,6 +229,28 @@ class Daemon:
         self.poll_events()
         if self.stop.is_set():
             raise Stopped(f"{self.name}: stopped")
+
+
+@contextlib.contextmanager
+def joining(
+    stuck: str, seconds: float = JOIN_S, on_stuck: Callable[[str], object] | None = None
+) -> Iterator[None]:
+    """Run the block, zenoh calls that join the run; if it has not ended after ``seconds``,
+    ``on_stuck(stuck)`` from another thread. By default that says ``stuck`` and ends the
+    process with REJOIN_EXIT, on which ``lab up`` starts the run's daemons again: a blocking
+    zenoh call, rarely, never returns when several sessions join at once (BENCHMARKS.md)."""
+    timer = threading.Timer(seconds, on_stuck or _rejoin, (stuck,))
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+
+
+def _rejoin(stuck: str) -> None:
+    print(f"{stuck} within {JOIN_S:g} s (zenoh hung); exiting to be started again", file=sys.stderr)
+    leave(REJOIN_EXIT)
 
 
 def leave(code: int) -> NoReturn:

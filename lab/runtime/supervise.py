@@ -1,10 +1,12 @@
 """What `lab up` supervises: the daemons it starts (children, by PID) and the daemons of its
 run that it did not start (elsewhere: on another host, or started by hand), by liveliness.
 
-A child that exits non-zero fails the run. A daemon elsewhere cannot be polled: it fails the
-run when its liveliness token goes without its ``stopped``, ``exited`` or ``fault`` event
-within ``GONE_GRACE_S`` (events and tokens travel apart, so a daemon that ends well may
-take that long to be heard). Killed, or cut off from the hub, it says nothing.
+A child that exits non-zero fails the run, but for one whose zenoh hung as it joined
+(``REJOIN_EXIT``, before it was ready): ``lab up`` starts the daemons again. A daemon
+elsewhere cannot be polled: it fails the run when its liveliness token goes without its
+``stopped``, ``exited`` or ``fault`` event within ``GONE_GRACE_S`` (events and tokens travel
+apart, so a daemon that ends well may take that long to be heard).
+Killed, or cut off from the hub, it says nothing.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from typing import Any
 from lab import bus
 from lab.recording.options import RecordOptions
 from lab.runplan import RunOptions
-from lab.runtime.daemon import COMMAND_LINE_ENV, GO, RUN_ID_ENV
+from lab.runtime.daemon import COMMAND_LINE_ENV, GO, REJOIN_EXIT, RUN_ID_ENV
 
 GONE_GRACE_S = 0.5  # s a daemon may be gone (exited, or elsewhere unseen) before its last event
 Children = dict[str, subprocess.Popen[bytes]]
@@ -73,6 +75,11 @@ def release(spare: subprocess.Popen[bytes]) -> None:
     if spare.stdin is not None:
         with contextlib.suppress(OSError):  # it is gone already
             spare.stdin.close()
+
+
+def rejoining(children: Children) -> list[str]:
+    """The children that exited because their zenoh hung as they joined (``REJOIN_EXIT``)."""
+    return sorted(name for name, child in children.items() if child.poll() == REJOIN_EXIT)
 
 
 def check(children: Children, faults: list[str], said: set[str], exits: dict[str, float]) -> None:

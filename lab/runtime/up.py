@@ -46,9 +46,9 @@ from lab.runtime.daemon import READY_TIMEOUT_S, schemas
 POLL_S = 0.05  # how often lab up takes the states that came, while the run goes
 COMPILING_HINT_S = 3.0  # waiting this long for ready means kernels compile: say so
 EXIT_WAIT_S = 10.0  # how long children get to exit after the run, before SIGTERM
-LINK_GRACE_S = 30.0  # every daemon alive at the hub this long, yet one not ready: no mesh
+LINK_GRACE_S = 10.0  # every daemon alive at the hub this long, yet one not ready: no mesh
 VIEW_READY_S = 30.0  # at most this long the run waits for its `lab view` to subscribe
-READY_ATTEMPTS = 2  # a run whose daemons did not all become ready starts them once more
+READY_ATTEMPTS = 3  # a run whose daemons did not all become ready starts them again, twice
 
 
 class RunFailed(LabError):
@@ -313,6 +313,8 @@ def _wait_ready(
                 f"lab: compiling kernels, first run only (waiting for {waiting})", file=sys.stderr
             )
         _take_events(events, outcome, 0.1)
+        if hung := supervise.rejoining(children):
+            raise NotReady(f"zenoh hung in {', '.join(hung)} as it joined the run")
         supervise.check(children, outcome.faults, outcome.said, outcome.exits)
         elsewhere.check(outcome.said, outcome.faults)
         if outcome.faults:
