@@ -245,10 +245,14 @@ class Latest(Declared):
 
     ``get`` blocks inside zenoh's channel with the GIL released (Ctrl-C still works). The
     channel has no timeout, so a watchdog thread ends a ``get`` at its deadline with a
-    session-local wake sample; it sleeps until the pending deadline, so at 1 kHz it runs
-    about once per timeout. Samples a newer one replaced are not counted: gaps show in
-    ``Received.seq``. Call ``get``, ``poll`` and ``close`` from one thread.
+    session-local wake sample. Between gets it sleeps until the deadline the last two
+    foretell (the device's come once per sample, T apart), so a get due then, or up to
+    ``SLACK_S`` before, needs no wake-up of the watchdog: it runs about once per sample, and
+    a get may end up to ``SLACK_S`` after its deadline. Samples a newer one replaced are not
+    counted: gaps show in ``Received.seq``. Call ``get``, ``poll`` and ``close`` from one thread.
     """
+
+    SLACK_S = 50e-6  # how late a get may end past its deadline rather than wake the watchdog
 
     def __init__(self, session: zenoh.Session, key_expr: str) -> None:
         if "*" in key_expr:
@@ -261,6 +265,8 @@ class Latest(Declared):
         self._deadline: float | None = None  # time.monotonic() at which the pending get times out
         self._ticket = 0  # numbers the gets, so that a late wake cannot end a later get
         self._sleep_until: float | None = None  # the watchdog's alarm; None: waits for a deadline
+        self._last: float | None = None  # the last get's deadline
+        self._period: float | None = None  # the time from the get's deadline before it to it
         self._closed = False
         self._watchdog = threading.Thread(
             target=self._watch, name=f"timeouts of {key_expr}", daemon=True
@@ -294,9 +300,12 @@ class Latest(Declared):
             self._ticket += 1
             ticket = self._ticket
             if timeout is not None:
-                self._deadline = time.monotonic() + timeout
-                if self._sleep_until is None or self._deadline < self._sleep_until:
-                    self._cv.notify()  # rarely: the same timeout each time only moves it later
+                deadline = self._deadline = time.monotonic() + timeout
+                if self._last is not None:
+                    self._period = deadline - self._last
+                self._last = deadline
+                if self._sleep_until is None or deadline < self._sleep_until - self.SLACK_S:
+                    self._cv.notify()  # rarely: the watchdog sleeps towards the foretold one
         try:
             while True:
                 sample = self._sub.recv()
@@ -312,12 +321,7 @@ class Latest(Declared):
         with self._cv:
             while not self._closed:
                 deadline, now = self._deadline, time.monotonic()
-                self._sleep_until = deadline if deadline is None or now < deadline else now
-                if deadline is None:
-                    self._cv.wait()
-                elif now < deadline:
-                    self._cv.wait(deadline - now)
-                else:
+                if deadline is not None and now >= deadline:
                     self._deadline = None
                     attachment = _WAKE + self._ticket.to_bytes(8, "little")
                     self._session.put(
@@ -326,6 +330,17 @@ class Latest(Declared):
                         attachment=attachment,
                         allowed_destination=zenoh.Locality.SESSION_LOCAL,
                     )
+                    continue
+                alarm = deadline if deadline is not None else self._foretold(now)
+                self._sleep_until = alarm
+                self._cv.wait(None if alarm is None else alarm - now)
+
+    def _foretold(self, now: float) -> float | None:
+        """The next get's deadline if gets keep their period (None: none foretold yet)."""
+        if self._last is None or self._period is None or self._period <= 0:
+            return None
+        ahead = self._last + self._period
+        return ahead if ahead > now else None
 
     def close(self) -> None:
         with self._cv:

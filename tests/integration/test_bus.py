@@ -225,6 +225,14 @@ def test_latest_get_times_out_and_stale_wakes_do_not_end_later_gets(
             assert got is not None and got.seq == k
         seqs = [r.seq for r in (everything.get(WAIT) for _ in range(201)) if r is not None]
         assert seqs == [10_000, *range(200)]
+        period, tick = 0.002, time.monotonic()  # the device's pattern: a deadline a period
+        for _ in range(50):  # none comes: each get ends at its deadline, foretold or not
+            tick += period
+            assert latest.get(max(tick - time.monotonic(), 0.0)) is None
+            assert time.monotonic() >= tick
+        pub.put(payload(7), seq=7)
+        got = latest.get(WAIT)  # and a sample after them is not lost to a stale wake
+        assert got is not None and got.seq == 7 and everything.get(WAIT) is not None
         assert everything.get(0) is None
     with pytest.raises(ValueError, match="one key"):
         Latest(b, rig_key(hub.rig, "rig/*"))
