@@ -96,6 +96,7 @@ def test_run_all_writes_every_table_between_its_markers(children: Children, tmp_
         ),
         ("ns cpu/message", ["record_compression.py", "--minutes", "0.05", "--repeats", "1"]),
         ("launch to exit, recording", ["startup.py", "--pairs", "1", "--duration", "0.1"]),
+        ("hung in a zenoh call", ["joins.py", "--rounds", "1", "--sessions", "2"]),
     ],
     ids=[
         "codec_speed",
@@ -104,6 +105,7 @@ def test_run_all_writes_every_table_between_its_markers(children: Children, tmp_
         "identify_tune",
         "record_compression",
         "startup",
+        "joins",
     ],
 )
 def test_the_other_scripts_run_on_a_tiny_size(

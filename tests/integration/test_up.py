@@ -591,6 +591,41 @@ def test_an_unwritable_record_path_is_one_line_and_exit_2(
     )
 
 
+HANGS_ONCE = """
+import os
+import sys
+from pathlib import Path
+
+from lab.core.pid import Pid
+from lab.runtime.daemon import REJOIN_EXIT
+
+MARK = Path({mark!r})
+if sys.argv[1:3] == ["daemon", "controller"] and not MARK.exists():
+    MARK.write_text(str(os.getpid()))
+    os._exit(REJOIN_EXIT)  # what the controller daemon does when its zenoh hangs as it joins
+
+
+class Once(Pid):
+    name = "once"
+"""
+
+
+def test_a_daemon_whose_zenoh_hung_as_it_joined_is_started_again(
+    children: Children, hub: BusConfig, tmp_path: Path
+) -> None:
+    mark = tmp_path / "exited"
+    path = tmp_path / "once.py"
+    path.write_text(HANGS_ONCE.format(mark=str(mark)))
+    args = ("--controller", f"{path}:Once", "--mode", "lockstep", "--duration", "0.3")
+    up = children.run(up_argv(hub.rig, hub.listen[0], *args, "--no-record", "--json"))
+    assert up.proc.wait(timeout=RUN_TIMEOUT_S) == 0, up.stderr_tail()
+    assert mark.exists()  # the first controller exited as a hung one does
+    told = [line for line in stderr_lines(up) if "starting the daemons again" in line]
+    hung = "zenoh hung in controller as it joined the run"
+    assert told == [f"lab: {hung}; starting the daemons again"]
+    assert json_out(up)["loop"]["samples"] == 301
+
+
 def test_a_daemon_that_dies_before_the_start_fails_the_run(
     children: Children, sessions: OpenBus, hub: BusConfig, tmp_path: Path
 ) -> None:
