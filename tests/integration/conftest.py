@@ -12,6 +12,7 @@ import contextlib
 import dataclasses
 import os
 import queue
+import random
 import signal
 import socket
 import subprocess
@@ -51,20 +52,30 @@ def credentials_home(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]
 
 
 def _free_port(host: str = "127.0.0.1") -> int:
-    """A port the OS picks on ``host`` whose next port was free too: a hub's viewers listen
-    there (``[bus] viewers = "auto"``), and any port may be in use by an outgoing link."""
+    """A port on ``host`` whose next port was free too (a hub's viewers listen there), picked
+    below the OS's range for outgoing links' ports: one the OS picked there could be taken by
+    any process's next outgoing link before the test's hub binds it."""
+    low = _ephemeral_low()
     while True:
+        port = random.randrange(10000, low - 1)
         with (
             socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s,
             socket.socket(socket.AF_INET, socket.SOCK_STREAM) as after,
         ):
-            s.bind((host, 0))
-            port = int(s.getsockname()[1])
             try:
+                s.bind((host, port))
                 after.bind((host, port + 1))
             except OSError:
                 continue
             return port
+
+
+def _ephemeral_low() -> int:
+    """The lowest port the OS gives outgoing links (Linux: ip_local_port_range)."""
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
 
 
 @pytest.fixture(scope="session")

@@ -24,6 +24,7 @@ from lab.cli import app
 from lab.core import messages as msgs
 from lab.core.fallback import FALLBACKS
 from lab.core.messages import rig_key
+from lab.errors import NoHub
 from lab.plugins import available
 
 if TYPE_CHECKING:  # fixtures' types; tests/ is not a package
@@ -78,7 +79,6 @@ def wait_running(
 ) -> None:
     """Wait until ``names`` are alive and the rig has published state ``sample``; if not,
     fail saying which were missing and, given the run's ``up``, how it stands and its stderr."""
-    session = sessions(watcher(hub), read_only=True, wait_s=STARTUP_S)
 
     def why() -> str:
         if up is None:
@@ -93,6 +93,10 @@ def wait_running(
         state = "was running" if ran else f"had exited {up.proc.returncode}"
         return f"; lab up {state}, its stderr: {up.stderr_tail()}"
 
+    try:
+        session = sessions(watcher(hub), read_only=True, wait_s=STARTUP_S)
+    except NoHub as exc:
+        pytest.fail(f"{exc}{why()}")
     with Presence(session, hub.rig) as presence:
         missing = presence.wait_alive(names, STARTUP_S)
         assert not missing, f"daemons not alive: {', '.join(sorted(missing))}{why()}"
