@@ -236,10 +236,12 @@ def joining(
     stuck: str, seconds: float = JOIN_S, on_stuck: Callable[[str], object] | None = None
 ) -> Iterator[None]:
     """Run the block, zenoh calls that join the run; if it has not ended after ``seconds``,
-    ``on_stuck(stuck)`` from another thread. By default that says ``stuck`` and ends the
-    process with REJOIN_EXIT, on which ``lab up`` starts the run's daemons again: a blocking
-    zenoh call, rarely, never returns when several sessions join at once (BENCHMARKS.md)."""
-    timer = threading.Timer(seconds, on_stuck or _rejoin, (stuck,))
+    ``on_stuck`` gets the line that says so (``stuck`` within ``seconds``) from another
+    thread. By default it prints the line and ends the process with REJOIN_EXIT, on which
+    ``lab up`` starts the run's daemons again: a blocking zenoh call, rarely, never returns
+    when several sessions join at once (BENCHMARKS.md)."""
+    line = f"{stuck} within {seconds:g} s (zenoh hung); exiting to be started again"
+    timer = threading.Timer(seconds, on_stuck or _rejoin, (line,))
     timer.daemon = True
     timer.start()
     try:
@@ -248,8 +250,8 @@ def joining(
         timer.cancel()
 
 
-def _rejoin(stuck: str) -> None:
-    print(f"{stuck} within {JOIN_S:g} s (zenoh hung); exiting to be started again", file=sys.stderr)
+def _rejoin(line: str) -> None:
+    print(line, file=sys.stderr)
     leave(REJOIN_EXIT)
 
 

@@ -48,7 +48,10 @@ def test_a_joining_call_that_never_returns_is_cut_short() -> None:
 
     with joining("lab device: its zenoh session did not open", 0.0, on_stuck):
         assert released.wait(60)  # a zenoh call that returns only once the process ends
-    assert said == ["lab device: its zenoh session did not open"]
+    assert said == [
+        "lab device: its zenoh session did not open within 0 s (zenoh hung);"
+        " exiting to be started again"
+    ]
 
 
 def test_a_joining_call_that_returns_is_left_alone() -> None:
