@@ -93,6 +93,7 @@ def rounds(count: int, sessions: int, mesh_s: float, hang_s: float, leave: bool)
                     left = max(deadline - time.monotonic(), 0.1)
                     if not select.select([proc.stdout], [], [], left)[0]:
                         hung += 1
+                        proc.kill()  # by its PID: a hung zenoh call never returns
                         continue
                     line = json.loads(proc.stdout.readline())
                     opens.append(line["open_s"])
@@ -101,7 +102,7 @@ def rounds(count: int, sessions: int, mesh_s: float, hang_s: float, leave: bool)
                 for proc in procs:
                     assert proc.stdin is not None
                     proc.stdin.close()
-                for proc in procs:
+                for proc in procs:  # a told one may still hang as it leaves
                     try:
                         proc.wait(hang_s)
                     except subprocess.TimeoutExpired:
